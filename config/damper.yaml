@@ -1,0 +1,53 @@
+# ROS 2 parameter file for damper_node (also read by damper_sim).
+#
+# Model values are Table 1 of Watanabe & Yoshikawa (2024) as printed; see
+# docs/MODEL.md for the readings this project follows and docs/PARAMETERS.md
+# for every parameter's unit and allowed range.  Doubles are written with a
+# decimal point: an integer here is refused for a double parameter.
+# The section key may also be '/**' (any node name).
+damper_node:
+  ros__parameters:
+    # --- model ---
+    rho: 0.835  # oil density rho (Table 1 prints 0.835; real damper oil is about 835) [kg/m^3]
+    mu: 0.0266  # oil dynamic viscosity mu [Pa s]
+    C_d: 0.7  # orifice flow coefficient C_d, (2.1)-(2.2)
+    L_m: 0.01  # main-piston thickness L_m (Table 1 L) [m]
+    A_m: 0.0016982271788061327  # main-piston area A_m = (0.0465)^2 pi/4 [m^2]
+    n_u: 2  # tapered main-piston channels controlled by the upper sub-piston
+    n_l: 2  # tapered main-piston channels controlled by the lower sub-piston
+    R_u0: 0.00155  # upper channel radius at the piston bottom R_u0 (x~=0) [m]
+    R_u1: 0.0023  # upper channel radius at the piston top R_u1 (x~=L_m); > R_u0 [m]
+    R_l0: 0.00275  # lower channel radius at the piston bottom R_l0 (x~=0) [m]
+    R_l1: 0.002  # lower channel radius at the piston top R_l1 (x~=L_m); < R_l0 [m]
+    t_u0: 0.00018  # nominal upper channel gap t_u0, (2.12); <= min(R_u0, R_u1) [m]
+    t_l0: 0.00018  # nominal lower channel gap t_l0, (2.12); <= min(R_l0, R_l1) [m]
+    C_m_max: 10000000.0  # hydraulic-lock cap on the main-piston viscous coefficient C_m (2.10) when both channels close [N s/m]
+    M_u: 0.04  # upper sub-piston mass M_u, (2.7) [kg]
+    K_u: 25240.0  # upper spring stiffness K_u, (2.7) [N/m]
+    A_u: 0.0016982271788061327  # upper sub-piston area A_u, (2.1) [m^2]
+    L_u: 0.001  # upper sub-piston thickness L_u (tube length), (2.1) [m]
+    r_u: 0.0001  # upper sub-piston tube radius r_u, (2.1) [m]
+    n_s_u: 16  # tube channels in the upper sub-piston (Table 1 n_s), (2.1)
+    M_l: 0.04  # lower sub-piston mass M_l, (2.8) [kg]
+    K_l: 25240.0  # lower spring stiffness K_l, (2.8) [N/m]
+    A_l: 0.0016982271788061327  # lower sub-piston area A_l, (2.1) [m^2]
+    L_l: 0.001  # lower sub-piston thickness L_l (tube length), (2.1) [m]
+    r_l: 0.0001  # lower sub-piston tube radius r_l, (2.1) [m]
+    n_s_l: 16  # tube channels in the lower sub-piston (Table 1 n_s), (2.1)
+    # --- initial ---
+    u_u0: 0.0  # initial upper sub-piston displacement relative to u_m at the start [m]
+    v_u0: 0.0  # initial upper sub-piston velocity [m/s]
+    u_l0: 0.0  # initial lower sub-piston displacement relative to u_m at the start [m]
+    v_l0: 0.0  # initial lower sub-piston velocity [m/s]
+    # --- numerics ---
+    dt: 0.0001  # time step of the midpoint scheme (3.4); rounded to whole nanoseconds [s]
+    # --- node ---
+    publish_rate: 1000.0  # timer rate: the model is advanced and force/energies published once per tick [Hz]
+    max_substeps: 100  # cap on model steps per tick; beyond it the tick is an overrun and the backlog is dropped
+    input_timeout: 0.1  # input older than this is stale: u_m is held and diagnostics WARN [s]
+    input_qos: "reliable"  # QoS of the displacement subscription
+    input_depth: 10  # history depth of the displacement subscription
+    max_displacement: 2.0  # samples with |u_m| beyond this are rejected [m]
+    max_velocity: 20.0  # samples implying a speed beyond this are rejected [m/s]
+    executor: "single_threaded"  # executor used by main(): single_threaded or events (rclpy.experimental.EventsExecutor, driven by a spin_once loop)
+    diagnostics_period: 1.0  # period of the /diagnostics status [s]

@@ -1,0 +1,282 @@
+"""``damper_sim``: the offline simulator (no ROS needed).
+
+Examples::
+
+    damper_sim --case 2 --out case2.csv --plot case2.png
+    damper_sim --input rig.csv --params config/damper.yaml --out out.csv
+    python -m damper_ros.sim --case 3 --set r_u=0.001 --set r_l=0.001
+
+Exit status 0 on success, 2 on bad input (one line on stderr naming the file,
+row or parameter; no traceback and no partial output file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+import tempfile
+import time
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .cases import CASES
+from .params import SPECS, ModelParams, ParameterFileError, default_parameter_file, load_parameter_file
+from .simulate import COLUMNS, Run, run_function, run_samples, summarize
+
+__all__ = ["main", "read_input_csv", "write_csv"]
+
+
+class InputError(ValueError):
+    """Bad user input; the message is printed as one line and the exit status is 2."""
+
+
+# ---------------------------------------------------------------------------
+# Input and output files
+# ---------------------------------------------------------------------------
+
+def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Read a recorded displacement: a CSV with a header holding columns ``t`` (s) and ``u_m`` (m).
+
+    Raises :class:`InputError` naming the file and row for a missing file or
+    column, an unparsable or non-finite value, or a time that does not increase.
+    """
+    try:
+        fh = open(path, newline="", encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read input CSV: {exc.strerror}") from None
+    with fh:
+        reader = csv.reader(fh)
+        header = next(reader, None)
+        if header is None:
+            raise InputError(f"{path}: empty file; expected a header with columns t,u_m")
+        header = [h.strip() for h in header]
+        missing = [c for c in ("t", "u_m") if c not in header]
+        if missing:
+            raise InputError(f"{path}: missing column {', '.join(missing)} in header "
+                             f"{','.join(header)!r}; expected columns t,u_m")
+        it, iu = header.index("t"), header.index("u_m")
+        ts: list[float] = []
+        us: list[float] = []
+        for row_no, row in enumerate(reader, start=2):
+            if not row or all(not c.strip() for c in row):
+                continue
+            try:
+                t, u = float(row[it]), float(row[iu])
+            except (ValueError, IndexError):
+                raise InputError(f"{path}: row {row_no}: expected numbers in columns t,u_m, "
+                                 f"got {','.join(row)!r}") from None
+            if not (math.isfinite(t) and math.isfinite(u)):
+                raise InputError(f"{path}: row {row_no}: non-finite value (t={row[it]!r}, "
+                                 f"u_m={row[iu]!r}); expected finite numbers")
+            if ts and t <= ts[-1]:
+                raise InputError(f"{path}: row {row_no}: time t={t!r} s does not increase "
+                                 f"(previous row has t={ts[-1]!r} s)")
+            ts.append(t)
+            us.append(u)
+    if len(ts) < 2:
+        raise InputError(f"{path}: need at least 2 samples, found {len(ts)}")
+    return np.array(ts), np.array(us)
+
+
+def _atomic_target(path: str) -> str:
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f"{path}: output folder {folder} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=".damper_sim_", suffix=os.path.splitext(path)[1], dir=folder)
+    os.close(fd)
+    return tmp
+
+
+def write_csv(run: Run, path: str) -> None:
+    """Write every column of :data:`COLUMNS` to ``path`` (atomically: all or nothing)."""
+    tmp = _atomic_target(path)
+    try:
+        arr = np.column_stack([run[c] for c in COLUMNS])
+        fmt = ["%.17g"] * (len(COLUMNS) - 2) + ["%d", "%d"]
+        np.savetxt(tmp, arr, delimiter=",", header=",".join(COLUMNS), comments="", fmt=fmt)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_plot(run: Run, path: str, title: str) -> None:
+    """F_d against t, F_d against v_m, the sub-piston energies and the gaps against t (Figures 8-11)."""
+    import matplotlib  # noqa: PLC0415 - plots are optional
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    tmp = _atomic_target(path)
+    try:
+        fig, ax = plt.subplots(2, 2, figsize=(11, 7.5), constrained_layout=True)
+        t = run["t"]
+        ax[0, 0].plot(t, run["F_d"], lw=1)
+        ax[0, 0].set(xlabel="t [s]", ylabel="F_d [N]", title="damper force against time")
+        ax[0, 1].plot(run["v_m"], run["F_d"], lw=1)
+        ax[0, 1].set(xlabel="v_m = du_m/dt [m/s]", ylabel="F_d [N]", title="damper force against velocity")
+        ax[1, 0].plot(t, run["E_u"], lw=1, label="E_u (upper)")
+        ax[1, 0].plot(t, run["E_l"], lw=1, label="E_l (lower)", ls="--")
+        ax[1, 0].set(xlabel="t [s]", ylabel="E [J]", title="sub-piston energies (3.5)")
+        ax[1, 0].legend()
+        ax[1, 1].plot(t, run["t_u"] * 1e3, lw=1, label="t_u (upper)")
+        ax[1, 1].plot(t, run["t_l"] * 1e3, lw=1, label="t_l (lower)")
+        ax[1, 1].set(xlabel="t [s]", ylabel="gap [mm]", title="channel gaps (2.12)")
+        ax[1, 1].legend()
+        for a in ax.flat:
+            a.grid(True, alpha=0.3)
+        fig.suptitle(title)
+        fig.savefig(tmp, dpi=110)
+        plt.close(fig)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+# ---------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------
+
+class _Progress:
+    """A progress bar on stderr, shown once a run has taken more than a couple of seconds."""
+
+    def __init__(self, enabled: bool, after_s: float = 2.0) -> None:
+        self.enabled = enabled
+        self.start = time.monotonic()
+        self.after = after_s
+        self.shown = False
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled or time.monotonic() - self.start < self.after:
+            return
+        self.shown = True
+        filled = int(40 * fraction)
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (40 - filled)}] {100 * fraction:5.1f} %")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write(f"\r[{'#' * 40}] 100.0 %\n")
+
+
+def _parse_set(items: Sequence[str]) -> dict:
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep:
+            raise InputError(f"--set {item!r}: expected NAME=VALUE")
+        if name not in SPECS:
+            raise InputError(f"--set {item!r}: unknown parameter '{name}'")
+        kind = SPECS[name].kind
+        try:
+            value = kind(text)
+        except ValueError:
+            raise InputError(f"--set {item!r}: parameter '{name}' expects a "
+                             f"{ {float: 'double', int: 'integer', str: 'string'}[kind] }") from None
+        try:
+            out[name] = SPECS[name].check(value)
+        except ValueError as exc:
+            raise InputError(f"--set: {exc}") from None
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="damper_sim",
+        description="Offline simulation of the sub-piston damper (Watanabe & Yoshikawa 2024).")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--case", type=int, metavar="N", help="the paper's Section 4 case: 1, 2 or 3")
+    src.add_argument("--input", metavar="FILE.csv", help="replay a recorded displacement (columns t,u_m)")
+    ap.add_argument("--params", metavar="FILE.yaml", default=None,
+                    help="ROS 2 parameter file (default: the package's config/damper.yaml)")
+    ap.add_argument("--dt", type=float, default=None, help="time step in s (overrides the file)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="override one parameter (repeatable), e.g. --set rho=835.0")
+    ap.add_argument("--out", metavar="OUT.csv", help="write every step: " + ",".join(COLUMNS))
+    ap.add_argument("--plot", metavar="OUT.png", help="write F_d(t), F_d(v_m), energies and gaps")
+    ap.add_argument("--quiet", action="store_true", help="no summary and no progress bar")
+    return ap
+
+
+def _format_summary(run: Run, label: str, elapsed: float) -> str:
+    s = summarize(run)
+    side_name = {"u": "upper", "l": "lower"}
+    lines = [f"damper_sim: {label}",
+             f"  steps: {s.steps} of dt = {run.damper.coef.dt:g} s in {elapsed:.2f} s wall",
+             f"  F_d range: [{s.F_min:.6g}, {s.F_max:.6g}] N",
+             f"  max energy: E_u = {s.E_max['u']:.6g} J, E_l = {s.E_max['l']:.6g} J"]
+    for (side, label_b), count in s.proj_counts.items():
+        first = s.proj_first_t[(side, label_b)]
+        when = f", first at t = {first:.4f} s" if first is not None else ""
+        lines.append(f"  projections, {side_name[side]} gap held {label_b}: {count} steps{when}")
+    for side in ("u", "l"):
+        lines.append(f"  max |energy residual| before the first {side_name[side]} projection: "
+                     f"{s.max_res_before_proj[side]:.3g} J")
+    lines.append(f"  hydraulic lock (both channels closed): {s.lock_steps} steps")
+    return "\n".join(lines)
+
+
+def run_cli(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    path = args.params or default_parameter_file()
+    try:
+        values = load_parameter_file(path)
+    except ParameterFileError as exc:
+        raise InputError(str(exc)) from None
+    values.update(_parse_set(args.set))
+    if args.dt is not None:
+        values["dt"] = args.dt
+    if args.case is not None:
+        if args.case not in CASES:
+            raise InputError(f"--case {args.case}: unknown case; expected one of "
+                             f"{', '.join(map(str, CASES))}")
+        case = CASES[args.case]
+        values.update(case.initial)
+        label = f"Case {case.number}, {case.title}, T = {case.T:g} s"
+    else:
+        ts, us = read_input_csv(args.input)
+        label = f"replay of {args.input} ({len(ts)} samples, {ts[-1] - ts[0]:g} s)"
+    try:
+        params = ModelParams.from_mapping(values)
+    except ValueError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
+    start = time.monotonic()
+    if args.case is not None:
+        run = run_function(params, case.u_m, case.v_m, case.T, progress=progress)
+    else:
+        run = run_samples(params, ts, us, progress=progress)
+    progress.close()
+    elapsed = time.monotonic() - start
+    if args.out:
+        write_csv(run, args.out)
+    if args.plot:
+        write_plot(run, args.plot, label)
+    if not args.quiet:
+        print(_format_summary(run, label, elapsed))
+        for what, where in (("csv", args.out), ("plot", args.plot)):
+            if where:
+                print(f"  wrote {what}: {where}")
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Console-script entry point; returns the exit status."""
+    try:
+        return run_cli(argv)
+    except InputError as exc:
+        print(f"damper_sim: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("damper_sim: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,153 @@
+"""Offline runs of the model: an analytic input or recorded samples, recorded column by column.
+
+No rclpy.  Used by the ``damper_sim`` command, the tests and the benchmarks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from .model import PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput
+from .params import ModelParams
+
+__all__ = ["COLUMNS", "Run", "run_function", "run_samples", "Summary", "summarize"]
+
+#: The columns of a run, in the order ``damper_sim --out`` writes them (SI units).
+COLUMNS = ("t", "u_m", "v_m", "u_u", "v_u", "u_l", "v_l", "t_u", "t_l", "F_d",
+           "E_u", "E_l", "D_u", "D_l", "W_u", "W_l", "res_u", "res_l", "proj_u", "proj_l")
+
+
+@dataclass
+class Run:
+    """A recorded run: one array per column of :data:`COLUMNS`, plus the final stepper."""
+
+    data: dict[str, np.ndarray]
+    damper: Damper
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[name]
+
+    def __len__(self) -> int:
+        return len(self.data["t"])
+
+
+def _row(d: Damper, t: float, u_m: float, v_m: float, F: float, pu: int, pl: int) -> tuple:
+    lu, ll = d.ledger_u, d.ledger_l
+    return (t, u_m, v_m, d.U_u, d.V_u, d.U_l, d.V_l, d.t_u, d.t_l, F,
+            lu.E, ll.E, lu.D, ll.D, lu.W, ll.W, lu.residual, ll.residual, pu, pl)
+
+
+def _finish(rows: list, d: Damper, pproj_u: list, pproj_l: list) -> Run:
+    arr = np.array(rows, dtype=float).reshape(-1, len(COLUMNS))
+    data = {name: arr[:, i] for i, name in enumerate(COLUMNS)}
+    return Run(data=data, damper=d,
+               extra={"P_u": np.array(pproj_u), "P_l": np.array(pproj_l)})
+
+
+def run_function(params: ModelParams, u_m: Callable[[float], float], v_m: Callable[[float], float],
+                 T: float, progress: Optional[Callable[[float], None]] = None) -> Run:
+    """Run from ``t = 0`` to the last step at or before ``T`` (s) with an analytic input.
+
+    ``f_{n+1/2} = K u_m((n + 1/2) dt)``; ``F_{d,n}`` uses the analytic ``v_m(n dt)``
+    (Section 4).  ``progress(fraction)`` is called now and then if given.
+    """
+    d = Damper(params, u_m(0.0))
+    dt = d.coef.dt
+    N = int(math.floor(T / dt + 1e-9))
+    rows = [_row(d, 0.0, d.u_m, v_m(0.0), d.force(v_m(0.0)), 0, 0)]
+    P_u, P_l = [0.0], [0.0]
+    every = max(1, N // 100)
+    for n in range(N):
+        t1 = (n + 1) * dt
+        u1 = u_m(t1)
+        rep = d.step(u_m((n + 0.5) * dt), u1)
+        v1 = v_m(t1)
+        rows.append(_row(d, t1, u1, v1, d.force(v1), rep.proj_u, rep.proj_l))
+        P_u.append(d.ledger_u.P)
+        P_l.append(d.ledger_l.P)
+        if progress is not None and n % every == 0:
+            progress(n / N)
+    return _finish(rows, d, P_u, P_l)
+
+
+def run_samples(params: ModelParams, t: Sequence[float], u: Sequence[float],
+                progress: Optional[Callable[[float], None]] = None) -> Run:
+    """Replay recorded samples ``(t_k, u_k)`` (s, m) on the ``dt`` grid from ``t_0``.
+
+    ``u_m`` is linear between samples (:class:`PiecewiseLinearInput`, the same
+    interpolation the node uses); ``v_m`` at a step's end is the slope of the
+    segment that ends at or after it (0 at ``t_0``, where the damper starts at
+    rest relative to the first sample).  Times in the output are relative to
+    ``t_0``.  Runs to the last grid point at or before the last sample.
+    """
+    t_ns = [round(float(x) * 1e9) for x in t]
+    d = Damper(params, float(u[0]))
+    dt_ns = params.dt_ns
+    spacing = min((b - a for a, b in zip(t_ns, t_ns[1:])), default=dt_ns)
+    track = PiecewiseLinearInput(keep=4 + int(math.ceil(dt_ns / max(spacing, 1))))
+    t0 = t_ns[0]
+    track.push(t0, float(u[0]))
+    rows = [_row(d, 0.0, d.u_m, 0.0, d.force(0.0), 0, 0)]
+    P_u, P_l = [0.0], [0.0]
+    n_total = (t_ns[-1] - t0) // dt_ns
+    every = max(1, n_total // 100)
+    model_ns = t0
+    for k in range(1, len(t_ns)):
+        track.push(t_ns[k], float(u[k]))
+        while model_ns + dt_ns <= t_ns[k]:
+            rep, v1 = advance_one(d, track, model_ns, dt_ns)
+            model_ns += dt_ns
+            rows.append(_row(d, (model_ns - t0) * 1e-9, d.u_m, v1, d.force(v1), rep.proj_u, rep.proj_l))
+            P_u.append(d.ledger_u.P)
+            P_l.append(d.ledger_l.P)
+            if progress is not None and d.n % every == 0:
+                progress(d.n / max(n_total, 1))
+    return _finish(rows, d, P_u, P_l)
+
+
+def advance_one(d: Damper, track: PiecewiseLinearInput, model_ns: int, dt_ns: int):
+    """One step of ``d`` from ``model_ns`` along ``track``; returns ``(StepReport, v_m)`` at the end.
+
+    The one place where the node and the simulator turn samples into a step.
+    """
+    t_end = model_ns + dt_ns
+    rep = d.step(track.value(model_ns + 0.5 * dt_ns), track.value(t_end))
+    return rep, track.slope(t_end)
+
+
+@dataclass
+class Summary:
+    """Figures of a run for the stdout summary."""
+
+    steps: int
+    F_min: float
+    F_max: float
+    proj_counts: dict
+    proj_first_t: dict
+    max_res_before_proj: dict
+    lock_steps: int
+    E_max: dict
+
+
+def summarize(run: Run) -> Summary:
+    d = run.damper
+    t = run["t"]
+    counts, first, res = {}, {}, {}
+    for side in ("u", "l"):
+        proj = run[f"proj_{side}"]
+        for code, label in ((PROJ_CLOSED, "closed (t=0)"), (PROJ_OPEN, "open (t=min R)")):
+            hits = np.flatnonzero(proj == code)
+            counts[(side, label)] = int(hits.size)
+            first[(side, label)] = float(t[hits[0]]) if hits.size else None
+        any_hit = np.flatnonzero(proj != 0)
+        stop = int(any_hit[0]) if any_hit.size else len(t)
+        res[side] = float(np.max(np.abs(run[f"res_{side}"][:stop]))) if stop else 0.0
+    return Summary(steps=len(t) - 1, F_min=float(np.min(run["F_d"])), F_max=float(np.max(run["F_d"])),
+                   proj_counts=counts, proj_first_t=first, max_res_before_proj=res,
+                   lock_steps=d.lock_steps,
+                   E_max={s: float(np.max(run[f"E_{s}"])) for s in ("u", "l")})
