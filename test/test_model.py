@@ -1,0 +1,380 @@
+"""The model core against the paper: Theorem 1, the coefficients, the energy law, convergence.
+
+Independent computations are typed here from the paper's printed formulas,
+not taken from damper_ros.model.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from damper_ros.cases import CASES
+from damper_ros.model import (PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput, coefficients,
+                              midpoint_step, phi)
+from damper_ros.params import ModelParams
+from damper_ros.simulate import run_function, run_samples
+
+TABLE1 = ModelParams()
+A = 0.0465**2 * math.pi / 4  # Table 1, m^2
+# The misprint hypothesis of MODEL-NOTES: tube radius 1 mm, real oil density; no projection in Case 3.
+SOFT = dict(r_u=1e-3, r_l=1e-3, rho=835.0)
+
+
+# ---------------------------------------------------------------------------
+# Theorem 1: the closed-form step solves (3.4)
+# ---------------------------------------------------------------------------
+
+def scheme_residuals(U, V, U1, V1, f, M, K, C, Ct, dt):
+    """Both equations of (3.4), as printed, each scaled by its largest term."""
+    Vb = 0.5 * (V1 + V)
+    r1 = (U1 - U) / dt - Vb
+    terms = [M * (V1 - V) / dt, C * Vb, Ct * abs(Vb) * Vb, K * 0.5 * (U1 + U), f]
+    r2 = terms[0] + terms[1] + terms[2] + terms[3] - terms[4]
+    return abs(r1) / max(abs(Vb), abs(U) / dt, abs(U1) / dt, 1e-300), abs(r2) / max(map(abs, terms))
+
+
+@pytest.mark.parametrize("Ct", [0.0, 16516.12, 1e9])
+def test_theorem1_step_solves_scheme(Ct):
+    rng = np.random.default_rng(1)
+    sp = coefficients(TABLE1).upper
+    for _ in range(2000):
+        U, V = rng.normal(0, 1e-2), rng.normal(0, 1.0)
+        f = rng.normal(0, 1e3) * 10.0 ** rng.integers(-3, 6)
+        dt = 10 ** rng.uniform(-6, -2)
+        U1, V1, Vb = midpoint_step(U, V, f, sp.M, sp.K, sp.C, Ct, dt)
+        assert Vb == pytest.approx(0.5 * (V + V1), rel=1e-12, abs=1e-15 * abs(V))
+        r1, r2 = scheme_residuals(U, V, U1, V1, f, sp.M, sp.K, sp.C, Ct, dt)
+        assert r1 < 1e-12 and r2 < 1e-10, (U, V, f, dt, r1, r2)
+
+
+def test_theorem1_matches_printed_formula():
+    """The cancellation-free root equals the paper's alpha/beta form where that one is accurate."""
+    sp = coefficients(TABLE1).upper
+    dt = 1e-4
+    for U, V, f in [(1e-3, 0.1, 10.0), (-2e-3, -0.5, -30.0), (0.0, 0.0, 500.0), (1e-2, 2.0, -1e4)]:
+        alpha = (2 * sp.M / dt + sp.K * dt / 2 + sp.C) / sp.Ct
+        beta = (sp.K * U - 2 * sp.M / dt * V - f) / sp.Ct
+        if beta < 0:
+            V1_paper = -alpha + math.sqrt(alpha**2 - 4 * beta) - V
+        else:
+            V1_paper = alpha - math.sqrt(alpha**2 + 4 * beta) - V
+        _, V1, _ = midpoint_step(U, V, f, sp.M, sp.K, sp.C, sp.Ct, dt)
+        assert V1 == pytest.approx(V1_paper, rel=1e-6, abs=1e-9)
+
+
+def test_theorem1_large_b_and_tiny_Ct_stay_finite():
+    sp = coefficients(TABLE1).upper
+    for b_scale in (1e12, 1e50):
+        U1, V1, Vb = midpoint_step(0.0, 0.0, b_scale, sp.M, sp.K, sp.C, sp.Ct, 1e-4)
+        assert math.isfinite(U1) and math.isfinite(V1) and Vb > 0
+        r1, r2 = scheme_residuals(0.0, 0.0, U1, V1, b_scale, sp.M, sp.K, sp.C, sp.Ct, 1e-4)
+        assert r2 < 1e-10
+    # C~ -> 0 reaches the linear root continuously
+    lin = midpoint_step(1e-3, 0.2, 50.0, sp.M, sp.K, sp.C, 0.0, 1e-4)
+    tiny = midpoint_step(1e-3, 0.2, 50.0, sp.M, sp.K, sp.C, 1e-30, 1e-4)
+    assert tiny[1] == pytest.approx(lin[1], rel=1e-14)
+
+
+# ---------------------------------------------------------------------------
+# Coefficients (2.1), (2.5), (2.10)-(2.12) against the printed formulas
+# ---------------------------------------------------------------------------
+
+def test_subpiston_coefficients_table1():
+    c = coefficients(TABLE1)
+    mu, L_s, r, n_s, rho, Cd = 0.0266, 0.001, 0.0002 / 2, 16, 0.835, 0.7
+    C_paper = 8 * mu * L_s * A**2 / (n_s * math.pi * r**4)  # (2.7)-(2.8) with n_s
+    Ct_paper = rho * A**3 / (2 * Cd**2 * n_s**2 * math.pi**2 * r**4)
+    assert C_paper == pytest.approx(1.221e5, rel=1e-3)
+    for sp in (c.upper, c.lower):
+        assert sp.C == pytest.approx(C_paper, rel=1e-13)
+        assert sp.Ct == pytest.approx(Ct_paper, rel=1e-13)
+        assert sp.C / sp.K == pytest.approx(4.84, rel=1e-2)  # MODEL-NOTES: lag time ~4.8 s
+
+
+def phi_paper(R0, R1, t, mu=0.0266, L=0.01):
+    """(2.5) exactly as printed."""
+    return math.pi * (R1 - R0) * t**3 / (6 * mu * L * math.log(2 * (R1 - R0) / (2 * R0 - t) + 1))
+
+
+def main_coefficients_paper(t_u, t_l, v_m, p=TABLE1):
+    """(2.10)-(2.12) as printed, with the exit areas chosen by the sign of v_m."""
+    pu, pl = phi_paper(p.R_u0, p.R_u1, t_u), phi_paper(p.R_l0, p.R_l1, t_l)
+    S = p.n_u * pu + p.n_l * pl
+    Cm = p.A_m**2 / S
+    if v_m >= 0:
+        a_u, a_l = math.pi * t_u * (2 * p.R_u0 - t_u), math.pi * t_l * (2 * p.R_l0 - t_l)
+    else:
+        a_u, a_l = math.pi * t_u * (2 * p.R_u1 - t_u), math.pi * t_l * (2 * p.R_l1 - t_l)
+    Ctm = p.rho * p.A_m**3 / (2 * p.C_d**2) * (p.n_u / a_u**2 * (pu / S) ** 3 + p.n_l / a_l**2 * (pl / S) ** 3)
+    return Cm, Ctm
+
+
+def test_main_piston_coefficients_nominal():
+    d = Damper(TABLE1)
+    Cm, Ctm_pos = main_coefficients_paper(0.00018, 0.00018, +1.0)
+    _, Ctm_neg = main_coefficients_paper(0.00018, 0.00018, -1.0)
+    assert Cm == pytest.approx(3.08e4, rel=2e-3)
+    assert d.C_m == pytest.approx(Cm, rel=1e-12)
+    assert d.Ct_m_pos == pytest.approx(Ctm_pos, rel=1e-12)
+    assert d.Ct_m_neg == pytest.approx(Ctm_neg, rel=1e-12)
+    assert d.Ct_m_pos != d.Ct_m_neg  # direction-dependent exit areas
+    # F_d (2.9) at rest sub-pistons: only the main piston acts
+    for v in (0.3, -0.3):
+        Ctm = Ctm_pos if v >= 0 else Ctm_neg
+        assert d.force(v) == pytest.approx(Cm * v + Ctm * abs(v) * v, rel=1e-12)
+
+
+@pytest.mark.parametrize("t_u,t_l", [(1e-4, 1.5e-3), (1.5e-3, 2e-5), (7e-4, 7e-4)])
+def test_main_piston_coefficients_off_nominal(t_u, t_l):
+    p = TABLE1
+    c = coefficients(p)
+    d = Damper(p)
+    # place the sub-pistons so that the gaps are t_u, t_l at u_m = 0.37, with some velocities
+    d.u_m = 0.37
+    d.U_u = d.u_m + (t_u - p.t_u0) / c.ch_u.slope
+    d.U_l = d.u_m + (t_l - p.t_l0) / c.ch_l.slope
+    d.V_u, d.V_l = 0.01, -0.02
+    d._update_main()
+    assert d.t_u == pytest.approx(t_u, rel=1e-9) and d.t_l == pytest.approx(t_l, rel=1e-9)
+    for v in (0.5, -0.5):
+        Cm, Ctm = main_coefficients_paper(t_u, t_l, v)
+        F = (Cm * v + Ctm * abs(v) * v + c.upper.C * 0.01 + c.upper.Ct * 0.01**2
+             + c.lower.C * -0.02 - c.lower.Ct * 0.02**2)  # (2.9)
+        assert d.force(v) == pytest.approx(F, rel=1e-10)
+
+
+def test_gap_limit_t_to_zero_is_finite_and_continuous():
+    p = TABLE1
+    c = coefficients(p)
+    assert phi(c.ch_u, 0.0) == 0.0 and phi(c.ch_l, 0.0) == 0.0
+    d = Damper(p)
+    forces = []
+    for t_u in (1e-6, 1e-9, 0.0):
+        d.U_u = d.u_m + (t_u - p.t_u0) / c.ch_u.slope
+        d._update_main()
+        forces.append(d.force(0.4))
+        assert not d.locked and all(map(math.isfinite, (d.C_m, d.Ct_m_pos, d.Ct_m_neg)))
+    assert forces[2] == pytest.approx(forces[0], rel=1e-6)
+
+
+def test_hydraulic_lock_is_capped_and_reported():
+    p = TABLE1
+    c = coefficients(p)
+    d = Damper(p)
+    d.U_u = d.u_m + c.ch_u.rel_lo  # upper gap 0
+    d.U_l = d.u_m + c.ch_l.rel_hi  # lower gap 0 (slope < 0: the upper relative bound closes it)
+    assert d.t_u == pytest.approx(0.0, abs=1e-18) and d.t_l == pytest.approx(0.0, abs=1e-18)
+    assert d._update_main() is True
+    assert d.C_m == pytest.approx(p.C_m_max, rel=1e-12)
+    assert math.isfinite(d.force(1.0)) and math.isfinite(d.force(-1.0))
+    assert d.force(0.01) == pytest.approx(p.C_m_max * 0.01, rel=1e-9)
+    # just above the lock threshold the coefficient is continuous with the cap
+    t_lock = (c.S_lock / (p.n_u * phi(c.ch_u, 1e-4) / 1e-12 + p.n_l * phi(c.ch_l, 1e-4) / 1e-12)) ** (1 / 3)
+    for side_gap in (0.999 * t_lock, 1.001 * t_lock):
+        d.U_u = d.u_m + (side_gap - p.t_u0) / c.ch_u.slope
+        d.U_l = d.u_m + (side_gap - p.t_l0) / c.ch_l.slope
+        d._update_main()
+        assert d.C_m == pytest.approx(p.C_m_max, rel=3e-2)
+
+
+def test_lock_counted_while_stepping():
+    p = TABLE1
+    c = coefficients(p)
+    d = Damper(p)
+    d.U_u = c.ch_u.rel_lo
+    d.U_l = c.ch_l.rel_hi
+    d.V_u = -1.0  # pushes the upper gap further closed
+    d.V_l = 1.0
+    rep = d.step(0.0, 0.0)
+    assert rep.locked and d.lock_steps == 1
+    assert rep.proj_u == PROJ_CLOSED and rep.proj_l == PROJ_CLOSED
+
+
+# ---------------------------------------------------------------------------
+# The energy law (3.5) and the ledger
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("case,T", [(1, 4.7), (2, 0.26), (3, 6.0)])
+def test_energy_law_without_projection(case, T):
+    """Soft sub-pistons: Case 3 meets no bound; Cases 1 and 2 until their first projection."""
+    c = CASES[case]
+    p = TABLE1.replace(**c.initial, **SOFT)
+    run = run_function(p, c.u_m, c.v_m, T)
+    assert (run["proj_u"] == 0).all() and (run["proj_l"] == 0).all()
+    for side in ("u", "l"):
+        E_max = np.max(run[f"E_{side}"])
+        assert E_max > 1e-3
+        assert np.max(np.abs(run[f"res_{side}"])) <= 1e-9 * E_max
+        # the ledger is not trivially zero: dissipation and work both grow large
+        assert run[f"D_{side}"][-1] > 1e-3 * E_max and abs(run[f"W_{side}"][-1]) > 1e-3 * E_max
+
+
+def test_energy_law_table1_before_first_projection():
+    c = CASES[3]
+    run = run_function(TABLE1.replace(**c.initial), c.u_m, c.v_m, 0.17)  # (4.1) first acts at 0.18 s
+    assert (run["proj_u"] == 0).all() and (run["proj_l"] == 0).all()
+    for side in ("u", "l"):
+        assert np.max(np.abs(run[f"res_{side}"])) <= 1e-9 * np.max(run[f"E_{side}"])
+
+
+def test_energy_residual_equals_projection_defects():
+    c = CASES[2]
+    run = run_function(TABLE1, c.u_m, c.v_m, c.T)
+    for side in ("u", "l"):
+        res, P = run[f"res_{side}"], run.extra[f"P_{side}"]
+        assert np.max(np.abs(P)) > 1.0  # the projection broke the law visibly
+        assert np.max(np.abs(res - P)) <= 1e-9 * np.max(run[f"E_{side}"])
+
+
+# ---------------------------------------------------------------------------
+# Convergence (Theorem 2) and the linear limit
+# ---------------------------------------------------------------------------
+
+def _solve(sp, u_m, dt, T, U0, V0):
+    U, V = U0, V0
+    for n in range(round(T / dt)):
+        U, V, _ = midpoint_step(U, V, sp.K * u_m((n + 0.5) * dt), sp.M, sp.K, sp.C, sp.Ct, dt)
+    return U, V
+
+
+def _orders(errors):
+    return [math.log2(a / b) for a, b in zip(errors, errors[1:])]
+
+
+def test_convergence_order_U_table1_case3():
+    sp = coefficients(TABLE1).upper
+    u_m = CASES[3].u_m
+    ref = _solve(sp, u_m, 1.25e-4 / 32, 1.0, 1e-4, 0.0)
+    errs = [abs(_solve(sp, u_m, dt, 1.0, 1e-4, 0.0)[0] - ref[0]) for dt in (1e-3, 5e-4, 2.5e-4, 1.25e-4)]
+    for order in _orders(errs):
+        assert order == pytest.approx(2.0, abs=0.1)
+
+
+def test_convergence_order_V_consistent_nonstiff():
+    """V converges at order 2 for non-stiff parameters (MODEL-NOTES: not from Case 3's stiff start)."""
+    sp = coefficients(TABLE1.replace(**SOFT)).upper
+    u_m = CASES[2].u_m
+    ref = _solve(sp, u_m, 1.25e-4 / 32, 1.0, 0.0, 0.0)
+    errsU, errsV = [], []
+    for dt in (1e-3, 5e-4, 2.5e-4, 1.25e-4):
+        U, V = _solve(sp, u_m, dt, 1.0, 0.0, 0.0)
+        errsU.append(abs(U - ref[0]))
+        errsV.append(abs(V - ref[1]))
+    for order in _orders(errsU) + _orders(errsV):
+        assert order == pytest.approx(2.0, abs=0.1)
+
+
+def linear_oscillator_exact(M, C, K, amp, omega, u0, v0, t):
+    """Closed form of M u'' + C u' + K u = K amp (1 - cos(omega t)), u(0)=u0, u'(0)=v0."""
+    H = K / (M * (1j * omega) ** 2 + C * (1j * omega) + K)
+    part = lambda tt: amp - amp * np.real(H * np.exp(1j * omega * tt))  # noqa: E731
+    dpart = lambda tt: -amp * np.real(1j * omega * H * np.exp(1j * omega * tt))  # noqa: E731
+    disc = np.sqrt(complex(C * C - 4 * M * K))
+    l2 = (-C - disc) / (2 * M)
+    l1 = K / (M * l2)  # the other root without cancellation (l1 l2 = K/M)
+    # c1 + c2 = u0 - part(0); l1 c1 + l2 c2 = v0 - dpart(0)
+    a, b = u0 - part(0.0), v0 - dpart(0.0)
+    c2 = (b - l1 * a) / (l2 - l1)
+    c1 = a - c2
+    u = part(t) + np.real(c1 * np.exp(l1 * t) + c2 * np.exp(l2 * t))
+    v = dpart(t) + np.real(c1 * l1 * np.exp(l1 * t) + c2 * l2 * np.exp(l2 * t))
+    return u, v
+
+
+@pytest.mark.parametrize("overrides", [dict(rho=0.0), dict(rho=0.0, r_u=1e-3, r_l=1e-3)],
+                         ids=["table1", "soft"])
+def test_linear_limit_against_closed_form(overrides):
+    p = TABLE1.replace(**overrides)
+    sp = coefficients(p).upper
+    assert sp.Ct == 0.0
+    amp, f = 0.1, 0.2
+    u_m = lambda t: amp * (1 - math.cos(2 * math.pi * f * t))  # noqa: E731
+    T = 2.0
+    errs = []
+    scale = amp
+    for dt in (4e-4, 2e-4, 1e-4):
+        U, V = _solve(sp, u_m, dt, T, 1e-4, 0.0)
+        u_ex, v_ex = linear_oscillator_exact(sp.M, sp.C, sp.K, amp, 2 * math.pi * f, 1e-4, 0.0, T)
+        errs.append(abs(U - u_ex))
+        assert abs(U - u_ex) < 1e-6 * scale
+        assert abs(V - v_ex) < 1e-4 * max(abs(v_ex), 1e-3)
+    for order in _orders(errs):
+        assert order == pytest.approx(2.0, abs=0.15)
+
+
+# ---------------------------------------------------------------------------
+# Cases 1-3 with Table 1 as printed: the domain holds, the force is finite
+# ---------------------------------------------------------------------------
+
+# MODEL-NOTES' independent computation: first time each bound is met (s).
+FIRST_TIMES = {1: {("u", PROJ_CLOSED): 0.35, ("l", PROJ_OPEN): 1.15},
+               2: {("u", PROJ_CLOSED): 0.08, ("l", PROJ_OPEN): 0.25},
+               3: {("u", PROJ_CLOSED): 0.18, ("l", PROJ_OPEN): 0.58}}
+
+
+@pytest.mark.parametrize("case", [1, 2, 3])
+def test_cases_table1_domain_and_finite_force(case):
+    c = CASES[case]
+    p = TABLE1.replace(**c.initial)
+    run = run_function(p, c.u_m, c.v_m, c.T)
+    assert len(run) == round(c.T / p.dt) + 1
+    assert np.isfinite(np.column_stack(list(run.data.values()))).all()
+    # gaps recomputed here from U and u_m with (2.12), not read from the model
+    for side, R0, R1, t0 in (("u", p.R_u0, p.R_u1, p.t_u0), ("l", p.R_l0, p.R_l1, p.t_l0)):
+        gap = t0 + (R1 - R0) / p.L_m * (run[f"u_{side}"] - run["u_m"])
+        assert gap.min() >= -1e-15 and gap.max() <= min(R0, R1) + 1e-15
+    for (side, code), t_first in FIRST_TIMES[case].items():
+        hits = np.flatnonzero(run[f"proj_{side}"] == code)
+        assert hits.size > 0
+        assert run["t"][hits[0]] == pytest.approx(t_first, abs=0.006)
+    assert run.damper.proj_counts[("u", PROJ_CLOSED)] == np.count_nonzero(run["proj_u"] == PROJ_CLOSED)
+    # v_m is the analytic derivative
+    assert np.allclose(run["v_m"], [c.v_m(t) for t in run["t"]], rtol=0, atol=1e-15)
+
+
+def test_case2_force_plateau_and_hysteresis():
+    """With Table 1 and the whole-domain projection, F_d rises to a plateau (MODEL-NOTES)."""
+    c = CASES[2]
+    run = run_function(TABLE1, c.u_m, c.v_m, c.T)
+    F, v = run["F_d"], run["v_m"]
+    fast = v > 0.4
+    assert F[fast].max() - F[fast].min() < 0.1 * F[fast].max()  # a plateau
+    assert np.all(np.sign(F[np.abs(v) > 0.3]) == np.sign(v[np.abs(v) > 0.3]))  # a resistance
+    # hysteresis: at the same speed, rising and falling branches differ
+    t = run["t"]
+    up = F[np.argmin(np.abs(v - 0.1) + (t > 1.25) * 10)]
+    down = F[np.argmin(np.abs(v - 0.1) + (t < 1.25) * 10 + (t > 2.5) * 10)]
+    assert abs(up - down) > 10.0
+
+
+# ---------------------------------------------------------------------------
+# Replay of samples
+# ---------------------------------------------------------------------------
+
+def test_replay_of_case_samples_matches_analytic_run_in_U():
+    c = CASES[3]
+    p = TABLE1.replace(**c.initial)
+    t = np.linspace(0.0, 2.0, 20001)  # samples on the dt grid
+    run_s = run_samples(p, t, [c.u_m(x) for x in t])
+    run_f = run_function(p, c.u_m, c.v_m, 2.0)
+    assert len(run_s) == len(run_f)
+    # the only input difference: u_m at the half step is linear instead of exact (O(dt^2) f error)
+    assert np.max(np.abs(run_s["u_u"] - run_f["u_u"])) < 1e-9
+    assert np.allclose(run_s["v_m"][1:], np.diff(run_s["u_m"]) / p.dt, rtol=1e-6, atol=1e-9)
+
+
+def test_piecewise_linear_input_segments():
+    track = PiecewiseLinearInput(keep=3)
+    track.push(0, 0.0)
+    assert track.value(-5) == 0.0 and track.slope(0) == 0.0
+    track.push(1_000_000, 1.0)  # 1 ms later, +1 m
+    track.push(2_000_000, 1.0)
+    assert track.value(500_000) == pytest.approx(0.5)
+    assert track.slope(1_000_000) == pytest.approx(1000.0)  # the segment that ends at the sample
+    assert track.slope(1_000_001) == pytest.approx(0.0)
+    assert track.value(3_000_000) == 1.0 and track.slope(3_000_000) == 0.0
+    track.push(3_000_000, 4.0)  # drops the sample at 0
+    assert len(track) == 3
+    with pytest.raises(ValueError):
+        track.push(2_500_000, 0.0)

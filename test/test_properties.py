@@ -1,0 +1,94 @@
+"""Property tests: random valid parameters and bounded random inputs keep the model in its domain."""
+
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from damper_ros.model import Damper
+from damper_ros.params import MODEL_SPECS, ModelParams
+
+pos = lambda lo, hi: st.floats(lo, hi, allow_nan=False, allow_infinity=False)  # noqa: E731
+
+
+@st.composite
+def valid_params(draw):
+    R_u0 = draw(pos(5e-4, 3e-3))
+    R_u1 = R_u0 * draw(pos(1.01, 2.0))
+    R_l0 = draw(pos(5e-4, 3e-3))
+    R_l1 = R_l0 * draw(pos(0.5, 0.99))
+    t_u0 = min(R_u0, R_u1) * draw(pos(0.01, 1.0))
+    t_l0 = min(R_l0, R_l1) * draw(pos(0.01, 1.0))
+    return ModelParams(
+        rho=draw(st.sampled_from([0.0, 0.835, 835.0])), mu=draw(pos(1e-3, 0.5)), C_d=draw(pos(0.5, 1.0)),
+        L_m=draw(pos(2e-3, 0.05)), A_m=draw(pos(1e-4, 5e-3)), n_u=draw(st.integers(1, 8)),
+        n_l=draw(st.integers(1, 8)), R_u0=R_u0, R_u1=R_u1, R_l0=R_l0, R_l1=R_l1, t_u0=t_u0, t_l0=t_l0,
+        M_u=draw(pos(1e-3, 1.0)), K_u=draw(pos(1e2, 1e6)), A_u=draw(pos(1e-4, 5e-3)),
+        L_u=draw(pos(1e-4, 1e-2)), r_u=draw(pos(5e-5, 2e-3)), n_s_u=draw(st.integers(1, 64)),
+        M_l=draw(pos(1e-3, 1.0)), K_l=draw(pos(1e2, 1e6)), A_l=draw(pos(1e-4, 5e-3)),
+        L_l=draw(pos(1e-4, 1e-2)), r_l=draw(pos(5e-5, 2e-3)), n_s_l=draw(st.integers(1, 64)),
+        dt=draw(st.sampled_from([1e-5, 1e-4, 1e-3])),
+    )
+
+
+inputs = st.lists(pos(-0.3, 0.3), min_size=2, max_size=40)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(p=valid_params(), knots=inputs, steps_per_knot=st.integers(1, 30))
+def test_random_parameters_and_inputs_stay_finite_and_in_domain(p, knots, steps_per_knot):
+    d = Damper(p, knots[0])
+    u_prev = knots[0]
+    for u_next in knots[1:]:
+        for j in range(steps_per_knot):
+            a, b = j / steps_per_knot, (j + 1) / steps_per_knot
+            u_half = u_prev + (u_next - u_prev) * 0.5 * (a + b)
+            u_end = u_prev + (u_next - u_prev) * b
+            d.step(u_half, u_end)
+            v_m = (u_next - u_prev) / (steps_per_knot * p.dt)
+            F = d.force(v_m)
+            state = (F, d.U_u, d.V_u, d.U_l, d.V_l, d.C_m, d.Ct_m_pos, d.Ct_m_neg,
+                     d.ledger_u.E, d.ledger_l.E, d.ledger_u.residual, d.ledger_l.residual)
+            assert all(map(math.isfinite, state)), state
+            for ch, U in ((d.coef.ch_u, d.U_u), (d.coef.ch_l, d.U_l)):
+                gap = ch.t0 + (ch.R1 - ch.R0) / p.L_m * (U - d.u_m)  # (2.12), typed again
+                tol = 1e-12 * ch.t_max + 1e-15 * abs(U) / p.L_m
+                assert -tol <= gap <= ch.t_max + tol
+        u_prev = u_next
+    # the ledger: residual = projection defects, within rounding
+    for led in (d.ledger_u, d.ledger_l):
+        scale = max(abs(led.E0), abs(led.E), abs(led.D), abs(led.W), abs(led.P), 1e-30)
+        assert abs(led.residual - led.P) <= 1e-9 * scale
+
+
+def _bad_value(spec, kind):
+    if kind == "below":
+        return spec.lo if spec.lo_open else (spec.lo - max(1.0, abs(spec.lo)) if spec.kind is float
+                                             else spec.lo - 1)
+    return spec.hi if spec.hi_open else (spec.hi * 2 + 1 if spec.kind is float else spec.hi + 1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(spec=st.sampled_from([s for s in MODEL_SPECS if s.kind is not str]),
+       kind=st.sampled_from(["below", "above", "nan", "type"]))
+def test_every_validation_rule_refuses_its_bad_value(spec, kind):
+    if kind == "below" and math.isinf(spec.lo):
+        return
+    if kind == "above" and math.isinf(spec.hi):
+        return
+    if kind == "nan":
+        if spec.kind is not float:
+            return
+        value = math.nan
+    elif kind == "type":
+        value = "1.0" if spec.kind is float else 1.5
+    else:
+        value = _bad_value(spec, kind)
+    try:
+        ModelParams().replace(**{spec.name: value})
+    except ValueError as exc:
+        text = str(exc)
+        assert f"'{spec.name}'" in text and repr(value) in text and spec.range_text() in text, text
+    else:
+        raise AssertionError(f"{spec.name} = {value!r} accepted")
