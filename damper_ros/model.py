@@ -237,10 +237,15 @@ class Damper:
         The ledgers are re-based (``E0`` := the energy under the new parameters,
         ``D = W = P = 0``) because ``E`` itself changes with ``M`` and ``K``.
         If the kept state puts a gap outside its new domain it is projected;
-        the projection codes ``(proj_u, proj_l)`` are returned.
+        the projection codes ``(proj_u, proj_l)`` are returned.  If the
+        coefficients do not change (only initial values did), nothing but the
+        stored parameters changes.
         """
+        coef = coefficients(params)
         self.params = params
-        self.coef = coefficients(params)
+        if coef == self.coef:  # e.g. only initial values changed: they matter at the next reset
+            return PROJ_NONE, PROJ_NONE
+        self.coef = coef
         self.U_u, pu = self._project(self.coef.ch_u, self.U_u)
         self.U_l, pl = self._project(self.coef.ch_l, self.U_l)
         self._rebase_ledgers()
@@ -261,6 +266,18 @@ class Damper:
         self.lock_steps = 0
         self.ledger_u = Ledger()
         self.ledger_l = Ledger()
+        self._rebase_ledgers()
+        self._update_main()
+
+    def translate(self, delta: float) -> None:
+        """Shift ``u_m`` and both sub-pistons by ``delta`` (m), keeping relative positions and velocities.
+
+        Gaps and forces are unchanged; the ledgers are re-based since ``E`` uses
+        absolute displacements.  (Used when an input stream resumes after a gap.)
+        """
+        self.u_m += delta
+        self.U_u += delta
+        self.U_l += delta
         self._rebase_ledgers()
         self._update_main()
 

@@ -12,7 +12,6 @@ if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; 
   "$py" -c 'import sys; assert sys.version_info[:2] == (3, 11), "ROS 2 Jazzy wheels need Python 3.11, found %s" % sys.version.split()[0]'
   echo "setting up $venv (ROS 2 Jazzy wheels, numpy, ...)" >&2
   "$py" -m venv "$venv"
-  "$venv/bin/python" -m pip install --quiet --upgrade pip
   "$venv/bin/python" -m pip install --quiet -r "$root/requirements.txt"
   "$venv/bin/python" -m pip install --quiet --no-deps -e "$root"
   echo "$want" > "$stamp"

@@ -1,0 +1,419 @@
+"""``damper_node``: the rclpy adapter around the model core.
+
+Subscribes ``displacement`` (std_msgs/Float64, u_m in m); on a timer at
+``publish_rate`` advances the model by the elapsed time in steps of ``dt`` and
+publishes ``force`` (F_d of (2.9), N; positive while extending, i.e. the sign
+of the velocity: a resistance), ``energy/upper`` and ``energy/lower`` (E of
+(3.5), J); ``/diagnostics`` about once a second; service ``~/reset``.
+
+All names are relative, so ``-r __ns:=/rig/front_left`` and remaps work.
+No physics here: the step, the force and the ledger are in :mod:`damper_ros.model`.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any, Optional
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from .model import PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput
+from .params import NODE_NAME, SPECS, ModelParams, NodeSettings, Spec, validate_settings
+from .simulate import advance_one
+
+__all__ = ["DamperNode", "ParameterStartupError", "main"]
+
+class ParameterStartupError(RuntimeError):
+    """The parameters given at start-up are refused; the message names parameter, value and range."""
+
+
+def _descriptor(spec: Spec) -> ParameterDescriptor:
+    unit = f" [{spec.unit}]" if spec.unit not in ("", "1") else ""
+    d = ParameterDescriptor(description=f"{spec.description}{unit}",
+                            additional_constraints=f"allowed: {spec.range_text()}",
+                            read_only=spec.read_only)
+    if spec.closed_range and spec.kind is float:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi))]
+    elif spec.closed_range and spec.kind is int:
+        d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
+    return d
+
+
+class DamperNode(Node):
+    """The damper as a live force source. See the module docstring for the interfaces."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        # Validate before declaring, so values from the parameter file are checked too.
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._post_set_parameters)
+        self._declaring = True
+        for spec in SPECS.values():
+            try:
+                self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+            except ParameterException as exc:
+                raise ParameterStartupError(
+                    f"parameter '{spec.name}': {exc}; allowed: {spec.range_text()}") from None
+        self._declaring = False
+        values = self._values()
+        try:
+            self.params = ModelParams.from_mapping(values)
+            self.settings = NodeSettings.from_mapping(values)
+            validate_settings(self.params, self.settings)
+        except ValueError as exc:
+            raise ParameterStartupError(str(exc)) from None
+        self._pending: Optional[ModelParams] = None
+
+        self.damper = Damper(self.params)
+        self._dt_ns = self.params.dt_ns
+        self._track = PiecewiseLinearInput()
+        self._model_ns = 0
+        self._v_m = 0.0
+        self._anchored = False
+        self._reset_requested = False
+        # input bookkeeping
+        self._latest: Optional[tuple[int, float]] = None  # (receive time ns, u_m) of the last accepted sample
+        self._stale = False
+        self.stats = dict(received=0, accepted=0, rejected_nonfinite=0, rejected_displacement=0,
+                          rejected_velocity=0, ticks=0, overruns=0, steps=0, dropped_steps=0,
+                          reanchors=0, clock_jumps=0, model_faults=0, published=0)
+        self._period_marks = dict(self.stats)
+        self._last_diag_ns: Optional[int] = None
+        self._substeps_last = 0
+
+        # reliable (default) or sensor-data style best effort; the depth is ours either way
+        reliability = (ReliabilityPolicy.BEST_EFFORT if self.settings.input_qos == "sensor_data"
+                       else ReliabilityPolicy.RELIABLE)
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self.settings.input_depth,
+                         reliability=reliability)
+        self.sub = self.create_subscription(Float64, "displacement", self._on_displacement, qos)
+        self.pub_force = self.create_publisher(Float64, "force", 10)
+        self.pub_e_u = self.create_publisher(Float64, "energy/upper", 10)
+        self.pub_e_l = self.create_publisher(Float64, "energy/lower", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
+        self._msg_force, self._msg_e_u, self._msg_e_l = Float64(), Float64(), Float64()
+        self.timer = self.create_timer(1.0 / self.settings.publish_rate, self._on_tick)
+        self.diag_timer = self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
+        self.get_logger().info(
+            f"damper model ready: dt = {self.params.dt:g} s, publish_rate = {self.settings.publish_rate:g} Hz, "
+            f"waiting for '{self.sub.topic_name}'")
+
+    # ------------------------------------------------------------------
+    # Parameters
+    # ------------------------------------------------------------------
+    def _values(self) -> dict[str, Any]:
+        return {name: self.get_parameter(name).value for name in SPECS}
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        """Validate with the core's rules; during declaration single values, afterwards the whole set."""
+        changes = {}
+        for p in parameters:
+            if p.name not in SPECS:
+                continue  # e.g. use_sim_time, qos overrides: not ours
+            try:
+                changes[p.name] = SPECS[p.name].check(p.value)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        if self._declaring or not changes:
+            return SetParametersResult(successful=True)
+        candidate = {**self._values(), **changes}
+        try:
+            validate_settings(ModelParams.from_mapping(candidate), NodeSettings.from_mapping(candidate))
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _post_set_parameters(self, parameters: list[Parameter]) -> None:
+        """Accepted values: physical parameters apply from the next tick, node settings at once."""
+        if self._declaring:
+            return
+        names = {p.name for p in parameters if p.name in SPECS}
+        if not names:
+            return
+        values = self._values()
+        self.settings = NodeSettings.from_mapping(values)
+        if any(SPECS[n].group != "node" for n in names):
+            self._pending = ModelParams.from_mapping(values)  # applied at the next tick or reset
+        self.get_logger().info("parameters changed: " + ", ".join(
+            f"{n} = {values[n]!r}" for n in sorted(names)))
+
+    # ------------------------------------------------------------------
+    # Input
+    # ------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _on_displacement(self, msg: Float64) -> None:
+        """Accept or reject one sample; the model is not touched here."""
+        u = msg.data
+        self.stats["received"] += 1
+        if not math.isfinite(u):
+            self.stats["rejected_nonfinite"] += 1
+            return
+        if abs(u) > self.settings.max_displacement:
+            self.stats["rejected_displacement"] += 1
+            return
+        now = self._now_ns()
+        if self._latest is not None:
+            t_ref, u_ref = self._latest
+            gap = (now - t_ref) * 1e-9
+            # implied speed against the last accepted sample, over at least one tick (samples
+            # between two ticks are collapsed anyway); not checked across a stale gap
+            span = max(gap, 1.0 / self.settings.publish_rate)
+            if gap <= self.settings.input_timeout and abs(u - u_ref) / span > self.settings.max_velocity:
+                self.stats["rejected_velocity"] += 1
+                return
+        self.stats["accepted"] += 1
+        self._latest = (now, u)
+
+    # ------------------------------------------------------------------
+    # Stepping
+    # ------------------------------------------------------------------
+    def _anchor(self, now: int, u: float) -> None:
+        """(Re)start the model at rest relative to ``u``, at time ``now``."""
+        self.damper.reset(u)
+        self._track = PiecewiseLinearInput()
+        self._track.push(now, u)
+        self._model_ns = now
+        self._v_m = 0.0
+        self._anchored = True
+
+    def _apply_pending(self) -> None:
+        if self._pending is not None:
+            self.damper.set_params(self._pending)
+            self.params, self._pending = self._pending, None
+
+    def _on_tick(self) -> None:
+        """Advance the model to now along the input line and publish once."""
+        now = self._now_ns()
+        self.stats["ticks"] += 1
+        if self._latest is None:
+            return  # waiting for the first sample: nothing is published
+        self._apply_pending()
+        t_sample, u = self._latest  # while stale this is the held value
+        stale = now - t_sample > int(self.settings.input_timeout * 1e9)
+        if stale:
+            if not self._stale:
+                self.get_logger().warn(f"input '{self.sub.topic_name}' stale for more than "
+                                       f"{self.settings.input_timeout:g} s: holding u_m = {u:.6g} m")
+            else:
+                self.get_logger().warn("input still stale: holding u_m", throttle_duration_sec=5.0)
+        elif self._stale and self._anchored:
+            self._reanchor(u)
+        self._stale = stale
+        if not self._anchored or self._reset_requested:
+            self._reset_requested = False
+            self._anchor(now, u)
+        elif now < self._model_ns:
+            self.stats["clock_jumps"] += 1
+            self.get_logger().warn("clock went backwards: model re-anchored at the latest sample")
+            self._anchor(now, u)
+        else:
+            self._advance(now, u)
+        self._publish()
+
+    def _reanchor(self, u: float) -> None:
+        """Samples resumed after a stale gap: translate the model by the jump (no velocity impulse).
+
+        The displacement during the gap is unknown; it is taken as a slow motion that
+        the sub-pistons followed, so their relative positions and velocities are kept
+        (:meth:`Damper.translate`) and the line to the next tick starts at the new value.
+        """
+        t_last, held = self._track.last
+        shift = u - held
+        self.damper.translate(shift)
+        self._track = PiecewiseLinearInput()
+        self._track.push(t_last, u)
+        self.stats["reanchors"] += 1
+        self.get_logger().info(f"input resumed: model translated by {shift:.6g} m (no velocity impulse)")
+
+    def _advance(self, now: int, u: float) -> None:
+        self._track.push(now, u)
+        dt_ns = self._dt_ns
+        n = (now - self._model_ns) // dt_ns
+        cap = self.settings.max_substeps
+        if n > cap:
+            self.stats["overruns"] += 1
+            self.stats["dropped_steps"] += n - cap
+            self._model_ns = now - cap * dt_ns - (now - self._model_ns) % dt_ns
+            n = cap
+        d, track = self.damper, self._track
+        model_ns = self._model_ns
+        v = self._v_m
+        for _ in range(n):
+            _, v = advance_one(d, track, model_ns, dt_ns)
+            model_ns += dt_ns
+        self._model_ns = model_ns
+        self._v_m = v
+        self._substeps_last = n
+        self.stats["steps"] += n
+
+    def _publish(self) -> None:
+        d = self.damper
+        F = d.force(self._v_m)
+        E_u, E_l = d.ledger_u.E, d.ledger_l.E
+        if not (math.isfinite(F) and math.isfinite(E_u) and math.isfinite(E_l)):
+            # Never expected (the core keeps every state finite); defined anyway: publish
+            # nothing, restart the model at the held input, report ERROR.
+            self.stats["model_faults"] += 1
+            self.get_logger().error("non-finite model output: nothing published, model re-anchored")
+            self._reset_requested = True
+            return
+        self._msg_force.data = F
+        self._msg_e_u.data = E_u
+        self._msg_e_l.data = E_l
+        self.pub_force.publish(self._msg_force)
+        self.pub_e_u.publish(self._msg_e_u)
+        self.pub_e_l.publish(self._msg_e_l)
+        self.stats["published"] += 1
+
+    # ------------------------------------------------------------------
+    # Service and diagnostics
+    # ------------------------------------------------------------------
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Restore the initial state from the current parameters, at the latest input sample."""
+        self._apply_pending()
+        response.success = True
+        if self._latest is None:
+            response.message = "nothing to reset: no displacement received yet"
+            return response
+        p, u = self.params, self._latest[1]
+        self._anchor(self._now_ns(), u)
+        response.message = (f"reset: sub-pistons to their initial values (u_u0 = {p.u_u0!r} m, v_u0 = "
+                            f"{p.v_u0!r} m/s, u_l0 = {p.u_l0!r} m, v_l0 = {p.v_l0!r} m/s) relative to "
+                            f"u_m = {u!r} m; model time, energy ledgers, projection and lock counters "
+                            f"cleared; input statistics kept")
+        self.get_logger().info(response.message)
+        return response
+
+    def diagnostics(self) -> DiagnosticStatus:
+        """The node's status: level, message and the figures a rig operator needs."""
+        now = self._now_ns()
+        s, mark = self.stats, self._period_marks
+        span = (now - self._last_diag_ns) * 1e-9 if self._last_diag_ns is not None else 0.0
+        rate = (lambda k: (s[k] - mark[k]) / span if span > 0 else 0.0)
+        d = self.damper
+        rejected_now = sum(s[k] - mark[k] for k in ("rejected_nonfinite", "rejected_displacement",
+                                                      "rejected_velocity"))
+        overruns_now = s["overruns"] - mark["overruns"]
+        level, msgs = DiagnosticStatus.OK, []
+        if self._latest is None:
+            level, state = DiagnosticStatus.WARN, "waiting"
+            msgs.append(f"waiting for the first sample on {self.sub.topic_name}")
+        elif self._stale:
+            level, state = DiagnosticStatus.WARN, "stale"
+            msgs.append(f"input stale: no sample for {(now - self._latest[0]) * 1e-9:.3g} s, u_m held")
+        else:
+            state = "running"
+        if rejected_now:
+            level = max(level, DiagnosticStatus.WARN)
+            msgs.append(f"{rejected_now} samples rejected")
+        if overruns_now:
+            level = max(level, DiagnosticStatus.WARN)
+            msgs.append(f"{overruns_now} tick overruns")
+        if self._anchored and d.locked:
+            level = DiagnosticStatus.ERROR
+            msgs.append("hydraulic lock: both channels closed, C_m held at C_m_max")
+        if s["model_faults"] - mark["model_faults"]:
+            level = DiagnosticStatus.ERROR
+            msgs.append("non-finite model output suppressed")
+        if not msgs:
+            msgs.append("running")
+        age = (now - self._latest[0]) * 1e-9 if self._latest is not None else float("nan")
+        kv = {
+            "state": state,
+            "input_rate_hz": f"{rate('accepted'):.1f}",
+            "input_age_s": f"{age:.4f}" if math.isfinite(age) else "none",
+            "tick_rate_hz": f"{rate('ticks'):.1f}",
+            "substeps_per_tick": str(self._substeps_last),
+            "steps_per_s": f"{rate('steps'):.0f}",
+            "overruns": str(s["overruns"]),
+            "dropped_steps": str(s["dropped_steps"]),
+            "samples_received": str(s["received"]),
+            "samples_accepted": str(s["accepted"]),
+            "rejected_nonfinite": str(s["rejected_nonfinite"]),
+            "rejected_displacement": str(s["rejected_displacement"]),
+            "rejected_velocity": str(s["rejected_velocity"]),
+            "proj_upper_closed": str(d.proj_counts[("u", PROJ_CLOSED)]),
+            "proj_upper_open": str(d.proj_counts[("u", PROJ_OPEN)]),
+            "proj_lower_closed": str(d.proj_counts[("l", PROJ_CLOSED)]),
+            "proj_lower_open": str(d.proj_counts[("l", PROJ_OPEN)]),
+            "energy_residual_upper_J": f"{d.ledger_u.residual:.6g}",
+            "energy_residual_lower_J": f"{d.ledger_l.residual:.6g}",
+            "projection_defect_upper_J": f"{d.ledger_u.P:.6g}",
+            "projection_defect_lower_J": f"{d.ledger_l.P:.6g}",
+            "lock": "true" if (self._anchored and d.locked) else "false",
+            "lock_steps": str(d.lock_steps),
+            "gap_upper_m": f"{d.t_u:.6g}",
+            "gap_lower_m": f"{d.t_l:.6g}",
+            "model_time_s": f"{d.t:.4f}",
+            "reanchors": str(s["reanchors"]),
+            "clock_jumps": str(s["clock_jumps"]),
+            "model_faults": str(s["model_faults"]),
+        }
+        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(),
+                                  message="; ".join(msgs), hardware_id="damper_ros")
+        status.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        return status
+
+    def _publish_diagnostics(self) -> None:
+        status = self.diagnostics()
+        self._period_marks = dict(self.stats)
+        self._last_diag_ns = self._now_ns()
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(msg)
+
+
+# ----------------------------------------------------------------------
+# Entry point
+# ----------------------------------------------------------------------
+
+def _spin(node: DamperNode) -> None:
+    if node.settings.executor == "events":
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+        executor = EventsExecutor()
+        executor.add_node(node)
+        # EventsExecutor().spin() was seen to run no callbacks with these wheels; spin_once works.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    else:
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    """``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0)."""
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        node = DamperNode()
+        _spin(node)
+    except ParameterStartupError as exc:
+        print(f"damper_node: error: invalid parameters: {exc}", file=sys.stderr)
+        status = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,205 @@
+"""damper_node in-process with real rclpy: the central sim-time test and the node's behaviour."""
+
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+
+from damper_ros.cases import CASES
+from damper_ros.params import ModelParams
+from damper_ros.simulate import run_samples
+
+from harness import T0_NS, Harness
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+@pytest.fixture
+def harness(context):
+    made = []
+
+    def make(**kw):
+        h = Harness(context, **kw)
+        made.append(h)
+        h.wait_for_discovery()
+        return h
+
+    try:
+        yield make
+    finally:
+        for h in made:
+            h.destroy()
+
+
+def case_samples(case, n, period=1e-3):
+    c = CASES[case]
+    return [c.u_m(k * period) for k in range(n)]
+
+
+def test_sim_time_stream_equals_offline_simulator(harness):
+    """Lockstep /clock and displacement: the published stream equals damper_sim fed the same samples."""
+    h = harness()
+    h.set_clock(T0_NS, expect_tick=True)  # nothing published before the first sample
+    assert h.force == [] and h.node.stats["published"] == 0
+    samples = case_samples(2, 400)  # 0.4 s of Case 2: both projections start inside it
+    h.lockstep(samples)
+    ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
+    F_ref = ref["F_d"][::10]  # the node publishes once per 1 ms tick = every 10 steps
+    E_u_ref, E_l_ref = ref["E_u"][::10], ref["E_l"][::10]
+    assert len(h.force) == len(F_ref) == len(samples)
+    scale = np.max(np.abs(F_ref))
+    np.testing.assert_allclose(h.force, F_ref, rtol=1e-9, atol=1e-9 * scale)
+    np.testing.assert_allclose(h.e_u, E_u_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(h.e_l, E_l_ref, rtol=1e-9, atol=1e-12)
+    # the run is not trivial: both gaps met a bound, the force is large
+    assert ref["proj_u"].any() and ref["proj_l"].any() and scale > 100.0
+    assert h.node.stats["steps"] == 10 * (len(samples) - 1)
+
+
+def test_namespace_and_remapping(harness):
+    h = harness(namespace="/rig/front_left", driver_ns="/rig/front_left", sim_time=False)
+    n = h.node
+    assert n.sub.topic_name == "/rig/front_left/displacement"
+    assert n.pub_force.topic_name == "/rig/front_left/force"
+    assert n.pub_e_u.topic_name == "/rig/front_left/energy/upper"
+    h.spin_until(lambda: "/rig/front_left/damper_node/reset" in dict(h.driver.get_service_names_and_types()),
+                 5.0, "the reset service under the namespace")
+    h.send(0.0)
+    h.wait_outputs(3)
+    h2 = harness(remaps=["displacement:=/shaker/position", "force:=/shaker/load"], sim_time=False,
+                 topics={"displacement": "/shaker/position", "force": "/shaker/load"})
+    assert h2.node.sub.topic_name == "/shaker/position" and h2.node.pub_force.topic_name == "/shaker/load"
+    h2.send(0.0)
+    h2.wait_outputs(3)
+
+
+def _call(h, client, request, timeout=5.0):
+    assert client.wait_for_service(timeout_sec=timeout)
+    future = client.call_async(request)
+    h.spin_until(future.done, timeout, "service reply")
+    return future.result()
+
+
+def test_reset_service_restores_initial_state(harness):
+    h = harness()
+    h.set_clock(T0_NS)
+    h.lockstep(case_samples(2, 120))
+    n = h.node
+    assert n.damper.n > 0 and n.damper.proj_counts[("u", -1)] > 0
+    client = h.driver.create_client(Trigger, "/damper_node/reset")
+    reply = _call(h, client, Trigger.Request())
+    assert reply.success and "initial values" in reply.message and "u_m = " in reply.message
+    d = n.damper
+    assert d.n == 0 and d.V_u == 0.0 and d.V_l == 0.0
+    assert d.U_u == pytest.approx(d.u_m) and d.U_l == pytest.approx(d.u_m)
+    assert sum(d.proj_counts.values()) == 0 and d.ledger_u.residual == 0.0
+
+
+def _set_params(h, params, timeout=5.0):
+    client = h.driver.create_client(SetParameters, "/damper_node/set_parameters")
+    req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in params.items()])
+    return _call(h, client, req, timeout).results
+
+
+@pytest.mark.parametrize("name,value,needle", [
+    ("M_u", -1.0, "'M_u' = -1.0 is out of range; allowed range (0, inf) kg"),
+    ("K_l", 0.0, "'K_l' = 0.0 is out of range"),
+    ("mu", math.nan, "'mu' = nan is not finite"),
+    ("R_u1", 0.001, "R_u1 > R_u0"),
+    ("t_l0", 0.003, "min(R_l0, R_l1)"),
+    ("dt", 0.0005, "read-only"),
+    ("K_u", "stiff", "Wrong parameter type"),
+    ("max_velocity", -1.0, "'max_velocity' = -1.0 is out of range"),
+])
+def test_runtime_parameter_refusal_keeps_old_values(harness, name, value, needle):
+    h = harness()
+    h.set_clock(T0_NS)
+    h.lockstep(case_samples(3, 20))
+    before = h.node.get_parameter(name).value
+    coef = h.node.damper.coef
+    results = _set_params(h, {name: value})
+    assert not results[0].successful and needle in results[0].reason, results[0].reason
+    assert h.node.get_parameter(name).value == before
+    h.lockstep(case_samples(3, 25)[20:], start_ns=T0_NS + 20 * 1_000_000)
+    assert h.node.damper.coef is coef and h.all_outputs_finite()
+
+
+def test_runtime_parameter_change_applies_from_next_tick(harness):
+    h = harness()
+    h.set_clock(T0_NS)
+    h.lockstep(case_samples(3, 10))
+    results = _set_params(h, {"K_u": 30000.0, "rho": 835.0})
+    assert all(r.successful for r in results)
+    assert h.node.damper.coef.upper.K == 25240.0  # not yet: the next tick applies it
+    h.lockstep(case_samples(3, 11)[10:], start_ns=T0_NS + 10 * 1_000_000)
+    assert h.node.damper.coef.upper.K == 30000.0 and h.node.params.rho == 835.0
+
+
+def test_stale_input_holds_and_resumes_without_impulse(harness):
+    h = harness(overrides={"input_timeout": 0.05})
+    h.set_clock(T0_NS)
+    samples = case_samples(3, 200)
+    h.lockstep(samples)
+    t = T0_NS + 200 * 1_000_000
+    F_before = h.force[-1]
+    # no samples for 0.2 s of sim time: ticks go on with u_m held
+    for k in range(1, 201):
+        h.set_clock(t + k * 1_000_000)
+    h.wait_outputs(h.node.stats["published"])
+    assert h.node._stale and h.node.diagnostics().level == WARN
+    assert "stale" in h.node.diagnostics().message
+    held_forces = h.force[-150:]
+    assert all(abs(F) <= abs(F_before) + 1.0 for F in held_forces)  # the damper relaxes, no push
+    # resume 0.05 m away from the held value: the model is translated, no velocity impulse
+    t += 200 * 1_000_000
+    u_resume = samples[-1] + 0.05
+    h.lockstep([u_resume, u_resume], start_ns=t)
+    assert h.node.stats["reanchors"] == 1 and not h.node._stale
+    jump = max(abs(F - held_forces[-1]) for F in h.force[-2:])
+    assert jump < 1.0, jump  # a 0.05 m step over 1 ms would give ~50 m/s -> a huge force
+    assert h.node.diagnostics().level == OK
+
+
+def test_bad_samples_are_rejected_and_never_published(harness):
+    h = harness(overrides={"max_displacement": 0.5, "max_velocity": 5.0})
+    h.set_clock(T0_NS)
+    h.lockstep(case_samples(3, 30))
+    state = (h.node.damper.U_u, h.node.damper.V_u, h.node.damper.n)
+    stats = dict(h.node.stats)
+    for bad in (math.nan, math.inf, -math.inf, 0.6, -3.0, 1e300, 0.3):  # 0.3 m in 1 ms: 300 m/s
+        h.send(bad)
+    s = h.node.stats
+    assert s["rejected_nonfinite"] - stats["rejected_nonfinite"] == 3
+    assert s["rejected_displacement"] - stats["rejected_displacement"] == 3
+    assert s["rejected_velocity"] - stats["rejected_velocity"] == 1
+    assert (h.node.damper.U_u, h.node.damper.V_u, h.node.damper.n) == state  # untouched
+    diag = h.node.diagnostics()
+    assert diag.level == WARN and "7 samples rejected" in diag.message
+    h.lockstep(case_samples(3, 40)[30:], start_ns=T0_NS + 30 * 1_000_000)
+    assert h.all_outputs_finite() and max(map(abs, h.force)) < 1e4
+
+
+def test_diagnostics_content(harness):
+    h = harness(overrides={"diagnostics_period": 0.1})
+    h.set_clock(T0_NS)
+    waiting = h.node.diagnostics()
+    assert waiting.level == WARN and "waiting" in waiting.message
+    h.lockstep(case_samples(2, 300))
+    h.spin_until(lambda: len(h.diag) >= 2, 5.0, "/diagnostics")  # the 0.1 s timer runs on sim time
+    status = h.diag[-1].status[0]
+    assert status.name == "/damper_node" and status.hardware_id == "damper_ros"
+    kv = {v.key: v.value for v in status.values}
+    for key in ("input_rate_hz", "input_age_s", "tick_rate_hz", "substeps_per_tick", "overruns",
+                "proj_upper_closed", "proj_upper_open", "proj_lower_closed", "proj_lower_open",
+                "energy_residual_upper_J", "energy_residual_lower_J", "rejected_nonfinite",
+                "rejected_displacement", "rejected_velocity", "lock", "state"):
+        assert key in kv, key
+    assert int(kv["proj_upper_closed"]) > 0 and int(kv["proj_lower_open"]) >= 0
+    assert kv["lock"] == "false" and int(kv["substeps_per_tick"]) == 10
+    assert float(kv["tick_rate_hz"]) == pytest.approx(1000.0, rel=0.02)  # per sim-time second
+    assert float(kv["input_rate_hz"]) == pytest.approx(1000.0, rel=0.02)
+    assert status.level == OK and kv["state"] == "running"
