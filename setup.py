@@ -22,6 +22,9 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
+            'damper_node = damper_ros.node:main',
+            'damper_rig = damper_ros.rig:main',
+            'damper_demo = damper_ros.demo:main',
             'damper_sim = damper_ros.sim:main',
         ],
     },

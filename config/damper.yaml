@@ -49,5 +49,5 @@ damper_node:
     input_depth: 10  # history depth of the displacement subscription
     max_displacement: 2.0  # samples with |u_m| beyond this are rejected [m]
     max_velocity: 20.0  # samples implying a speed beyond this are rejected [m/s]
-    executor: "single_threaded"  # executor used by main(): single_threaded or events (rclpy.experimental.EventsExecutor, driven by a spin_once loop)
+    executor: "events"  # executor used by main(): events (rclpy.experimental.EventsExecutor, driven by a spin_once loop) or single_threaded
     diagnostics_period: 1.0  # period of the /diagnostics status [s]

@@ -21,6 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -58,12 +59,13 @@ class DamperNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
         self._declaring = True
+        self._refusal: Optional[str] = None  # the reason of the last refusal by our own callback
         for spec in SPECS.values():
             try:
                 self.declare_parameter(spec.name, spec.default, _descriptor(spec))
-            except ParameterException as exc:
+            except ParameterException as exc:  # refused by our callback, or by rclpy (type, range)
                 raise ParameterStartupError(
-                    f"parameter '{spec.name}': {exc}; allowed: {spec.range_text()}") from None
+                    self._refusal or f"parameter '{spec.name}': {exc}; allowed: {spec.range_text()}") from None
         self._declaring = False
         values = self._values()
         try:
@@ -124,6 +126,7 @@ class DamperNode(Node):
             try:
                 changes[p.name] = SPECS[p.name].check(p.value)
             except ValueError as exc:
+                self._refusal = str(exc)
                 return SetParametersResult(successful=False, reason=str(exc))
         if self._declaring or not changes:
             return SetParametersResult(successful=True)
@@ -381,18 +384,46 @@ class DamperNode(Node):
 # ----------------------------------------------------------------------
 
 def _spin(node: DamperNode) -> None:
+    """Spin until shutdown with the configured executor, as a ``spin_once`` loop.
+
+    A loop (rather than ``executor.spin()``) because ``EventsExecutor().spin()`` was
+    seen to run no callbacks and ignore signals with these Jazzy wheels, while
+    ``spin_once`` works; the same loop serves the SingleThreadedExecutor.
+    """
     if node.settings.executor == "events":
         from rclpy.experimental import EventsExecutor  # noqa: PLC0415
 
-        executor = EventsExecutor()
-        executor.add_node(node)
-        # EventsExecutor().spin() was seen to run no callbacks with these wheels; spin_once works.
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        executor = EventsExecutor(context=node.context)
     else:
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except _rclpy.RCLError:
+        # a signal shut the context down between the ok() check and the wait: a clean stop
+        if node.context.ok():
+            raise
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+
+
+def _warn_foreign_parameter_files(argv: list[str], node: Node) -> None:
+    """ROS silently ignores a parameter file section keyed by another node name: say so."""
+    import yaml  # noqa: PLC0415
+
+    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+    name = node.get_name()
+    for path in files:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                keys = list(yaml.safe_load(fh) or {})
+        except (OSError, yaml.YAMLError, TypeError):
+            continue  # rcl has already refused what it cannot read
+        if not any("*" in str(k) or str(k).rstrip("/").split("/")[-1] == name for k in keys):
+            node.get_logger().warn(
+                f"parameter file {path} has no section for node '{name}' (keys: "
+                f"{', '.join(map(str, keys)) or 'none'}): ROS ignores it; defaults are used")
 
 
 def main(args: Optional[list[str]] = None) -> int:
@@ -402,6 +433,7 @@ def main(args: Optional[list[str]] = None) -> int:
     status = 0
     try:
         node = DamperNode()
+        _warn_foreign_parameter_files(sys.argv if args is None else args, node)
         _spin(node)
     except ParameterStartupError as exc:
         print(f"damper_node: error: invalid parameters: {exc}", file=sys.stderr)

@@ -246,8 +246,8 @@ class NodeSettings:
                           lo=1, hi=100_000, read_only=True)
     max_displacement: float = _p(2.0, "m", "samples with |u_m| beyond this are rejected", "node", **_POS)
     max_velocity: float = _p(20.0, "m/s", "samples implying a speed beyond this are rejected", "node", **_POS)
-    executor: str = _p("single_threaded", "", "executor used by main(): single_threaded or events "
-                       "(rclpy.experimental.EventsExecutor, driven by a spin_once loop)", "node",
+    executor: str = _p("events", "", "executor used by main(): events (rclpy.experimental.EventsExecutor, "
+                       "driven by a spin_once loop) or single_threaded", "node",
                        choices=("single_threaded", "events"), read_only=True)
     diagnostics_period: float = _p(1.0, "s", "period of the /diagnostics status", "node",
                                    lo=0.01, hi=60.0, read_only=True)

@@ -2,19 +2,25 @@
 
     damper_rig --case 2 --rate 1000
 
-Waits until something subscribes to ``displacement``, then publishes
-``u_m(t)`` of the chosen case (std_msgs/Float64, m) at ``--rate`` Hz for the
-case's ``T`` (or ``--duration``) and exits 0.  Ctrl-C or SIGTERM also exit 0.
+Waits until something subscribes to ``displacement`` (``--wait-for`` names the
+node to wait for; default ``damper_node``), then publishes ``u_m(t)`` of the
+chosen case (std_msgs/Float64, m) at ``--rate`` Hz for the case's ``T`` (or
+``--duration``) and exits 0.  Ctrl-C or SIGTERM also exit 0.
+
+It paces itself with a sleep loop instead of an executor timer: a publisher
+needs no executor, and a 1 kHz rclpy timer costs a large share of a core.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 from typing import Optional
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
@@ -24,54 +30,69 @@ __all__ = ["RigNode", "main"]
 
 
 class RigNode(Node):
-    """Publishes ``u_m(t)`` of a case, with ``t`` from the node clock since the first subscriber."""
+    """Publishes ``u_m(t)`` of a case, ``t`` on the monotonic clock from the start of :meth:`run`."""
 
-    def __init__(self, case: int, rate: float, duration: Optional[float] = None,
-                 wait_for_subscriber: float = 10.0) -> None:
+    def __init__(self, case: int, rate: float, duration: Optional[float] = None) -> None:
         super().__init__("damper_rig")
         self.case = CASES[case]
+        self.rate = rate
         self.duration = self.case.T if duration is None else duration
         self.pub = self.create_publisher(Float64, "displacement", 10)
-        self._msg = Float64()
-        self._t0: Optional[int] = None
-        self._created = self.get_clock().now().nanoseconds
-        self._wait_ns = int(wait_for_subscriber * 1e9)
         self.sent = 0
-        self.done = False
-        self.timer = self.create_timer(1.0 / rate, self._on_timer)
 
-    def _on_timer(self) -> None:
-        now = self.get_clock().now().nanoseconds
-        if self._t0 is None:
-            if self.pub.get_subscription_count() == 0 and now - self._created < self._wait_ns:
-                return
-            self._t0 = now
-            self.get_logger().info(f"publishing Case {self.case.number} for {self.duration:g} s")
-        t = (now - self._t0) * 1e-9
-        if t > self.duration:
-            self.done = True
-            return
-        self._msg.data = self.case.u_m(t)
-        self.pub.publish(self._msg)
-        self.sent += 1
+    def wait_for_subscriber(self, node_name: str, timeout: float) -> bool:
+        """Wait until ``node_name`` subscribes to ``displacement`` (any subscriber if empty)."""
+        deadline = time.monotonic() + timeout
+        while self.context.ok() and time.monotonic() < deadline:
+            subs = self.get_subscriptions_info_by_topic(self.pub.topic_name)
+            if any(not node_name or s.node_name == node_name for s in subs):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def run(self) -> None:
+        msg = Float64()
+        period = 1.0 / self.rate
+        start = time.monotonic()
+        self.get_logger().info(f"publishing Case {self.case.number} at {self.rate:g} Hz for {self.duration:g} s")
+        k = 0
+        while self.context.ok():
+            t = k * period
+            if t > self.duration:
+                break
+            delay = start + t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            msg.data = self.case.u_m(t)
+            try:
+                self.pub.publish(msg)
+            except _rclpy.RCLError:
+                if self.context.ok():
+                    raise
+                break  # a signal shut the context down: a clean stop
+            self.sent += 1
+            k += 1
 
 
 def main(args: Optional[list[str]] = None) -> int:
     argv = sys.argv[1:] if args is None else args
-    ros_args = rclpy.utilities.remove_ros_args(["damper_rig", *argv])[1:]
+    own_args = rclpy.utilities.remove_ros_args(["damper_rig", *argv])[1:]
     ap = argparse.ArgumentParser(prog="damper_rig", description=__doc__.splitlines()[0])
     ap.add_argument("--case", type=int, default=2, choices=sorted(CASES))
     ap.add_argument("--rate", type=float, default=1000.0, help="samples per second (default 1000)")
     ap.add_argument("--duration", type=float, default=None, help="seconds (default: the case's T)")
-    opts = ap.parse_args(ros_args)
+    ap.add_argument("--wait-for", default="damper_node", help="node to wait for ('' = any subscriber)")
+    ap.add_argument("--wait-timeout", type=float, default=20.0, help="seconds to wait for it")
+    opts = ap.parse_args(own_args)
     rclpy.init(args=["damper_rig", *argv])
     node = None
     try:
         node = RigNode(opts.case, opts.rate, opts.duration)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        while rclpy.ok() and not node.done:
-            executor.spin_once(timeout_sec=0.1)
+        if not node.wait_for_subscriber(opts.wait_for, opts.wait_timeout):
+            if node.context.ok():
+                node.get_logger().warn(f"no subscriber '{opts.wait_for}' after {opts.wait_timeout:g} s; "
+                                       "publishing anyway")
+        node.run()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

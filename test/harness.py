@@ -27,7 +27,7 @@ T0_NS = 1_000_000_000_000  # sim-time origin, 1000 s
 class Harness:
     def __init__(self, context, overrides: Optional[dict] = None, sim_time: bool = True,
                  namespace: str = "", remaps: Optional[list[str]] = None, driver_ns: str = "",
-                 topics: Optional[dict] = None) -> None:
+                 topics: Optional[dict] = None, executor: str = "single_threaded") -> None:
         self.context = context
         params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         if sim_time:
@@ -48,7 +48,12 @@ class Harness:
         self.driver.create_subscription(Float64, t["energy/upper"], lambda m: self.e_u.append(m.data), 100)
         self.driver.create_subscription(Float64, t["energy/lower"], lambda m: self.e_l.append(m.data), 100)
         self.driver.create_subscription(DiagnosticArray, "/diagnostics", self.diag.append, 10)
-        self.executor = SingleThreadedExecutor(context=context)
+        if executor == "events":
+            from rclpy.experimental import EventsExecutor
+
+            self.executor = EventsExecutor(context=context)
+        else:
+            self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.executor.add_node(self.driver)
         self.sim_ns = None

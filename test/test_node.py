@@ -18,12 +18,13 @@ from harness import T0_NS, Harness
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
 
-@pytest.fixture
-def harness(context):
+@pytest.fixture(params=["single_threaded", "events"])
+def harness(context, request):
+    """Build a Harness; every node test runs with both executors the node can use."""
     made = []
 
     def make(**kw):
-        h = Harness(context, **kw)
+        h = Harness(context, executor=request.param, **kw)
         made.append(h)
         h.wait_for_discovery()
         return h

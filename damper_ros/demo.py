@@ -1,0 +1,187 @@
+"""``damper_demo``: the node with its default parameters against a built-in rig, live.
+
+Starts two processes that talk over DDS, as a user would run them::
+
+    damper_node --ros-args --params-file config/damper.yaml
+    damper_rig --case 2            # publishes the paper's Case 2 displacement at 1 kHz
+
+and listens in-process to ``displacement``, ``force``, ``energy/upper``,
+``energy/lower`` and ``/diagnostics``.  Prints a status line about twice a
+second, stops after the case's T (or Ctrl-C) and writes a PNG of F_d against
+v_m (the hysteresis loop) and F_d against t, with the offline simulator's run
+of the same case for comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from typing import Optional
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float64
+
+from .cases import CASES
+from .params import ModelParams, default_parameter_file, load_parameter_file
+from .simulate import run_function
+
+__all__ = ["main"]
+
+_LEVEL = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+
+
+class Listener(Node):
+    """Records what the node and the rig publish, with receive times."""
+
+    def __init__(self) -> None:
+        super().__init__("damper_demo_listener")
+        self.u: list[tuple[float, float]] = []
+        self.F: list[tuple[float, float]] = []
+        self.E_u = self.E_l = float("nan")
+        self.level = "-"
+        self.create_subscription(Float64, "displacement", lambda m: self.u.append((self._t(), m.data)), 100)
+        self.create_subscription(Float64, "force", lambda m: self.F.append((self._t(), m.data)), 100)
+        self.create_subscription(Float64, "energy/upper", self._on_eu, 100)
+        self.create_subscription(Float64, "energy/lower", self._on_el, 100)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+
+    def _t(self) -> float:
+        return time.monotonic()
+
+    def _on_eu(self, m: Float64) -> None:
+        self.E_u = m.data
+
+    def _on_el(self, m: Float64) -> None:
+        self.E_l = m.data
+
+    def _on_diag(self, m: DiagnosticArray) -> None:
+        for s in m.status:
+            if s.hardware_id == "damper_ros":
+                self.level = f"{_LEVEL.get(ord(s.level), '?')}: {s.message}"
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def _plot(listener: Listener, case_no: int, params: ModelParams, path: str) -> None:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    tu = np.array([x[0] for x in listener.u])
+    uu = np.array([x[1] for x in listener.u])
+    tF = np.array([x[0] for x in listener.F])
+    FF = np.array([x[1] for x in listener.F])
+    t0 = tu[0]
+    # v_m from the received displacement (the node's own slope is not published)
+    v = np.gradient(uu, tu) if len(tu) > 2 else np.zeros_like(uu)
+    v_at_F = np.interp(tF, tu, v)
+    case = CASES[case_no]
+    ref = run_function(params.replace(**case.initial), case.u_m, case.v_m, case.T)
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
+    ax[0].plot(tF - t0, FF, lw=1, label="damper_node (live, over DDS)")
+    ax[0].plot(ref["t"], ref["F_d"], lw=1, ls="--", label="damper_sim (offline)")
+    ax[0].set(xlabel="t [s]", ylabel="F_d [N]", title=f"Case {case_no}: damper force against time")
+    ax[1].plot(v_at_F, FF, lw=1, label="damper_node (live)")
+    ax[1].plot(ref["v_m"], ref["F_d"], lw=1, ls="--", label="damper_sim (offline)")
+    ax[1].set(xlabel="v_m [m/s]", ylabel="F_d [N]", title="hysteresis loop: F_d against v_m")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+        a.legend()
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    argv = sys.argv[1:] if args is None else args
+    ap = argparse.ArgumentParser(prog="damper_demo", description="damper_node against a built-in rig, live.")
+    ap.add_argument("--case", type=int, default=2, choices=sorted(CASES))
+    ap.add_argument("--params", default=None, help="parameter file (default: the package's config/damper.yaml)")
+    ap.add_argument("--duration", type=float, default=None, help="seconds (default: the case's T)")
+    ap.add_argument("--plot", default="out/damper_demo.png", help="PNG to write (default out/damper_demo.png)")
+    opts = ap.parse_args(argv)
+    params_file = opts.params or default_parameter_file()
+    params = ModelParams.from_mapping(load_parameter_file(params_file))
+    duration = CASES[opts.case].T if opts.duration is None else opts.duration
+
+    py = sys.executable
+    node_proc = subprocess.Popen([py, "-m", "damper_ros.node", "--ros-args", "--params-file", params_file])
+    rclpy.init()
+    listener = Listener()
+    executor = SingleThreadedExecutor()
+    executor.add_node(listener)
+    rig_proc = None
+    status = 0
+    try:
+        # start the rig once the node is up (its force publisher is visible)
+        deadline = time.monotonic() + 20.0
+        while rclpy.ok() and not listener.get_publishers_info_by_topic("force"):
+            if node_proc.poll() is not None:
+                print(f"damper_demo: damper_node exited with status {node_proc.returncode}", file=sys.stderr)
+                return 1
+            if time.monotonic() > deadline:
+                print("damper_demo: damper_node did not come up within 20 s", file=sys.stderr)
+                return 1
+            executor.spin_once(timeout_sec=0.1)
+        rig_proc = subprocess.Popen([py, "-m", "damper_ros.rig", "--case", str(opts.case),
+                                     "--duration", repr(duration)])
+        print(f"damper_demo: Case {opts.case} for {duration:g} s; watch with "
+              f"'ros2 topic echo /force' in a ROS install")
+        next_line = time.monotonic() + 0.5
+        while rclpy.ok() and rig_proc.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() >= next_line:
+                next_line += 0.5
+                if listener.u and listener.F:
+                    t = listener.F[-1][0] - listener.u[0][0]
+                    print(f"t = {t:6.2f} s  u_m = {listener.u[-1][1]:+.4f} m  F_d = {listener.F[-1][1]:+9.2f} N"
+                          f"  E_u = {listener.E_u:10.3f} J  E_l = {listener.E_l:10.3f} J  [{listener.level}]",
+                          flush=True)
+                else:
+                    print("waiting for the stream ...", flush=True)
+        end = time.monotonic() + 0.2
+        while time.monotonic() < end:  # the last forces in flight
+            executor.spin_once(timeout_sec=0.02)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        print("damper_demo: interrupted")
+    finally:
+        if rig_proc is not None:
+            _stop(rig_proc)
+        node_status = _stop(node_proc)
+        if node_status != 0:
+            print(f"damper_demo: damper_node exited with status {node_status}", file=sys.stderr)
+            status = 1
+        listener.destroy_node()
+        rclpy.try_shutdown()
+    if len(listener.F) < 10 or len(listener.u) < 10:
+        print(f"damper_demo: too little data to plot ({len(listener.u)} samples, {len(listener.F)} forces)",
+              file=sys.stderr)
+        return 1
+    _plot(listener, opts.case, params, opts.plot)
+    F = np.array([x[1] for x in listener.F])
+    print(f"damper_demo: {len(listener.u)} samples sent, {len(F)} forces received, F_d in "
+          f"[{F.min():.1f}, {F.max():.1f}] N, all finite: {bool(np.isfinite(F).all())}; wrote {opts.plot}")
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
