@@ -25,7 +25,8 @@ from typing import Optional
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
@@ -79,7 +80,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
     return proc.returncode
 
 
-def _plot(listener: Listener, case_no: int, params: ModelParams, path: str) -> None:
+def _plot(listener: Listener, case_no: int, params: ModelParams, path: str, rate: float) -> None:
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use("Agg")
@@ -90,9 +91,10 @@ def _plot(listener: Listener, case_no: int, params: ModelParams, path: str) -> N
     tF = np.array([x[0] for x in listener.F])
     FF = np.array([x[1] for x in listener.F])
     t0 = tu[0]
-    # v_m from the received displacement (the node's own slope is not published)
-    v = np.gradient(uu, tu) if len(tu) > 2 else np.zeros_like(uu)
-    v_at_F = np.interp(tF, tu, v)
+    # v_m from the received displacement by sample index (the rig samples at a fixed rate;
+    # arrival times carry the transport's jitter), at the sample last received before each force
+    v = np.gradient(uu) * rate
+    v_at_F = v[np.clip(np.searchsorted(tu, tF, side="right") - 1, 0, len(v) - 1)]
     case = CASES[case_no]
     ref = run_function(params.replace(**case.initial), case.u_m, case.v_m, case.T)
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
@@ -117,6 +119,7 @@ def main(args: Optional[list[str]] = None) -> int:
     ap.add_argument("--case", type=int, default=2, choices=sorted(CASES))
     ap.add_argument("--params", default=None, help="parameter file (default: the package's config/damper.yaml)")
     ap.add_argument("--duration", type=float, default=None, help="seconds (default: the case's T)")
+    ap.add_argument("--rate", type=float, default=1000.0, help="rig samples per second (default 1000)")
     ap.add_argument("--plot", default="out/damper_demo.png", help="PNG to write (default out/damper_demo.png)")
     opts = ap.parse_args(argv)
     params_file = opts.params or default_parameter_file()
@@ -127,7 +130,7 @@ def main(args: Optional[list[str]] = None) -> int:
     node_proc = subprocess.Popen([py, "-m", "damper_ros.node", "--ros-args", "--params-file", params_file])
     rclpy.init()
     listener = Listener()
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor()  # four 1 kHz subscriptions: the cheaper executor
     executor.add_node(listener)
     rig_proc = None
     status = 0
@@ -143,7 +146,8 @@ def main(args: Optional[list[str]] = None) -> int:
                 return 1
             executor.spin_once(timeout_sec=0.1)
         rig_proc = subprocess.Popen([py, "-m", "damper_ros.rig", "--case", str(opts.case),
-                                     "--duration", repr(duration)])
+                                     "--rate", repr(opts.rate), "--duration", repr(duration),
+                                     "--wait-for", "damper_node,damper_demo_listener"])
         print(f"damper_demo: Case {opts.case} for {duration:g} s; watch with "
               f"'ros2 topic echo /force' in a ROS install")
         next_line = time.monotonic() + 0.5
@@ -176,9 +180,9 @@ def main(args: Optional[list[str]] = None) -> int:
         print(f"damper_demo: too little data to plot ({len(listener.u)} samples, {len(listener.F)} forces)",
               file=sys.stderr)
         return 1
-    _plot(listener, opts.case, params, opts.plot)
+    _plot(listener, opts.case, params, opts.plot, rate=opts.rate)
     F = np.array([x[1] for x in listener.F])
-    print(f"damper_demo: {len(listener.u)} samples sent, {len(F)} forces received, F_d in "
+    print(f"damper_demo: the listener received {len(listener.u)} samples and {len(F)} forces, F_d in "
           f"[{F.min():.1f}, {F.max():.1f}] N, all finite: {bool(np.isfinite(F).all())}; wrote {opts.plot}")
     return status
 

@@ -13,6 +13,7 @@ No physics here: the step, the force and the ledger are in :mod:`damper_ros.mode
 from __future__ import annotations
 
 import math
+import signal
 import sys
 from typing import Any, Optional
 
@@ -25,6 +26,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
@@ -88,10 +90,13 @@ class DamperNode(Node):
         self._stale = False
         self.stats = dict(received=0, accepted=0, rejected_nonfinite=0, rejected_displacement=0,
                           rejected_velocity=0, ticks=0, overruns=0, steps=0, dropped_steps=0,
-                          reanchors=0, clock_jumps=0, model_faults=0, published=0)
+                          reanchors=0, clock_jumps=0, model_faults=0, published=0,
+                          ticks_without_sample=0, ticks_with_several=0)
         self._period_marks = dict(self.stats)
         self._last_diag_ns: Optional[int] = None
         self._substeps_last = 0
+        self._accepted_at_tick = 0
+        self._stale_logged_ns = 0
 
         # reliable (default) or sensor-data style best effort; the depth is ours either way
         reliability = (ReliabilityPolicy.BEST_EFFORT if self.settings.input_qos == "sensor_data"
@@ -198,21 +203,32 @@ class DamperNode(Node):
             self.params, self._pending = self._pending, None
 
     def _on_tick(self) -> None:
-        """Advance the model to now along the input line and publish once."""
+        """Advance the model to now along the input line and publish once.
+
+        The line runs from the model's last knot to ``(now, latest sample)``.  A tick
+        that brought no new sample does not advance the model while it is less than
+        half of ``max_substeps * dt`` behind (it waits for the input); beyond that,
+        and once the input is stale, u_m is held and the model steps on.
+        """
         now = self._now_ns()
         self.stats["ticks"] += 1
         if self._latest is None:
             return  # waiting for the first sample: nothing is published
         self._apply_pending()
+        new = self.stats["accepted"] - self._accepted_at_tick  # input/tick alignment, for diagnostics
+        self._accepted_at_tick = self.stats["accepted"]
+        if new == 0:
+            self.stats["ticks_without_sample"] += 1
+        elif new > 1:
+            self.stats["ticks_with_several"] += 1
         t_sample, u = self._latest  # while stale this is the held value
         stale = now - t_sample > int(self.settings.input_timeout * 1e9)
-        if stale:
-            if not self._stale:
-                self.get_logger().warn(f"input '{self.sub.topic_name}' stale for more than "
-                                       f"{self.settings.input_timeout:g} s: holding u_m = {u:.6g} m")
-            else:
-                self.get_logger().warn("input still stale: holding u_m", throttle_duration_sec=5.0)
-        elif self._stale and self._anchored:
+        if stale and (not self._stale or now - self._stale_logged_ns > 5_000_000_000):
+            self._stale_logged_ns = now  # (rclpy's throttled logging inspects the stack on every call)
+            self.get_logger().warn(f"input '{self.sub.topic_name}' stale for {(now - t_sample) * 1e-9:.3g} s "
+                                   f"(> input_timeout = {self.settings.input_timeout:g} s): holding "
+                                   f"u_m = {u:.6g} m")
+        elif not stale and self._stale and self._anchored:
             self._reanchor(u)
         self._stale = stale
         if not self._anchored or self._reset_requested:
@@ -222,8 +238,14 @@ class DamperNode(Node):
             self.stats["clock_jumps"] += 1
             self.get_logger().warn("clock went backwards: model re-anchored at the latest sample")
             self._anchor(now, u)
-        else:
+        elif new or stale or 2 * (now - self._model_ns) > self.settings.max_substeps * self._dt_ns:
             self._advance(now, u)
+        else:
+            # No new sample this tick: the model waits for the input (instead of holding
+            # u_m), so a late sample or a slower input adds no kink.  It waits at most half
+            # of max_substeps * dt, so that catching up always fits in one tick; beyond
+            # that u_m is held until the sample comes.
+            self._substeps_last = 0
         self._publish()
 
     def _reanchor(self, u: float) -> None:
@@ -361,6 +383,8 @@ class DamperNode(Node):
             "gap_upper_m": f"{d.t_u:.6g}",
             "gap_lower_m": f"{d.t_l:.6g}",
             "model_time_s": f"{d.t:.4f}",
+            "ticks_without_sample": str(s["ticks_without_sample"]),
+            "ticks_with_several_samples": str(s["ticks_with_several"]),
             "reanchors": str(s["reanchors"]),
             "clock_jumps": str(s["clock_jumps"]),
             "model_faults": str(s["model_faults"]),
@@ -383,8 +407,29 @@ class DamperNode(Node):
 # Entry point
 # ----------------------------------------------------------------------
 
-def _spin(node: DamperNode) -> None:
-    """Spin until shutdown with the configured executor, as a ``spin_once`` loop.
+class _StopRequest:
+    """SIGINT/SIGTERM handler that only records the request.
+
+    rclpy's own handler chains to Python's default SIGINT handler, which raises
+    KeyboardInterrupt inside whatever callback runs; the EventsExecutor then logs it
+    as a callback failure with a stack trace.  Recording the signal and leaving the
+    spin loop between callbacks gives a clean exit with status 0.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.requested = True
+
+    def restore(self) -> None:
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+
+def _spin(node: DamperNode, stop: _StopRequest) -> None:
+    """Spin until a stop request or shutdown, with the configured executor, as a ``spin_once`` loop.
 
     A loop (rather than ``executor.spin()``) because ``EventsExecutor().spin()`` was
     seen to run no callbacks and ignore signals with these Jazzy wheels, while
@@ -398,11 +443,10 @@ def _spin(node: DamperNode) -> None:
         executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
     try:
-        while node.context.ok():
+        while not stop.requested and node.context.ok():
             executor.spin_once(timeout_sec=0.1)
     except _rclpy.RCLError:
-        # a signal shut the context down between the ok() check and the wait: a clean stop
-        if node.context.ok():
+        if node.context.ok():  # else: the context was shut down under us, a clean stop
             raise
     finally:
         executor.shutdown(timeout_sec=1.0)
@@ -428,13 +472,14 @@ def _warn_foreign_parameter_files(argv: list[str], node: Node) -> None:
 
 def main(args: Optional[list[str]] = None) -> int:
     """``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0)."""
-    rclpy.init(args=args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopRequest()
     node = None
     status = 0
     try:
         node = DamperNode()
         _warn_foreign_parameter_files(sys.argv if args is None else args, node)
-        _spin(node)
+        _spin(node, stop)
     except ParameterStartupError as exc:
         print(f"damper_node: error: invalid parameters: {exc}", file=sys.stderr)
         status = 1
@@ -444,6 +489,7 @@ def main(args: Optional[list[str]] = None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.restore()
     return status
 
 

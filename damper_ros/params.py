@@ -244,7 +244,7 @@ class NodeSettings:
                         choices=("reliable", "sensor_data"), read_only=True)
     input_depth: int = _p(10, "1", "history depth of the displacement subscription", "node",
                           lo=1, hi=100_000, read_only=True)
-    max_displacement: float = _p(2.0, "m", "samples with |u_m| beyond this are rejected", "node", **_POS)
+    max_displacement: float = _p(2.0, "m", "samples with abs(u_m) beyond this are rejected", "node", **_POS)
     max_velocity: float = _p(20.0, "m/s", "samples implying a speed beyond this are rejected", "node", **_POS)
     executor: str = _p("events", "", "executor used by main(): events (rclpy.experimental.EventsExecutor, "
                        "driven by a spin_once loop) or single_threaded", "node",

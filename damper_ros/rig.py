@@ -2,8 +2,8 @@
 
     damper_rig --case 2 --rate 1000
 
-Waits until something subscribes to ``displacement`` (``--wait-for`` names the
-node to wait for; default ``damper_node``), then publishes ``u_m(t)`` of the
+Waits until ``damper_node`` subscribes to ``displacement`` (``--wait-for``
+names the nodes to wait for), then publishes ``u_m(t)`` of the
 chosen case (std_msgs/Float64, m) at ``--rate`` Hz for the case's ``T`` (or
 ``--duration``) and exits 0.  Ctrl-C or SIGTERM also exit 0.
 
@@ -40,12 +40,12 @@ class RigNode(Node):
         self.pub = self.create_publisher(Float64, "displacement", 10)
         self.sent = 0
 
-    def wait_for_subscriber(self, node_name: str, timeout: float) -> bool:
-        """Wait until ``node_name`` subscribes to ``displacement`` (any subscriber if empty)."""
+    def wait_for_subscribers(self, node_names: list[str], timeout: float) -> bool:
+        """Wait until every node in ``node_names`` subscribes to ``displacement`` (any one if empty)."""
         deadline = time.monotonic() + timeout
         while self.context.ok() and time.monotonic() < deadline:
-            subs = self.get_subscriptions_info_by_topic(self.pub.topic_name)
-            if any(not node_name or s.node_name == node_name for s in subs):
+            subs = {s.node_name for s in self.get_subscriptions_info_by_topic(self.pub.topic_name)}
+            if (subs and not node_names) or (node_names and set(node_names) <= subs):
                 return True
             time.sleep(0.02)
         return False
@@ -81,18 +81,21 @@ def main(args: Optional[list[str]] = None) -> int:
     ap.add_argument("--case", type=int, default=2, choices=sorted(CASES))
     ap.add_argument("--rate", type=float, default=1000.0, help="samples per second (default 1000)")
     ap.add_argument("--duration", type=float, default=None, help="seconds (default: the case's T)")
-    ap.add_argument("--wait-for", default="damper_node", help="node to wait for ('' = any subscriber)")
+    ap.add_argument("--wait-for", default="damper_node",
+                    help="comma-separated subscriber node names to wait for ('' = any subscriber)")
     ap.add_argument("--wait-timeout", type=float, default=20.0, help="seconds to wait for it")
     opts = ap.parse_args(own_args)
     rclpy.init(args=["damper_rig", *argv])
     node = None
     try:
         node = RigNode(opts.case, opts.rate, opts.duration)
-        if not node.wait_for_subscriber(opts.wait_for, opts.wait_timeout):
+        names = [n for n in opts.wait_for.split(",") if n]
+        if not node.wait_for_subscribers(names, opts.wait_timeout):
             if node.context.ok():
                 node.get_logger().warn(f"no subscriber '{opts.wait_for}' after {opts.wait_timeout:g} s; "
                                        "publishing anyway")
         node.run()
+        node.get_logger().info(f"done: {node.sent} samples published")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -8,5 +8,5 @@ cfg_head="$(sed -n '/^damper_node:/q;p' config/damper.yaml)"
 { printf '%s\n' "$cfg_head"; "$py" -m damper_ros.params --yaml; } > config/damper.yaml.new
 mv config/damper.yaml.new config/damper.yaml
 doc_head="$(sed -n '/^| name |/q;p' docs/PARAMETERS.md)"
-{ printf '%s\n' "$doc_head"; "$py" -m damper_ros.params; } > docs/PARAMETERS.md.new
+{ printf '%s\n\n' "$doc_head"; "$py" -m damper_ros.params; } > docs/PARAMETERS.md.new
 mv docs/PARAMETERS.md.new docs/PARAMETERS.md

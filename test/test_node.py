@@ -162,7 +162,7 @@ def test_stale_input_holds_and_resumes_without_impulse(harness):
     assert h.node.stats["reanchors"] == 1 and not h.node._stale
     jump = max(abs(F - held_forces[-1]) for F in h.force[-2:])
     assert jump < 1.0, jump  # a 0.05 m step over 1 ms would give ~50 m/s -> a huge force
-    assert h.node.diagnostics().level == OK
+    assert h.node.diagnostics().level == OK, h.node.diagnostics().message
 
 
 def test_bad_samples_are_rejected_and_never_published(harness):
