@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from itertools import repeat
+from math import log1p, sqrt
+from typing import NamedTuple, Optional, Sequence
 
 from .params import ModelParams
 
@@ -97,6 +99,12 @@ class DamperCoefficients:
     k_dyn: float  # (2.10), kg/m^3 m^6: rho A_m^3 / (2 C_d^2)
     S_lock: float  # m^3/(Pa s): A_m^2 / C_m_max, the conductance below which the damper is locked
     dt: float  # s
+    # per sub-piston constants of the stepping loop: K, 2M/dt, a, a^2, 4 C~, C, C~,
+    # and the projection bounds of u_s - u_m with their codes (see Damper.advance)
+    kern_u: tuple = ()
+    kern_l: tuple = ()
+    # the main-piston constants of the force in the stepping loop (see Damper.advance)
+    kern_main: tuple = ()
 
 
 def subpiston_coefficients(mu: float, rho: float, C_d: float, L_s: float, A_s: float,
@@ -128,16 +136,39 @@ def coefficients(p: ModelParams) -> DamperCoefficients:
     """All parameter-only quantities of the model, computed once per parameter set."""
     C_u, Ct_u = subpiston_coefficients(p.mu, p.rho, p.C_d, p.L_u, p.A_u, p.n_s_u, p.r_u)
     C_l, Ct_l = subpiston_coefficients(p.mu, p.rho, p.C_d, p.L_l, p.A_l, p.n_s_l, p.r_l)
+    dt = p.dt_ns * 1e-9
+    upper = SubPistonCoefficients(p.M_u, p.K_u, C_u, Ct_u)
+    lower = SubPistonCoefficients(p.M_l, p.K_l, C_l, Ct_l)
+    ch_u = _channel(p.n_u, p.R_u0, p.R_u1, p.t_u0, p.mu, p.L_m)
+    ch_l = _channel(p.n_l, p.R_l0, p.R_l1, p.t_l0, p.mu, p.L_m)
     return DamperCoefficients(
-        upper=SubPistonCoefficients(p.M_u, p.K_u, C_u, Ct_u),
-        lower=SubPistonCoefficients(p.M_l, p.K_l, C_l, Ct_l),
-        ch_u=_channel(p.n_u, p.R_u0, p.R_u1, p.t_u0, p.mu, p.L_m),
-        ch_l=_channel(p.n_l, p.R_l0, p.R_l1, p.t_l0, p.mu, p.L_m),
+        upper=upper, lower=lower, ch_u=ch_u, ch_l=ch_l,
         A_m=p.A_m,
         k_dyn=p.rho * p.A_m**3 / (2.0 * p.C_d**2),  # (2.10)
         S_lock=p.A_m**2 / p.C_m_max,
-        dt=p.dt_ns * 1e-9,
+        dt=dt,
+        kern_u=_kernel(upper, ch_u, dt),
+        kern_l=_kernel(lower, ch_l, dt),
+        kern_main=_channel_kernel(ch_u) + _channel_kernel(ch_l) + (
+            p.A_m**2 / p.C_m_max, p.A_m**2, p.rho * p.A_m**3 / (2.0 * p.C_d**2) / math.pi**2),
     )
+
+
+def _channel_kernel(ch: ChannelGeometry) -> tuple:
+    """Constants of (2.5) and the exit areas of one channel for the stepping loop.
+
+    ``pi`` of the exit area ``a = pi t (2 R - t)`` is folded into ``k_dyn / pi^2``.
+    """
+    return (ch.t0, ch.slope, ch.t_max, ch.g, 2.0 * (ch.R1 - ch.R0), 2.0 * ch.R0, ch.n,
+            2.0 * ch.R0, 2.0 * ch.R1)
+
+
+def _kernel(sp: SubPistonCoefficients, ch: ChannelGeometry, dt: float) -> tuple:
+    """The constants of Theorem 1's root for one sub-piston, computed once (see :func:`midpoint_step`)."""
+    two_M_dt = 2.0 * sp.M / dt
+    a = two_M_dt + 0.5 * sp.K * dt + sp.C  # N s/m
+    return (sp.K, two_M_dt, a, a * a, 4.0 * sp.Ct, sp.C, sp.Ct,
+            ch.rel_lo, ch.rel_hi, ch.code_lo, ch.code_hi)
 
 
 def _phi_over_t3(ch: ChannelGeometry, t: float) -> float:
@@ -152,6 +183,38 @@ def phi(ch: ChannelGeometry, t: float) -> float:
     evaluated with ``log1p``; finite on ``0 <= t <= min(R0, R1)`` and 0 at ``t = 0``.
     """
     return _phi_over_t3(ch, t) * t * t * t
+
+
+def _main_coefficients(c: "DamperCoefficients", rel_u: float, rel_l: float) -> tuple[float, float, float, bool]:
+    """``(C_m, C~_m for V_m >= 0, C~_m for V_m < 0, locked)`` at relative displacements ``u_s - u_m``.
+
+    ``C_m = A_m^2 / S`` with ``S = n_u phi_u + n_l phi_l`` (2.10), N s/m.  When both
+    channels are (nearly) closed, ``S`` falls below ``S_lock = A_m^2 / C_m_max``: the
+    damper is hydraulically locked, ``S`` is held at ``S_lock`` (so ``C_m = C_m_max``,
+    continuous) and ``locked`` is True.  ``C~_m`` (2.11), N s^2/m^2, uses the exit
+    areas of each flow direction: the low ends (``R_0``) for ``V_m >= 0``, the high
+    ends (``R_1``) otherwise.
+    """
+    cu, cl = c.ch_u, c.ch_l
+    # gaps (2.12), clamped against rounding only (the projection keeps them in the domain)
+    tu = min(max(cu.t0 + cu.slope * rel_u, 0.0), cu.t_max)
+    tl = min(max(cl.t0 + cl.slope * rel_l, 0.0), cl.t_max)
+    gu = _phi_over_t3(cu, tu)  # (2.5)
+    gl = _phi_over_t3(cl, tl)
+    ph_u = gu * tu * tu * tu  # (2.5), m^3/(Pa s)
+    ph_l = gl * tl * tl * tl
+    S = cu.n * ph_u + cl.n * ph_l  # m^3/(Pa s)
+    locked = S <= c.S_lock
+    if locked:
+        S = c.S_lock
+    C_m = c.A_m * c.A_m / S  # (2.10), N s/m
+    k = c.k_dyn / (S * S * S)
+    # (2.11): n/a^2 (phi/S)^3 = n (phi/a)^2 phi / S^3
+    qu, ql = _phi_over_exit(tu, cu.R0, gu), _phi_over_exit(tl, cl.R0, gl)
+    Ct_pos = k * (cu.n * qu * qu * ph_u + cl.n * ql * ql * ph_l)
+    qu, ql = _phi_over_exit(tu, cu.R1, gu), _phi_over_exit(tl, cl.R1, gl)
+    Ct_neg = k * (cu.n * qu * qu * ph_u + cl.n * ql * ql * ph_l)
+    return C_m, Ct_pos, Ct_neg, locked
 
 
 def _phi_over_exit(t: float, R_exit: float, ph_over_t3: float) -> float:
@@ -302,7 +365,7 @@ class Damper:
         """Lower gap (2.12), m."""
         return self.coef.ch_l.gap(self.U_l - self.u_m)
 
-    # -- one step ---------------------------------------------------------------
+    # -- stepping ---------------------------------------------------------------
     def _project(self, ch: ChannelGeometry, U: float) -> tuple[float, int]:
         rel = U - self.u_m
         if rel < ch.rel_lo:
@@ -311,74 +374,145 @@ class Damper:
             return self.u_m + ch.rel_hi, ch.code_hi
         return U, PROJ_NONE
 
-    def _advance(self, sp: SubPistonCoefficients, ch: ChannelGeometry, led: Ledger,
-                 U: float, V: float, f_half: float, side: str) -> tuple[float, float, int]:
-        dt = self.coef.dt
-        U1, V1, Vbar = midpoint_step(U, V, f_half, sp.M, sp.K, sp.C, sp.Ct, dt)  # (3.4)
-        led.D += (sp.C * Vbar * Vbar + sp.Ct * abs(Vbar) ** 3) * dt  # (3.5), J
-        led.W += Vbar * f_half * dt  # (3.5), J
-        Up, code = self._project(ch, U1)  # (4.1) on the whole gap domain
-        if code:
-            led.P += 0.5 * sp.K * (Up * Up - U1 * U1)  # J, the energy the projection adds
-            key = (side, code)
-            self.proj_counts[key] += 1
-            self.first_proj_step.setdefault(key, self.n + 1)
-        led.E = 0.5 * sp.M * V1 * V1 + 0.5 * sp.K * Up * Up  # (3.5), J
-        return Up, V1, code
-
     def step(self, u_half: float, u_end: float) -> StepReport:
-        """Advance both sub-pistons by ``dt``.
+        """Advance both sub-pistons by one ``dt``.
 
         ``u_half``, ``u_end``: main-piston displacement (m) at ``t_n + dt/2``
         (enters as ``f_{n+1/2} = K u_m``) and at ``t_{n+1}`` (the projection
         bound and the gaps of the new state).
         """
+        return self.advance((u_half,), (u_end,))
+
+    def advance(self, u_half: Sequence[float], u_end: Sequence[float],
+                v_end: Optional[Sequence[float]] = None, forces: Optional[list] = None) -> StepReport:
+        """Advance by ``len(u_end)`` steps of ``dt``; report the last step.
+
+        ``u_half[i]``, ``u_end[i]``: u_m (m) at the middle and at the end of step i.
+        If ``forces`` is a list, F_d (2.9) at the end of every step is appended to
+        it, with ``v_end[i]`` (m/s) as v_m, and every step's lock state is counted;
+        otherwise the main-piston coefficients are evaluated once, after the last
+        step (the node publishes once per tick).
+
+        This is the hot path, so both sub-pistons and the force are written out in
+        one loop with local variables.  The formulas are those of
+        :func:`midpoint_step` (Theorem 1), the ledger (3.5), :meth:`_project` (4.1)
+        and :func:`_main_coefficients` (2.9)-(2.12); tests check the loop against
+        them and against the paper's printed formulas.
+        """
         c = self.coef
-        self.u_m = u_end
-        self.U_u, self.V_u, pu = self._advance(c.upper, c.ch_u, self.ledger_u, self.U_u, self.V_u,
-                                               c.upper.K * u_half, "u")
-        self.U_l, self.V_l, pl = self._advance(c.lower, c.ch_l, self.ledger_l, self.U_l, self.V_l,
-                                               c.lower.K * u_half, "l")
-        self.n += 1
+        dt = c.dt
+        Ku, tMu, au, a2u, c4u, Cu, Ctu, lou, hiu, clu, chu = c.kern_u
+        Kl, tMl, al, a2l, c4l, Cl, Ctl, lol, hil, cll, chl = c.kern_l
+        hKu, hKl = 0.5 * Ku, 0.5 * Kl
+        Uu, Vu, Ul, Vl = self.U_u, self.V_u, self.U_l, self.V_l
+        lu, ll = self.ledger_u, self.ledger_l
+        Du, Wu, Pu, Dl, Wl, Pl = lu.D, lu.W, lu.P, ll.D, ll.W, ll.P
+        n_ulo = n_uhi = n_llo = n_lhi = 0  # projections at each bound in this call
+        f_ulo = f_uhi = f_llo = f_lhi = 0  # the step of the first of each (0: none)
+        n_lock = 0
+        with_force = forces is not None
+        if with_force:
+            (t0u, su, tmu, gu_, c1u, c2u, nu, eu_pos, eu_neg,
+             t0l, sl, tml, gl_, c1l, c2l, nl, el_pos, el_neg, S_lock, A2, k_dyn) = c.kern_main
+            append = forces.append
+        pu = pl = PROJ_NONE
+        n = self.n
+        ue = self.u_m
+        for uh, ue, v in zip(u_half, u_end, v_end if with_force else repeat(0.0)):
+            n += 1
+            # upper sub-piston: (3.4) by Theorem 1, cancellation-free root
+            f = Ku * uh  # N
+            b = Ku * Uu - tMu * Vu - f  # N
+            Vb = -2.0 * b / (au + sqrt(a2u + c4u * abs(b)))  # m/s, (V_n + V_{n+1})/2
+            U1 = Uu + Vb * dt
+            Vu = 2.0 * Vb - Vu
+            Du += (Cu + Ctu * abs(Vb)) * Vb * Vb * dt  # (3.5), J
+            Wu += Vb * f * dt  # (3.5), J
+            rel = U1 - ue
+            if rel < lou:  # (4.1) on the whole gap domain
+                Uu = ue + lou
+                Pu += hKu * (Uu * Uu - U1 * U1)  # J, energy added by the projection
+                pu = clu
+                n_ulo += 1
+                f_ulo = f_ulo or n
+            elif rel > hiu:
+                Uu = ue + hiu
+                Pu += hKu * (Uu * Uu - U1 * U1)
+                pu = chu
+                n_uhi += 1
+                f_uhi = f_uhi or n
+            else:
+                Uu = U1
+                pu = PROJ_NONE
+            # lower sub-piston: the same
+            f = Kl * uh
+            b = Kl * Ul - tMl * Vl - f
+            Vb = -2.0 * b / (al + sqrt(a2l + c4l * abs(b)))
+            U1 = Ul + Vb * dt
+            Vl = 2.0 * Vb - Vl
+            Dl += (Cl + Ctl * abs(Vb)) * Vb * Vb * dt
+            Wl += Vb * f * dt
+            rel = U1 - ue
+            if rel < lol:
+                Ul = ue + lol
+                Pl += hKl * (Ul * Ul - U1 * U1)
+                pl = cll
+                n_llo += 1
+                f_llo = f_llo or n
+            elif rel > hil:
+                Ul = ue + hil
+                Pl += hKl * (Ul * Ul - U1 * U1)
+                pl = chl
+                n_lhi += 1
+                f_lhi = f_lhi or n
+            else:
+                Ul = U1
+                pl = PROJ_NONE
+            if with_force:
+                # F_d (2.9) at the end of the step: gaps (2.12), phi (2.5), C_m and C~_m (2.10)-(2.11)
+                tu = t0u + su * (Uu - ue)
+                tu = 0.0 if tu < 0.0 else (tmu if tu > tmu else tu)  # rounding only
+                tl = t0l + sl * (Ul - ue)
+                tl = 0.0 if tl < 0.0 else (tml if tl > tml else tl)
+                gu = gu_ / log1p(c1u / (c2u - tu))  # phi_u / t_u^3
+                gl = gl_ / log1p(c1l / (c2l - tl))
+                ph_u = gu * tu * tu * tu  # m^3/(Pa s)
+                ph_l = gl * tl * tl * tl
+                S = nu * ph_u + nl * ph_l
+                if S <= S_lock:  # hydraulic lock: C_m held at C_m_max
+                    S = S_lock
+                    n_lock += 1
+                if v >= 0.0:  # exits at the low ends, a = pi t (2 R_0 - t); pi is in k_dyn
+                    qu = gu * tu * tu / (eu_pos - tu)
+                    ql = gl * tl * tl / (el_pos - tl)
+                else:  # exits at the high ends, a = pi t (2 R_1 - t)
+                    qu = gu * tu * tu / (eu_neg - tu)
+                    ql = gl * tl * tl / (el_neg - tl)
+                Ct_m = k_dyn * (nu * qu * qu * ph_u + nl * ql * ql * ph_l) / (S * S * S)
+                append((A2 / S + Ct_m * abs(v)) * v + (Cu + Ctu * abs(Vu)) * Vu
+                       + (Cl + Ctl * abs(Vl)) * Vl)  # (2.9), N
+        self.n = n
+        self.u_m = ue
+        self.U_u, self.V_u, self.U_l, self.V_l = Uu, Vu, Ul, Vl
+        lu.D, lu.W, lu.P, ll.D, ll.W, ll.P = Du, Wu, Pu, Dl, Wl, Pl
+        lu.E = 0.5 * c.upper.M * Vu * Vu + hKu * Uu * Uu  # (3.5), J
+        ll.E = 0.5 * c.lower.M * Vl * Vl + hKl * Ul * Ul
+        if n_ulo or n_uhi or n_llo or n_lhi:
+            for key, count, first in ((("u", clu), n_ulo, f_ulo), (("u", chu), n_uhi, f_uhi),
+                                      (("l", cll), n_llo, f_llo), (("l", chl), n_lhi, f_lhi)):
+                if count:
+                    self.proj_counts[key] += count
+                    self.first_proj_step.setdefault(key, first)
         locked = self._update_main()
-        if locked:
-            self.lock_steps += 1
+        self.lock_steps += n_lock if with_force else locked
         return StepReport(pu, pl, locked)
 
     # -- the main piston, (2.9)-(2.12) -----------------------------------------
     def _update_main(self) -> bool:
-        """Main-piston coefficients at the current gaps; returns the lock state.
-
-        ``C_m = A_m^2 / S`` with ``S = n_u phi_u + n_l phi_l`` (2.10).  When
-        both channels are (nearly) closed, ``S`` falls below ``S_lock =
-        A_m^2 / C_m_max``: the damper is hydraulically locked, ``S`` is held at
-        ``S_lock`` (so ``C_m = C_m_max``, continuous) and the lock is reported.
-        ``C~_m`` is kept for both flow directions (exit areas (2.12)).
-        """
-        c = self.coef
-        cu, cl = c.ch_u, c.ch_l
-        # gaps, clamped against rounding only (the projection keeps them in the domain)
-        tu = min(max(cu.gap(self.U_u - self.u_m), 0.0), cu.t_max)
-        tl = min(max(cl.gap(self.U_l - self.u_m), 0.0), cl.t_max)
-        gu = _phi_over_t3(cu, tu)  # (2.5)
-        gl = _phi_over_t3(cl, tl)
-        ph_u = gu * tu * tu * tu  # (2.5), m^3/(Pa s)
-        ph_l = gl * tl * tl * tl
-        S = cu.n * ph_u + cl.n * ph_l  # m^3/(Pa s)
-        locked = S <= c.S_lock
-        if locked:
-            S = c.S_lock
-        self.C_m = c.A_m * c.A_m / S  # (2.10), N s/m
-        inv_S3 = 1.0 / (S * S * S)
-        # (2.11): n/a^2 (phi/S)^3 = n (phi/a)^2 phi / S^3; exits low (R_0) for V_m >= 0, high (R_1) else
-        qu_pos = _phi_over_exit(tu, cu.R0, gu)
-        ql_pos = _phi_over_exit(tl, cl.R0, gl)
-        qu_neg = _phi_over_exit(tu, cu.R1, gu)
-        ql_neg = _phi_over_exit(tl, cl.R1, gl)
-        self.Ct_m_pos = c.k_dyn * (cu.n * qu_pos * qu_pos * ph_u + cl.n * ql_pos * ql_pos * ph_l) * inv_S3
-        self.Ct_m_neg = c.k_dyn * (cu.n * qu_neg * qu_neg * ph_u + cl.n * ql_neg * ql_neg * ph_l) * inv_S3
-        self.locked = locked
-        return locked
+        """Main-piston coefficients at the current gaps (see :func:`_main_coefficients`); the lock state."""
+        self.C_m, self.Ct_m_pos, self.Ct_m_neg, self.locked = _main_coefficients(
+            self.coef, self.U_u - self.u_m, self.U_l - self.u_m)
+        return self.locked
 
     def force(self, v_m: float) -> float:
         """Damper force F_d (2.9) at the current state for main-piston velocity ``v_m`` (m/s), N.
@@ -452,6 +586,27 @@ class PiecewiseLinearInput:
             return us[0]
         t0, t1 = ts[k - 1], ts[k]
         return us[k - 1] + (us[k] - us[k - 1]) * ((t_ns - t0) / (t1 - t0))
+
+    def values(self, t0_ns: float, step_ns: float, count: int) -> list[float]:
+        """``[value(t0 + j step) for j in range(count)]`` in one pass (same arithmetic), m."""
+        ts, us = self._t, self._u
+        last_t, last_u = ts[-1], us[-1]
+        top = len(ts) - 1
+        k = self._segment(t0_ns)
+        out = []
+        for j in range(count):
+            t = t0_ns + j * step_ns
+            if t >= last_t:
+                out.append(last_u)
+                continue
+            while k < top and ts[k] < t:
+                k += 1
+            if k == 0:
+                out.append(us[0])
+                continue
+            ta = ts[k - 1]
+            out.append(us[k - 1] + (us[k] - us[k - 1]) * ((t - ta) / (ts[k] - ta)))
+        return out
 
     def slope(self, t_ns: float) -> float:
         """``d u_m / dt`` of the segment holding ``t_ns`` (m/s)."""

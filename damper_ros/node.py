@@ -32,7 +32,7 @@ from std_srvs.srv import Trigger
 
 from .model import PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput
 from .params import NODE_NAME, SPECS, ModelParams, NodeSettings, Spec, validate_settings
-from .simulate import advance_one
+from .simulate import advance_along
 
 __all__ = ["DamperNode", "ParameterStartupError", "main"]
 
@@ -273,14 +273,9 @@ class DamperNode(Node):
             self.stats["dropped_steps"] += n - cap
             self._model_ns = now - cap * dt_ns - (now - self._model_ns) % dt_ns
             n = cap
-        d, track = self.damper, self._track
-        model_ns = self._model_ns
-        v = self._v_m
-        for _ in range(n):
-            _, v = advance_one(d, track, model_ns, dt_ns)
-            model_ns += dt_ns
-        self._model_ns = model_ns
-        self._v_m = v
+        if n:
+            _, self._v_m = advance_along(self.damper, self._track, self._model_ns, n, dt_ns)
+            self._model_ns += n * dt_ns
         self._substeps_last = n
         self.stats["steps"] += n
 

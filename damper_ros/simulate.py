@@ -111,12 +111,19 @@ def run_samples(params: ModelParams, t: Sequence[float], u: Sequence[float],
 
 
 def advance_one(d: Damper, track: PiecewiseLinearInput, model_ns: int, dt_ns: int):
-    """One step of ``d`` from ``model_ns`` along ``track``; returns ``(StepReport, v_m)`` at the end.
+    """One step of ``d`` from ``model_ns`` along ``track``; returns ``(StepReport, v_m)`` at the end."""
+    return advance_along(d, track, model_ns, 1, dt_ns)
 
-    The one place where the node and the simulator turn samples into a step.
+
+def advance_along(d: Damper, track: PiecewiseLinearInput, model_ns: int, n: int, dt_ns: int):
+    """``n`` steps of ``d`` from ``model_ns`` along ``track``; returns ``(StepReport, v_m)`` at the end.
+
+    The one place where the node and the simulator turn samples into steps:
+    ``u_m`` at each half and end time from the piecewise-linear input, ``v_m``
+    the slope of the segment holding the last end time.
     """
-    t_end = model_ns + dt_ns
-    rep = d.step(track.value(model_ns + 0.5 * dt_ns), track.value(t_end))
+    t_end = model_ns + n * dt_ns
+    rep = d.advance(track.values(model_ns + 0.5 * dt_ns, dt_ns, n), track.values(model_ns + dt_ns, dt_ns, n))
     return rep, track.slope(t_end)
 
 

@@ -99,14 +99,16 @@ def phi_paper(R0, R1, t, mu=0.0266, L=0.01):
 
 def main_coefficients_paper(t_u, t_l, v_m, p=TABLE1):
     """(2.10)-(2.12) as printed, with the exit areas chosen by the sign of v_m."""
-    pu, pl = phi_paper(p.R_u0, p.R_u1, t_u), phi_paper(p.R_l0, p.R_l1, t_l)
+    pu, pl = phi_paper(p.R_u0, p.R_u1, t_u), phi_paper(p.R_l0, p.R_l1, t_l)  # 0 at t = 0
     S = p.n_u * pu + p.n_l * pl
     Cm = p.A_m**2 / S
     if v_m >= 0:
         a_u, a_l = math.pi * t_u * (2 * p.R_u0 - t_u), math.pi * t_l * (2 * p.R_l0 - t_l)
     else:
         a_u, a_l = math.pi * t_u * (2 * p.R_u1 - t_u), math.pi * t_l * (2 * p.R_l1 - t_l)
-    Ctm = p.rho * p.A_m**3 / (2 * p.C_d**2) * (p.n_u / a_u**2 * (pu / S) ** 3 + p.n_l / a_l**2 * (pl / S) ** 3)
+    term_u = p.n_u / a_u**2 * (pu / S) ** 3 if t_u > 0 else 0.0  # the t -> 0 limit is 0
+    term_l = p.n_l / a_l**2 * (pl / S) ** 3 if t_l > 0 else 0.0
+    Ctm = p.rho * p.A_m**3 / (2 * p.C_d**2) * (term_u + term_l)
     return Cm, Ctm
 
 
@@ -378,3 +380,50 @@ def test_piecewise_linear_input_segments():
     assert len(track) == 3
     with pytest.raises(ValueError):
         track.push(2_500_000, 0.0)
+
+
+def test_fused_loop_matches_the_reference_formulas_step_by_step():
+    """Damper.advance (the hot loop) against midpoint_step, the projection and (2.9)-(2.12) typed here."""
+    c = CASES[2]
+    p = TABLE1
+    co = coefficients(p)
+    dt = co.dt
+    N = 6000  # 0.6 s: both bounds of both gaps are met
+    uh = [c.u_m((n + 0.5) * dt) for n in range(N)]
+    ue = [c.u_m((n + 1) * dt) for n in range(N)]
+    ve = [c.v_m((n + 1) * dt) for n in range(N)]
+    d = Damper(p)
+    forces = []
+    d.advance(uh, ue, ve, forces)
+    # reference: one sub-piston at a time, plain formulas
+    U = {"u": 0.0, "l": 0.0}
+    V = {"u": 0.0, "l": 0.0}
+    F_ref = []
+    for n in range(N):
+        for side, sp, R0, R1, t0 in (("u", co.upper, p.R_u0, p.R_u1, p.t_u0), ("l", co.lower, p.R_l0, p.R_l1, p.t_l0)):
+            U1, V1, _ = midpoint_step(U[side], V[side], sp.K * uh[n], sp.M, sp.K, sp.C, sp.Ct, dt)
+            gap = t0 + (R1 - R0) / p.L_m * (U1 - ue[n])
+            t_max = min(R0, R1)
+            if gap < 0 or gap > t_max:  # hold the gap on the bound it crossed
+                target = 0.0 if gap < 0 else t_max
+                U1 = ue[n] + (target - t0) * p.L_m / (R1 - R0)
+            U[side], V[side] = U1, V1
+        t_u = min(max(p.t_u0 + (p.R_u1 - p.R_u0) / p.L_m * (U["u"] - ue[n]), 0.0), min(p.R_u0, p.R_u1))
+        t_l = min(max(p.t_l0 + (p.R_l1 - p.R_l0) / p.L_m * (U["l"] - ue[n]), 0.0), min(p.R_l0, p.R_l1))
+        Cm, Ctm = main_coefficients_paper(t_u, t_l, ve[n])
+        F_ref.append(Cm * ve[n] + Ctm * abs(ve[n]) * ve[n]
+                     + co.upper.C * V["u"] + co.upper.Ct * abs(V["u"]) * V["u"]
+                     + co.lower.C * V["l"] + co.lower.Ct * abs(V["l"]) * V["l"])
+    assert d.U_u == pytest.approx(U["u"], rel=1e-12, abs=1e-15)
+    assert d.V_l == pytest.approx(V["l"], rel=1e-9, abs=1e-12)
+    F_ref = np.array(F_ref)
+    assert np.max(np.abs(np.array(forces) - F_ref)) <= 1e-9 * np.max(np.abs(F_ref))
+    assert sum(d.proj_counts.values()) > 1000
+
+
+def test_piecewise_linear_values_equal_value():
+    track = PiecewiseLinearInput(keep=6)
+    for k, u in enumerate([0.0, 0.3, -0.1, 0.25, 0.25]):
+        track.push(k * 1_000_000, u)
+    times = [200_000 + j * 70_000 for j in range(70)]
+    assert track.values(200_000, 70_000, 70) == [track.value(t) for t in times]
