@@ -50,4 +50,5 @@ damper_node:
     max_displacement: 2.0  # samples with abs(u_m) beyond this are rejected [m]
     max_velocity: 20.0  # samples implying a speed beyond this are rejected [m/s]
     executor: "events"  # executor used by main(): events (rclpy.experimental.EventsExecutor, driven by a spin_once loop) or single_threaded
+    step_on: "timer"  # what advances the model: timer (a tick at publish_rate) or input (every accepted sample steps by its own elapsed time and publishes at once)
     diagnostics_period: 1.0  # period of the /diagnostics status [s]

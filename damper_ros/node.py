@@ -110,7 +110,10 @@ class DamperNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self._msg_force, self._msg_e_u, self._msg_e_l = Float64(), Float64(), Float64()
-        self.timer = self.create_timer(1.0 / self.settings.publish_rate, self._on_tick)
+        self._input_mode = self.settings.step_on == "input"
+        # timer mode: a tick at publish_rate steps and publishes; input mode: every sample does
+        self.timer = None if self._input_mode else self.create_timer(1.0 / self.settings.publish_rate,
+                                                                      self._on_tick)
         self.diag_timer = self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
         self.get_logger().info(
             f"damper model ready: dt = {self.params.dt:g} s, publish_rate = {self.settings.publish_rate:g} Hz, "
@@ -163,7 +166,7 @@ class DamperNode(Node):
         return self.get_clock().now().nanoseconds
 
     def _on_displacement(self, msg: Float64) -> None:
-        """Accept or reject one sample; the model is not touched here."""
+        """Accept or reject one sample; in ``step_on: input`` mode step and publish at once."""
         u = msg.data
         self.stats["received"] += 1
         if not math.isfinite(u):
@@ -183,7 +186,9 @@ class DamperNode(Node):
                 self.stats["rejected_velocity"] += 1
                 return
         self.stats["accepted"] += 1
-        self._latest = (now, u)
+        previous, self._latest = self._latest, (now, u)
+        if self._input_mode:
+            self._step_on_input(now, u, previous)
 
     # ------------------------------------------------------------------
     # Stepping
@@ -246,6 +251,29 @@ class DamperNode(Node):
             # of max_substeps * dt, so that catching up always fits in one tick; beyond
             # that u_m is held until the sample comes.
             self._substeps_last = 0
+        self._publish()
+
+    def _step_on_input(self, now: int, u: float, previous: Optional[tuple[int, float]]) -> None:
+        """``step_on: input``: advance the model by this sample's own elapsed time and publish."""
+        self.stats["ticks"] += 1
+        self._apply_pending()
+        if not self._anchored or self._reset_requested:
+            self._reset_requested = False
+            self._anchor(now, u)
+        elif now < self._model_ns:
+            self.stats["clock_jumps"] += 1
+            self.get_logger().warn("clock went backwards: model re-anchored at the latest sample")
+            self._anchor(now, u)
+        elif previous is not None and now - previous[0] > int(self.settings.input_timeout * 1e9):
+            # resumed after a stale gap: translate (no impulse) and restart the line at this sample
+            self._reanchor(u)
+            self._track = PiecewiseLinearInput()
+            self._track.push(now, u)
+            self._model_ns = now
+            self._v_m = 0.0
+        else:
+            self._advance(now, u)
+        self._stale = False
         self._publish()
 
     def _reanchor(self, u: float) -> None:
@@ -331,7 +359,7 @@ class DamperNode(Node):
         if self._latest is None:
             level, state = DiagnosticStatus.WARN, "waiting"
             msgs.append(f"waiting for the first sample on {self.sub.topic_name}")
-        elif self._stale:
+        elif self._stale or now - self._latest[0] > int(self.settings.input_timeout * 1e9):
             level, state = DiagnosticStatus.WARN, "stale"
             msgs.append(f"input stale: no sample for {(now - self._latest[0]) * 1e-9:.3g} s, u_m held")
         else:
@@ -355,6 +383,7 @@ class DamperNode(Node):
             "state": state,
             "input_rate_hz": f"{rate('accepted'):.1f}",
             "input_age_s": f"{age:.4f}" if math.isfinite(age) else "none",
+            "step_on": self.settings.step_on,
             "tick_rate_hz": f"{rate('ticks'):.1f}",
             "substeps_per_tick": str(self._substeps_last),
             "steps_per_s": f"{rate('steps'):.0f}",

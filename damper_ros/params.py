@@ -249,6 +249,9 @@ class NodeSettings:
     executor: str = _p("events", "", "executor used by main(): events (rclpy.experimental.EventsExecutor, "
                        "driven by a spin_once loop) or single_threaded", "node",
                        choices=("single_threaded", "events"), read_only=True)
+    step_on: str = _p("timer", "", "what advances the model: timer (a tick at publish_rate) or input "
+                      "(every accepted sample steps by its own elapsed time and publishes at once)", "node",
+                      choices=("timer", "input"), read_only=True)
     diagnostics_period: float = _p(1.0, "s", "period of the /diagnostics status", "node",
                                    lo=0.01, hi=60.0, read_only=True)
 

@@ -110,6 +110,13 @@ class Harness:
             self.set_clock(start_ns + (k + 1) * period_ns)
             self.wait_outputs(self.node.stats["published"])
 
+    def lockstep_input(self, samples, period_ns: int = 1_000_000, start_ns: int = T0_NS) -> None:
+        """``step_on: input``: /clock moves to start + k period, then sample k is sent and answered."""
+        for k, u in enumerate(samples):
+            self.set_clock(start_ns + k * period_ns, expect_tick=False)
+            self.send(u)
+            self.wait_outputs(self.node.stats["published"])
+
     def all_outputs_finite(self) -> bool:
         return all(math.isfinite(x) for x in self.force + self.e_u + self.e_l)
 

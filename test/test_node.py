@@ -61,6 +61,34 @@ def test_sim_time_stream_equals_offline_simulator(harness):
     assert h.node.stats["steps"] == 10 * (len(samples) - 1)
 
 
+def test_input_mode_stream_equals_offline_simulator(harness):
+    """step_on: input: every sample steps by its own elapsed time and publishes at once; same numbers."""
+    h = harness(overrides={"step_on": "input"})
+    assert h.node.timer is None
+    samples = case_samples(2, 300)
+    h.lockstep_input(samples)
+    ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
+    assert len(h.force) == len(samples) == h.node.stats["published"]
+    np.testing.assert_allclose(h.force, ref["F_d"][::10], rtol=1e-9, atol=1e-9 * np.max(np.abs(ref["F_d"])))
+    np.testing.assert_allclose(h.e_l, ref["E_l"][::10], rtol=1e-9, atol=1e-12)
+
+
+def test_input_mode_resumes_after_stale_gap_without_impulse(harness):
+    h = harness(overrides={"step_on": "input", "input_timeout": 0.05})
+    samples = case_samples(3, 100)
+    h.lockstep_input(samples)
+    t = T0_NS + 100 * 1_000_000
+    h.set_clock(t + 200_000_000, expect_tick=False)  # 0.2 s without samples
+    assert h.node.diagnostics().level == WARN and "stale" in h.node.diagnostics().message
+    F_rest = h.node.damper.force(0.0)  # the state's force with the input at rest
+    h.lockstep_input([samples[-1] + 0.05, samples[-1] + 0.05], start_ns=t + 201_000_000)
+    assert h.node.stats["reanchors"] == 1
+    # translated, not kicked: the resumed sample gives the rest force of the kept state
+    # (a 0.05 m jump taken as motion over 1 ms would be 50 m/s: tens of kN)
+    assert h.force[-2] == pytest.approx(F_rest, rel=1e-12, abs=1e-9)
+    assert abs(h.force[-1] - F_rest) < 1.0
+
+
 def test_namespace_and_remapping(harness):
     h = harness(namespace="/rig/front_left", driver_ns="/rig/front_left", sim_time=False)
     n = h.node
