@@ -34,6 +34,7 @@ __all__ = [
     "subpiston_coefficients",
     "phi",
     "midpoint_step",
+    "integrate_subpiston",
     "StepReport",
     "Ledger",
     "Damper",
@@ -242,6 +243,29 @@ def midpoint_step(U: float, V: float, f: float, M: float, K: float, C: float, Ct
     b = K * U - two_M_dt * V - f  # N
     Vbar = -2.0 * b / (a + math.sqrt(a * a + 4.0 * Ct * abs(b)))  # m/s
     return U + Vbar * dt, 2.0 * Vbar - V, Vbar
+
+
+def integrate_subpiston(M: float, K: float, C: float, Ct: float, dt: float, U0: float, V0: float,
+                        f_half: Sequence[float]) -> tuple[list[float], list[float]]:
+    """(3.1) alone, no projection: ``len(f_half)`` steps of (3.4) from ``(U0, V0)``.
+
+    ``f_half[n] = f((n + 1/2) dt)`` in N.  Returns the lists ``U_1..U_N`` (m) and
+    ``V_1..V_N`` (m/s).  The loop of :func:`midpoint_step` with its constants
+    computed once; used to compare the scheme with other integrators.
+    """
+    two_M_dt = 2.0 * M / dt
+    a = two_M_dt + 0.5 * K * dt + C
+    a2, c4 = a * a, 4.0 * Ct
+    U, V = U0, V0
+    Us, Vs = [], []
+    for f in f_half:
+        b = K * U - two_M_dt * V - f
+        Vb = -2.0 * b / (a + sqrt(a2 + c4 * abs(b)))
+        U += Vb * dt
+        V = 2.0 * Vb - V
+        Us.append(U)
+        Vs.append(V)
+    return Us, Vs
 
 
 class StepReport(NamedTuple):

@@ -11,7 +11,7 @@ import pytest
 
 from damper_ros.cases import CASES
 from damper_ros.model import (PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput, coefficients,
-                              midpoint_step, phi)
+                              integrate_subpiston, midpoint_step, phi)
 from damper_ros.params import ModelParams
 from damper_ros.simulate import run_function, run_samples
 
@@ -61,6 +61,16 @@ def test_theorem1_matches_printed_formula():
             V1_paper = alpha - math.sqrt(alpha**2 + 4 * beta) - V
         _, V1, _ = midpoint_step(U, V, f, sp.M, sp.K, sp.C, sp.Ct, dt)
         assert V1 == pytest.approx(V1_paper, rel=1e-6, abs=1e-9)
+
+
+def test_integrate_subpiston_is_the_scheme():
+    sp = coefficients(TABLE1).upper
+    f = [sp.K * CASES[3].u_m((n + 0.5) * 1e-4) for n in range(500)]
+    Us, Vs = integrate_subpiston(sp.M, sp.K, sp.C, sp.Ct, 1e-4, 1e-4, 0.0, f)
+    U, V = 1e-4, 0.0
+    for n in range(500):
+        U, V, _ = midpoint_step(U, V, f[n], sp.M, sp.K, sp.C, sp.Ct, 1e-4)
+        assert Us[n] == pytest.approx(U, rel=1e-14, abs=1e-18) and Vs[n] == pytest.approx(V, rel=1e-12, abs=1e-15)
 
 
 def test_theorem1_large_b_and_tiny_Ct_stay_finite():

@@ -1,0 +1,240 @@
+"""N independent dampers stepped in lockstep with numpy (parameter sweeps, dyno characterisation).
+
+Each damper has its own parameters and its own input; all share one ``dt``.
+The arithmetic is that of :meth:`damper_ros.model.Damper.advance`, element by
+element, so each damper's numbers equal the scalar stepper's (tested to 1e-12).
+
+    b = BatchDamper([ModelParams(r_u=r, r_l=r) for r in radii])
+    for n in range(N):
+        F = b.step(u_half, u_end, v_end)    # arrays of shape (N,) in m, m, m/s; F in N
+
+No rclpy.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+
+from .model import PROJ_CLOSED, PROJ_OPEN, coefficients
+from .params import ModelParams
+
+__all__ = ["BatchDamper"]
+
+
+class BatchDamper:
+    """State, ledgers and counters of N dampers as arrays of shape ``(N,)``.
+
+    Attributes after each step: ``U_u, V_u, U_l, V_l`` (m, m/s), ``u_m`` (m),
+    ``D_u, W_u, P_u, D_l, W_l, P_l`` (J, see :class:`damper_ros.model.Ledger`),
+    ``proj`` (counts per damper, keyed like ``Damper.proj_counts``), ``lock_steps``.
+    """
+
+    def __init__(self, params: Sequence[ModelParams], u_m0: np.ndarray | float = 0.0) -> None:
+        if not params:
+            raise ValueError("BatchDamper needs at least one parameter set")
+        coefs = [coefficients(p) for p in params]
+        dts = {c.dt for c in coefs}
+        if len(dts) != 1:
+            raise ValueError(f"all dampers of a batch share one dt; got {sorted(dts)}")
+        self.params = list(params)
+        self.dt = dts.pop()
+        self.N = len(params)
+        col = lambda values: np.array(values, dtype=float)  # noqa: E731
+        ku = np.array([c.kern_u[:9] for c in coefs], dtype=float).T
+        kl = np.array([c.kern_l[:9] for c in coefs], dtype=float).T
+        (self._Ku, self._tMu, self._au, self._a2u, self._c4u, self._Cu, self._Ctu, self._lou, self._hiu) = ku
+        (self._Kl, self._tMl, self._al, self._a2l, self._c4l, self._Cl, self._Ctl, self._lol, self._hil) = kl
+        self._code_u = (coefs[0].kern_u[9], coefs[0].kern_u[10])  # same for every valid geometry
+        self._code_l = (coefs[0].kern_l[9], coefs[0].kern_l[10])
+        km = np.array([c.kern_main for c in coefs], dtype=float).T
+        (self._t0u, self._su, self._tmu, self._gu, self._c1u, self._c2u, self._nu, self._eu_pos, self._eu_neg,
+         self._t0l, self._sl, self._tml, self._gl, self._c1l, self._c2l, self._nl, self._el_pos, self._el_neg,
+         self._S_lock, self._A2, self._k_dyn) = km
+        self._hKu, self._hKl = 0.5 * self._Ku, 0.5 * self._Kl
+        self._deu, self._del = self._eu_pos - self._eu_neg, self._el_pos - self._el_neg
+        self._Mu = col([c.upper.M for c in coefs])
+        self._Ml = col([c.lower.M for c in coefs])
+        self._init = np.array([[p.u_u0, p.v_u0, p.u_l0, p.v_l0] for p in params], dtype=float).T
+        self.reset(u_m0)
+
+    def reset(self, u_m0: np.ndarray | float = 0.0) -> None:
+        """Initial state relative to ``u_m0`` (m), ledgers and counters cleared."""
+        N = self.N
+        self.u_m = np.broadcast_to(np.asarray(u_m0, dtype=float), (N,)).copy()
+        u0, v0, l0, w0 = self._init
+        self.U_u, self.V_u = self.u_m + u0, v0.copy()
+        self.U_l, self.V_l = self.u_m + l0, w0.copy()
+        self.D_u, self.W_u, self.P_u = np.zeros(N), np.zeros(N), np.zeros(N)
+        self.D_l, self.W_l, self.P_l = np.zeros(N), np.zeros(N), np.zeros(N)
+        self._n_ulo, self._n_uhi = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
+        self._n_llo, self._n_lhi = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
+        self.lock_steps = np.zeros(N, dtype=np.int64)
+        self.n = 0
+        (self._f, self._b, self._t1, self._t2, self._t3, self._U1, self._S, self._F,
+         self._tu, self._tl, self._gu_b, self._gl_b, self._phu, self._phl) = np.zeros((14, N))
+        self._below, self._above = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
+        self.E0_u, self.E0_l = self.energies()
+
+    # -- one step ---------------------------------------------------------------
+    # The arithmetic below is Damper.advance's, element by element, written with
+    # in-place numpy operations on preallocated buffers: at N = 10,000 the
+    # temporaries of the plain expressions cost more than the arithmetic.
+    def _sub(self, U, V, U1, uh, ue, K, tM, a, a2, c4, C, Ct, lo, hi, hK, D, W, P, n_lo, n_hi) -> None:
+        """(3.4) by Theorem 1, ledger (3.5) and projection (4.1) for one sub-piston of every damper.
+
+        Updates ``U`` (m), ``V`` (m/s), ``D``, ``W``, ``P`` (J) and the counters in place.
+        """
+        f, b, t1, t2, t3 = self._f, self._b, self._t1, self._t2, self._t3
+        below, above = self._below, self._above
+        dt = self.dt
+        np.multiply(K, uh, out=f)  # f_{n+1/2} = K u_m, N
+        np.multiply(K, U, out=b)  # b = K U_n - (2M/dt) V_n - f, N
+        np.multiply(tM, V, out=t1)
+        b -= t1
+        b -= f
+        np.abs(b, out=t1)  # a + sqrt(a^2 + 4 C~ |b|)
+        t1 *= c4
+        t1 += a2
+        np.sqrt(t1, out=t1)
+        t1 += a
+        np.divide(b, t1, out=t1)  # Vb = -2 b / (...), m/s
+        t1 *= -2.0
+        Vb = t1
+        np.multiply(Vb, dt, out=U1)  # U1 = U + Vb dt
+        U1 += U
+        V *= -1.0  # V_{n+1} = 2 Vb - V_n
+        np.multiply(Vb, 2.0, out=t2)
+        V += t2
+        np.abs(Vb, out=t2)  # D += (C + C~|Vb|) Vb^2 dt, J
+        t2 *= Ct
+        t2 += C
+        t2 *= Vb
+        t2 *= Vb
+        t2 *= dt
+        D += t2
+        np.multiply(Vb, f, out=t2)  # W += Vb f dt, J
+        t2 *= dt
+        W += t2
+        np.subtract(U1, ue, out=t1)  # rel = U1 - u_m
+        np.less(t1, lo, out=below)
+        np.greater(t1, hi, out=above)
+        # U = U1 + below ((ue + lo) - U1) + above ((ue + hi) - U1): U1 exactly where nothing crosses
+        np.add(ue, lo, out=t2)
+        t2 -= U1
+        t2 *= below
+        np.add(ue, hi, out=t3)
+        t3 -= U1
+        t3 *= above
+        np.add(U1, t2, out=U)
+        U += t3
+        np.multiply(U, U, out=t2)  # P += K/2 (U_proj^2 - U1^2), J
+        np.multiply(U1, U1, out=t3)
+        t2 -= t3
+        t2 *= hK
+        P += t2
+        n_lo += below
+        n_hi += above
+
+    def step(self, u_half: np.ndarray, u_end: np.ndarray,
+             v_end: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+        """One ``dt`` for every damper (inputs in m, shape ``(N,)``).
+
+        With ``v_end`` (m/s), returns F_d (2.9) at the end of the step, N, shape
+        ``(N,)`` (an array reused by the next step: copy it to keep it).  Without
+        it, the force is not evaluated (call :meth:`force` when an output is due).
+        """
+        self._sub(self.U_u, self.V_u, self._U1, u_half, u_end, self._Ku, self._tMu, self._au, self._a2u,
+                  self._c4u, self._Cu, self._Ctu, self._lou, self._hiu, self._hKu, self.D_u, self.W_u,
+                  self.P_u, self._n_ulo, self._n_uhi)
+        self._sub(self.U_l, self.V_l, self._U1, u_half, u_end, self._Kl, self._tMl, self._al, self._a2l,
+                  self._c4l, self._Cl, self._Ctl, self._lol, self._hil, self._hKl, self.D_l, self.W_l,
+                  self.P_l, self._n_llo, self._n_lhi)
+        np.copyto(self.u_m, u_end)
+        self.n += 1
+        return None if v_end is None else self.force(v_end)
+
+    def _gap(self, U, t0, s, t_max, g, c1, c2, t, gout, ph) -> None:
+        """Gap (2.12) into ``t`` (clamped against rounding), ``phi/t^3`` (2.5) into ``gout``, phi into ``ph``."""
+        np.subtract(U, self.u_m, out=t)
+        t *= s
+        t += t0
+        np.maximum(t, 0.0, out=t)  # (np.clip is slower than the pair)
+        np.minimum(t, t_max, out=t)
+        np.subtract(c2, t, out=gout)
+        np.divide(c1, gout, out=gout)
+        np.log1p(gout, out=gout)
+        np.divide(g, gout, out=gout)
+        np.multiply(gout, t, out=ph)
+        ph *= t
+        ph *= t
+
+    def force(self, v: np.ndarray) -> np.ndarray:
+        """F_d (2.9) at the current state for main-piston velocities ``v`` (m/s), N."""
+        tu, tl, gu, gl, phu, phl = self._tu, self._tl, self._gu_b, self._gl_b, self._phu, self._phl
+        t1, t2, t3, S, out, pos = self._t1, self._t2, self._t3, self._S, self._F, self._below
+        self._gap(self.U_u, self._t0u, self._su, self._tmu, self._gu, self._c1u, self._c2u, tu, gu, phu)
+        self._gap(self.U_l, self._t0l, self._sl, self._tml, self._gl, self._c1l, self._c2l, tl, gl, phl)
+        np.multiply(self._nu, phu, out=S)  # S = n_u phi_u + n_l phi_l
+        np.multiply(self._nl, phl, out=t1)
+        S += t1
+        np.less_equal(S, self._S_lock, out=self._above)
+        self.lock_steps += self._above
+        np.maximum(S, self._S_lock, out=S)  # hydraulic lock: C_m held at C_m_max
+        np.greater_equal(v, 0.0, out=pos)  # exits at the low ends for V_m >= 0, else the high ends
+        # q = phi / a (pi folded into k_dyn): g t^2 / (2 R_exit - t), R_exit chosen by a blend
+        np.multiply(pos, self._deu, out=t1)
+        t1 += self._eu_neg
+        t1 -= tu
+        np.multiply(gu, tu, out=t2)
+        t2 *= tu
+        t2 /= t1  # q_u
+        t2 *= t2
+        t2 *= phu
+        t2 *= self._nu  # n_u q_u^2 phi_u
+        np.multiply(pos, self._del, out=t1)
+        t1 += self._el_neg
+        t1 -= tl
+        np.multiply(gl, tl, out=t3)
+        t3 *= tl
+        t3 /= t1  # q_l
+        t3 *= t3
+        t3 *= phl
+        t3 *= self._nl
+        t2 += t3
+        t2 *= self._k_dyn
+        np.multiply(S, S, out=t1)
+        t1 *= S
+        t2 /= t1  # C~_m, (2.11)
+        np.abs(v, out=t1)  # (A2/S + C~_m |v|) v
+        t1 *= t2
+        np.divide(self._A2, S, out=t3)
+        t1 += t3
+        np.multiply(t1, v, out=out)
+        for Vs, C, Ct in ((self.V_u, self._Cu, self._Ctu), (self.V_l, self._Cl, self._Ctl)):
+            np.abs(Vs, out=t1)  # + (C + C~ |V|) V for each sub-piston
+            t1 *= Ct
+            t1 += C
+            t1 *= Vs
+            out += t1
+        return out
+
+    # -- reporting ----------------------------------------------------------------
+    def energies(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(E_u, E_l)`` of (3.5), J, shape ``(N,)``."""
+        return (0.5 * self._Mu * self.V_u * self.V_u + self._hKu * self.U_u * self.U_u,
+                0.5 * self._Ml * self.V_l * self.V_l + self._hKl * self.U_l * self.U_l)
+
+    def residuals(self) -> tuple[np.ndarray, np.ndarray]:
+        """``E + D - W - E0`` per sub-piston, J (equals ``P`` up to rounding)."""
+        E_u, E_l = self.energies()
+        return E_u + self.D_u - self.W_u - self.E0_u, E_l + self.D_l - self.W_l - self.E0_l
+
+    @property
+    def proj(self) -> dict[tuple[str, int], np.ndarray]:
+        """Projection counts per damper, keyed ``(side, PROJ_CLOSED | PROJ_OPEN)``."""
+        (ulo, uhi), (llo, lhi) = self._code_u, self._code_l
+        out = {("u", ulo): self._n_ulo, ("u", uhi): self._n_uhi, ("l", llo): self._n_llo, ("l", lhi): self._n_lhi}
+        assert set(out) == {("u", PROJ_CLOSED), ("u", PROJ_OPEN), ("l", PROJ_CLOSED), ("l", PROJ_OPEN)}
+        return out

@@ -1,0 +1,710 @@
+"""``damper_bench``: benchmarks against the peers a user would pick instead; writes BENCHMARKS.md.
+
+    damper_bench                 # everything, a few minutes
+    damper_bench --quick         # the same tables on small sizes, under a minute
+    damper_bench --only model    # one section: model, ivp, batch, node
+
+Every ratio is measured side by side in one run; absolute figures on a shared
+2-core machine are only indicative.  Each table gives the median and the spread
+(min..max) of its repetitions.  Nothing here asserts a speed: the test suite runs
+``--quick --only model`` once as a smoke test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import importlib.metadata
+import math
+import os
+import platform
+import re
+import signal
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from .batch import BatchDamper
+from .cases import CASES
+from .isolation import claim_domain, release_domain
+from .model import Damper, coefficients, integrate_subpiston, midpoint_step, phi
+from .params import ModelParams
+
+__all__ = ["main"]
+
+
+# ---------------------------------------------------------------------------
+# Reporting
+# ---------------------------------------------------------------------------
+
+@dataclass
+class Table:
+    title: str
+    columns: list[str]
+    rows: list[list[str]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    def markdown(self) -> str:
+        out = [f"### {self.title}", "", "| " + " | ".join(self.columns) + " |",
+               "|" + "---|" * len(self.columns)]
+        out += ["| " + " | ".join(r) + " |" for r in self.rows]
+        if self.notes:
+            out.append("")
+            out += [f"- {n}" for n in self.notes]
+        return "\n".join(out) + "\n"
+
+
+def _spread(values: list[float], fmt: str = "{:.3g}") -> str:
+    """``median (min..max)`` of repetitions."""
+    med = statistics.median(values)
+    if len(values) == 1:
+        return fmt.format(med)
+    return f"{fmt.format(med)} ({fmt.format(min(values))}..{fmt.format(max(values))})"
+
+
+def _reps(fn: Callable[[], float], reps: int) -> list[float]:
+    return [fn() for _ in range(reps)]
+
+
+def machine_info() -> list[str]:
+    cpu = platform.processor() or "?"
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            m = re.search(r"model name\s*:\s*(.*)", fh.read())
+            cpu = m.group(1).strip() if m else cpu
+    except OSError:
+        pass
+    versions = []
+    for pkg in ("numpy", "scipy", "ros-jazzy-rclpy", "ros-jazzy-rmw-fastrtps-cpp"):
+        try:
+            versions.append(f"{pkg} {importlib.metadata.version(pkg)}")
+        except importlib.metadata.PackageNotFoundError:
+            versions.append(f"{pkg} (not installed)")
+    return [f"machine: {os.cpu_count()} cores, {cpu}, {platform.system()} {platform.release()}",
+            f"Python {platform.python_version()}; " + ", ".join(versions)]
+
+
+# ---------------------------------------------------------------------------
+# 1. The model step, and a plain implementation of the same step
+# ---------------------------------------------------------------------------
+
+def plain_step(p: ModelParams, c, state: list, u_half: float, u_end: float, v_end: float) -> float:
+    """The same step written plainly, as a user would: the formulas as functions, called per step.
+
+    ``c = coefficients(p)`` is computed once by the caller.
+    ``state = [U_u, V_u, U_l, V_l]``, updated in place; returns F_d (2.9).  The peer
+    of the benchmark (it also checks the fast path: both give the same numbers).
+    """
+    out = []
+    for i, (sp, ch) in enumerate(((c.upper, c.ch_u), (c.lower, c.ch_l))):
+        U, V = state[2 * i], state[2 * i + 1]
+        U1, V1, _ = midpoint_step(U, V, sp.K * u_half, sp.M, sp.K, sp.C, sp.Ct, c.dt)
+        rel = U1 - u_end
+        if rel < ch.rel_lo:
+            U1 = u_end + ch.rel_lo
+        elif rel > ch.rel_hi:
+            U1 = u_end + ch.rel_hi
+        state[2 * i], state[2 * i + 1] = U1, V1
+        t = min(max(ch.gap(U1 - u_end), 0.0), ch.t_max)
+        R_exit = ch.R0 if v_end >= 0 else ch.R1
+        a = math.pi * t * (2 * R_exit - t)
+        out.append((t, phi(ch, t), a, sp))
+    (tu, pu, au, su), (tl, pl, al, sl) = out
+    S = max(p.n_u * pu + p.n_l * pl, p.A_m**2 / p.C_m_max)
+    C_m = p.A_m**2 / S
+    terms = sum(n * (ph / S) ** 3 / a**2 for n, ph, a, t in ((p.n_u, pu, au, tu), (p.n_l, pl, al, tl)) if t > 0)
+    Ct_m = p.rho * p.A_m**3 / (2 * p.C_d**2) * terms
+    F = C_m * v_end + Ct_m * abs(v_end) * v_end
+    for sp, V in ((su, state[1]), (sl, state[3])):
+        F += sp.C * V + sp.Ct * abs(V) * V
+    return F
+
+
+def bench_model(quick: bool) -> Table:
+    case = CASES[2]
+    p = ModelParams()
+    dt = p.dt
+    N = 20_000 if quick else 60_000
+    reps = 3 if quick else 5
+    uh = [case.u_m((n + 0.5) * dt) for n in range(N)]
+    ue = [case.u_m((n + 1) * dt) for n in range(N)]
+    ve = [case.v_m((n + 1) * dt) for n in range(N)]
+
+    def fused() -> float:
+        d = Damper(p)
+        F: list = []
+        t = time.perf_counter()
+        d.advance(uh, ue, ve, F)
+        return N / (time.perf_counter() - t)
+
+    def fused_tick() -> float:  # the node's use: 10 steps per call, F_d once per call
+        d = Damper(p)
+        t = time.perf_counter()
+        for k in range(0, N, 10):
+            d.advance(uh[k:k + 10], ue[k:k + 10])
+            d.force(ve[k + 9])
+        return N / (time.perf_counter() - t)
+
+    def per_step() -> float:  # the per-step API: step() then force() every step
+        d = Damper(p)
+        t = time.perf_counter()
+        for i in range(N):
+            d.step(uh[i], ue[i])
+            d.force(ve[i])
+        return N / (time.perf_counter() - t)
+
+    n_plain = N // 4
+    c = coefficients(p)
+
+    def plain() -> float:
+        s = [0.0, 0.0, 0.0, 0.0]
+        t = time.perf_counter()
+        for i in range(n_plain):
+            plain_step(p, c, s, uh[i], ue[i], ve[i])
+        return n_plain / (time.perf_counter() - t)
+
+    # the fast path and the plain one compute the same numbers
+    d = Damper(p)
+    F_fast: list = []
+    d.advance(uh[:2000], ue[:2000], ve[:2000], F_fast)
+    s = [0.0, 0.0, 0.0, 0.0]
+    F_plain = [plain_step(p, c, s, uh[i], ue[i], ve[i]) for i in range(2000)]
+    agree = max(abs(a - b) for a, b in zip(F_fast, F_plain)) / max(map(abs, F_plain))
+
+    rows = {}
+    for name, fn in (("Damper.advance, F_d every step", fused), ("Damper.advance, 10 steps + F_d per tick", fused_tick),
+                     ("Damper.step + Damper.force every step", per_step), ("plain Python step (peer)", plain)):
+        rows[name] = _reps(fn, reps)
+    base = statistics.median(rows["plain Python step (peer)"])
+    table = Table("Full model step, scalar (both sub-pistons, projection, ledger, F_d): Case 2, Table 1, dt = 1e-4 s",
+                  ["implementation", "steps/s", "x plain", "share of one core for real time at dt = 1e-4"])
+    for name, vals in rows.items():
+        med = statistics.median(vals)
+        table.rows.append([name, _spread(vals), f"{med / base:.2f}", f"{1e4 / med * 100:.2f} %"])
+    table.notes.append(f"{reps} repetitions of {N} steps ({n_plain} for the plain step); "
+                       f"F_d of the fast path and of the plain step agree to {agree:.1e} (relative).")
+    table.notes.append("targets: >= 5e5 full steps/s; real time at dt = 1e-4 at most 2 % of a core.")
+    return table
+
+
+# ---------------------------------------------------------------------------
+# 2. Against scipy.integrate.solve_ivp on the sub-piston equation (3.1)
+# ---------------------------------------------------------------------------
+
+def bench_ivp(quick: bool) -> Table:
+    from scipy.integrate import solve_ivp  # noqa: PLC0415
+
+    case = CASES[3]
+    sp = coefficients(ModelParams()).upper
+    M, K, C, Ct = sp.M, sp.K, sp.C, sp.Ct
+    T = 1.0 if quick else 6.0
+    U0, V0 = 1e-4, 0.0  # Case 3's upper sub-piston; projection off: (3.1) alone
+    grid = np.round(np.arange(0.0, T + 1e-9, 0.01), 10)
+    tol = 1e-8  # matched accuracy: max |U error| on the grid
+
+    def rhs(t, y):
+        u, v = y
+        return [v, (-C * v - Ct * abs(v) * v - K * u + K * case.u_m(t)) / M]
+
+    def jac(t, y):
+        return [[0.0, 1.0], [-K / M, -(C + 2.0 * Ct * abs(y[1])) / M]]
+
+    ref = solve_ivp(rhs, (0.0, T), [U0, V0], method="Radau", jac=jac, rtol=1e-13, atol=1e-16,
+                    t_eval=grid, dense_output=False)
+    U_ref, V_ref = ref.y
+
+    def midpoint(dt: float):
+        n = round(T / dt)
+        f = [K * case.u_m((k + 0.5) * dt) for k in range(n)]
+        t0 = time.perf_counter()
+        Us, Vs = integrate_subpiston(M, K, C, Ct, dt, U0, V0, f)
+        el = time.perf_counter() - t0
+        every = round(0.01 / dt)
+        U = np.concatenate([[U0], np.array(Us)[every - 1::every]])
+        V = np.concatenate([[V0], np.array(Vs)[every - 1::every]])
+        return el, np.max(np.abs(U - U_ref)), np.max(np.abs(V - V_ref))
+
+    def ivp(method: str, rtol: float, t_end: float):
+        kw = dict(jac=jac) if method in ("Radau", "BDF", "LSODA") else {}
+        g = grid[grid <= t_end + 1e-12]
+        t0 = time.perf_counter()
+        sol = solve_ivp(rhs, (0.0, t_end), [U0, V0], method=method, rtol=rtol, atol=rtol * 1e-6, t_eval=g, **kw)
+        el = time.perf_counter() - t0
+        n = len(g)
+        return el, np.max(np.abs(sol.y[0] - U_ref[:n])), np.max(np.abs(sol.y[1] - V_ref[:n])), sol.nfev
+
+    table = Table(f"Sub-piston equation (3.1), Case 3, Table 1, T = {T:g} s, projection off: time to reach "
+                  f"max |U error| <= {tol:g} m",
+                  ["method", "setting that meets it", "wall time [s]", "x midpoint", "max |U err| [m]",
+                   "max |V err| [m/s]", "RHS evaluations"])
+    # the midpoint scheme: the largest dt of a ladder that meets the tolerance
+    for dt in (2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4, 1e-4):
+        el, eu, ev = midpoint(dt)
+        if eu <= tol:
+            break
+    times = [el] + [midpoint(dt)[0] for _ in range(2)]
+    mid_t = statistics.median(times)
+    table.rows.append(["midpoint (3.4), Theorem 1", f"dt = {dt:g} s", _spread(times), "1.00", f"{eu:.1e}",
+                       f"{ev:.1e}", "-"])
+    for method in ("LSODA", "Radau", "BDF", "RK45"):
+        t_end = T if method != "RK45" else min(T, 0.02)  # explicit: stiffness bounds its step
+        found = None
+        for rtol in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
+            el, eu, ev, nfev = ivp(method, rtol, t_end)
+            if eu <= tol:
+                found = (rtol, el, eu, ev, nfev)
+                break
+        if found is None:
+            table.rows.append([method, "none down to rtol 1e-12", f"{el:.3g}", "-", f"{eu:.1e}", f"{ev:.1e}",
+                               str(nfev)])
+            continue
+        rtol, el, eu, ev, nfev = found
+        times = [el] + [ivp(method, rtol, t_end)[0] for _ in range(2)]
+        scale = T / t_end
+        wall = statistics.median(times) * scale
+        label = f"rtol = {rtol:g}, atol = {rtol * 1e-6:g}"
+        if scale != 1:
+            label += f" (run to {t_end:g} s, time x{scale:g})"
+        table.rows.append([method, label, _spread([x * scale for x in times]), f"{wall / mid_t:.1f}",
+                           f"{eu:.1e}", f"{ev:.1e}", str(nfev)])
+    table.notes += [
+        "reference: Radau with rtol 1e-13, atol 1e-16 and the analytic Jacobian; errors on a 0.01 s grid.",
+        "Radau, BDF and LSODA get the analytic Jacobian; RK45 is explicit and the equation is stiff "
+        "(dt C/M ~ 300 at dt = 1e-4), so it is run over a short span and its time scaled up.",
+        "V: the midpoint rule is A- but not L-stable; from Case 3's initial values (off the slow solution) "
+        "its V carries a decaying step-to-step ripple (MODEL-NOTES), which is where the stiff adaptive "
+        "solvers (Radau, BDF, LSODA) are more accurate in V for the same U accuracy.",
+        "target: the midpoint scheme at least 5 times faster than the fastest solve_ivp method.",
+    ]
+    return table
+
+
+# ---------------------------------------------------------------------------
+# 3. The batch stepper
+# ---------------------------------------------------------------------------
+
+def plain_numpy_step(c: dict, s: dict, uh, ue, v) -> np.ndarray:
+    """The same batch step written with plain numpy expressions (np.where, temporaries): the peer."""
+    dt = c["dt"]
+    for side in ("u", "l"):
+        K, M, C, Ct = c["K" + side], c["M" + side], c["C" + side], c["Ct" + side]
+        U, V = s["U" + side], s["V" + side]
+        a = 2 * M / dt + K * dt / 2 + C
+        b = K * U - 2 * M / dt * V - K * uh
+        Vb = -2 * b / (a + np.sqrt(a * a + 4 * Ct * np.abs(b)))
+        U1 = U + Vb * dt
+        rel = U1 - ue
+        U1 = np.where(rel < c["lo" + side], ue + c["lo" + side], np.where(rel > c["hi" + side], ue + c["hi" + side], U1))
+        s["U" + side], s["V" + side] = U1, 2 * Vb - V
+        t = np.clip(c["t0" + side] + c["s" + side] * (U1 - ue), 0, c["tm" + side])
+        s["t" + side] = t
+        s["ph" + side] = c["g" + side] * t**3 / np.log1p(2 * (c["R1" + side] - c["R0" + side]) / (2 * c["R0" + side] - t))
+        s["a" + side] = np.pi * t * (2 * np.where(v >= 0, c["R0" + side], c["R1" + side]) - t)
+    S = np.maximum(c["nu"] * s["phu"] + c["nl"] * s["phl"], c["S_lock"])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        terms = sum(np.where(s["t" + x] > 0, c["n" + x] * (s["ph" + x] / S) ** 3 / s["a" + x] ** 2, 0.0) for x in "ul")
+    Ct_m = c["k_dyn"] * terms
+    F = c["A2"] / S * v + Ct_m * np.abs(v) * v
+    for side in ("u", "l"):
+        V = s["V" + side]
+        F = F + c["C" + side] * V + c["Ct" + side] * np.abs(V) * V
+    return F
+
+
+def _plain_setup(params: list[ModelParams]) -> tuple[dict, dict]:
+    cs = [coefficients(p) for p in params]
+    arr = lambda f: np.array([f(c, p) for c, p in zip(cs, params)], dtype=float)  # noqa: E731
+    c = {"dt": cs[0].dt, "S_lock": arr(lambda c, p: c.S_lock), "A2": arr(lambda c, p: p.A_m**2),
+         "k_dyn": arr(lambda c, p: c.k_dyn), "nu": arr(lambda c, p: p.n_u), "nl": arr(lambda c, p: p.n_l)}
+    for side in ("u", "l"):
+        c.update({
+            "K" + side: arr(lambda c, p: getattr(c, "upper" if side == "u" else "lower").K),
+            "M" + side: arr(lambda c, p: getattr(c, "upper" if side == "u" else "lower").M),
+            "C" + side: arr(lambda c, p: getattr(c, "upper" if side == "u" else "lower").C),
+            "Ct" + side: arr(lambda c, p: getattr(c, "upper" if side == "u" else "lower").Ct),
+            **{k + side: arr(lambda c, p, k=k, a=a: getattr(getattr(c, "ch_" + side), a))
+               for k, a in (("lo", "rel_lo"), ("hi", "rel_hi"), ("t0", "t0"), ("s", "slope"), ("tm", "t_max"),
+                            ("g", "g"), ("R0", "R0"), ("R1", "R1"))},
+        })
+    n = len(params)
+    s = {"Uu": np.zeros(n), "Vu": np.zeros(n), "Ul": np.zeros(n), "Vl": np.zeros(n)}
+    return c, s
+
+
+def bench_batch(quick: bool) -> Table:
+    case = CASES[2]
+    dt = 1e-4
+    sizes = (1000, 10_000) if not quick else (1000, 5000)
+    steps = 100 if quick else 300
+    reps = 3 if quick else 5
+    table = Table("Batch stepper: N independent dampers in lockstep (Case 2 scaled by a per-damper amplitude)",
+                  ["N", "F_d evaluated", "BatchDamper [damper-steps/s]", "plain numpy peer [damper-steps/s]",
+                   "x plain numpy", "x scalar Damper.advance"])
+    # scalar reference rate, same run
+    p = ModelParams()
+    d = Damper(p)
+    n = 20_000
+    uh = [case.u_m((k + 0.5) * dt) for k in range(n)]
+    ue = [case.u_m((k + 1) * dt) for k in range(n)]
+    ve = [case.v_m((k + 1) * dt) for k in range(n)]
+    scalar = []
+    for _ in range(reps):
+        d = Damper(p)
+        F: list = []
+        t = time.perf_counter()
+        d.advance(uh, ue, ve, F)
+        scalar.append(n / (time.perf_counter() - t))
+    scalar_med = statistics.median(scalar)
+    for N in sizes:
+        amp = np.linspace(0.5, 1.5, N)
+        params = [ModelParams()] * N
+        inputs = [(amp * case.u_m((k + 0.5) * dt), amp * case.u_m((k + 1) * dt), amp * case.v_m((k + 1) * dt))
+                  for k in range(steps)]
+
+        def fast() -> float:
+            b = BatchDamper(params)
+            t = time.perf_counter()
+            for uhk, uek, vk in inputs:
+                b.step(uhk, uek, vk)
+            return N * steps / (time.perf_counter() - t)
+
+        def fast_decimated() -> float:  # F_d every 10th step: a 1 kHz output at dt = 1e-4
+            b = BatchDamper(params)
+            t = time.perf_counter()
+            for k, (uhk, uek, vk) in enumerate(inputs):
+                b.step(uhk, uek, vk if k % 10 == 9 else None)
+            return N * steps / (time.perf_counter() - t)
+
+        def plain() -> float:
+            c, s = _plain_setup(params)
+            t = time.perf_counter()
+            for uhk, uek, vk in inputs:
+                plain_numpy_step(c, s, uhk, uek, vk)
+            return N * steps / (time.perf_counter() - t)
+
+        f, fd, pl = _reps(fast, reps), _reps(fast_decimated, reps), _reps(plain, reps)
+        for label, vals in (("every step", f), ("every 10th step", fd)):
+            table.rows.append([str(N), label, _spread(vals), _spread(pl),
+                               f"{statistics.median(vals) / statistics.median(pl):.2f}",
+                               f"{statistics.median(vals) / scalar_med:.1f}"])
+    # agreement with the scalar stepper, per damper
+    ps = [ModelParams(), ModelParams(r_u=1e-3, r_l=1e-3, rho=835.0), ModelParams(K_u=30000.0, M_l=0.1)]
+    b = BatchDamper(ps)
+    amp = np.array([1.0, 0.7, 1.2])
+    ds = [Damper(q) for q in ps]
+    worst = 0.0
+    for k in range(2000):
+        Fb = b.step(amp * case.u_m((k + 0.5) * dt), amp * case.u_m((k + 1) * dt), amp * case.v_m((k + 1) * dt))
+        for j, dj in enumerate(ds):
+            Fs: list = []
+            dj.advance([amp[j] * case.u_m((k + 0.5) * dt)], [amp[j] * case.u_m((k + 1) * dt)],
+                       [amp[j] * case.v_m((k + 1) * dt)], Fs)
+            worst = max(worst, abs(Fb[j] - Fs[0]) / max(abs(Fs[0]), 1.0))
+    table.notes += [f"{reps} repetitions of {steps} steps; scalar Damper.advance in the same run: "
+                    f"{_spread(scalar)} steps/s.",
+                    f"BatchDamper and the scalar stepper agree to {worst:.1e} (relative F_d, 2000 steps, 3 parameter sets).",
+                    "the plain numpy peer evaluates F_d every step; 'every 10th step' is BatchDamper with "
+                    "F_d at a 1 kHz output rate (dt = 1e-4), as the node and `damper_sim --grid` use it.",
+                    "target: >= 2e7 damper-steps/s at N = 10,000."]
+    return table
+
+
+# ---------------------------------------------------------------------------
+# 4. The node under load (processes over DDS)
+# ---------------------------------------------------------------------------
+
+def _cpu_s(pid: int) -> float:
+    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _start(args: list[str], env: dict) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", *args], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _stop(proc: subprocess.Popen) -> str:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.stderr.read() if proc.stderr else ""
+
+
+class _Probe:
+    """The benchmark's own rclpy node: publishes displacement, records force arrivals."""
+
+    def __init__(self) -> None:
+        import rclpy  # noqa: PLC0415
+        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+        from std_msgs.msg import Float64  # noqa: PLC0415
+
+        self.rclpy = rclpy
+        self.Float64 = Float64
+        rclpy.init()
+        self.node = rclpy.create_node("damper_bench_probe")
+        self.pub = self.node.create_publisher(Float64, "displacement", 10)
+        self.arrivals: list[tuple[int, float]] = []
+        self.node.create_subscription(Float64, "force", self._on_force, 100)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+
+    def _on_force(self, msg) -> None:
+        self.arrivals.append((time.monotonic_ns(), msg.data))
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def wait_for(self, cond: Callable[[], bool], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return cond()
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def _target(kind: str, executor: str, extra: tuple[str, ...] = ()) -> list[str]:
+    if kind == "damper":
+        return ["damper_ros.node", "--ros-args", "-p", f"executor:={executor}", *extra]
+    if kind == "bare3":
+        return ["damper_ros.bench_nodes", "bare", "--executor", executor]
+    if kind == "bare1":
+        return ["damper_ros.bench_nodes", "bare", "--executor", executor, "--publishers", "1"]
+    return ["damper_ros.bench_nodes", "relay", "--executor", executor]
+
+
+def bench_node_cpu(quick: bool, env: dict) -> Table:
+    window = 2.0 if quick else 5.0
+    reps = 1 if quick else 3
+    table = Table(f"Node CPU at publish_rate 1000 Hz, dt 1e-4 (10 steps per tick), 1 kHz input; "
+                  f"{window:g} s windows",
+                  ["process", "executor", "CPU [% of one core]", "above the bare plumbing [points]",
+                   "ticks/s seen by a listener", "tick period p50 / p99 / max [ms]"])
+    results: dict[tuple[str, str], list[tuple[float, float, list[float]]]] = {}
+    probe = _Probe()
+    try:
+        for executor in ("events", "single_threaded"):
+            for kind in ("damper", "bare3", "bare1"):
+                if kind == "bare1" and executor != "events":
+                    continue
+                for _ in range(reps):
+                    proc = _start(_target(kind, executor), env)
+                    rig = _start(["damper_ros.rig", "--case", "2", "--rate", "1000", "--duration", str(window + 4),
+                                  "--wait-for", ""], env)
+                    try:
+                        if not probe.wait_for(lambda: len(probe.arrivals) > 200, 20.0):
+                            raise RuntimeError(f"no stream from {kind}")
+                        probe.spin_for(0.5)
+                        probe.arrivals.clear()
+                        c0, t0 = _cpu_s(proc.pid), time.monotonic()
+                        probe.spin_for(window)
+                        cpu = (_cpu_s(proc.pid) - c0) / (time.monotonic() - t0) * 100
+                        arr = np.array([a for a, _ in probe.arrivals], dtype=float)
+                        periods = np.diff(arr) * 1e-6
+                        results.setdefault((kind, executor), []).append((cpu, len(arr) / window, list(periods)))
+                    finally:
+                        _stop(rig)
+                        _stop(proc)
+                        probe.arrivals.clear()
+    finally:
+        probe.close()
+    names = {"damper": "damper_node", "bare3": "bare plumbing (timer, sub, 3 pubs)",
+             "bare1": "bare plumbing, 1 publisher (force only)"}
+    for (kind, executor), runs in results.items():
+        cpus = [r[0] for r in runs]
+        bare = results.get(("bare3", executor))
+        above = _spread([c - statistics.median([b[0] for b in bare]) for c in cpus], "{:+.1f}") \
+            if bare and kind == "damper" else "-"
+        periods = np.concatenate([r[2] for r in runs])
+        jit = (f"{np.percentile(periods, 50):.3f} / {np.percentile(periods, 99):.3f} / {periods.max():.1f}"
+               if len(periods) else "-")
+        table.rows.append([names[kind], executor, _spread(cpus, "{:.1f}"), above,
+                           _spread([r[1] for r in runs], "{:.0f}"), jit])
+    table.notes += [
+        "CPU from /proc/<pid>/stat (user + system) over the window; the rig and the listener are separate processes.",
+        "the tick period is the listener's inter-arrival time of `force`: it includes the transport's jitter.",
+        "target: damper_node at most 5 points of one core above the bare plumbing with the same executor.",
+    ]
+    return table
+
+
+def bench_node_latency(quick: bool, env: dict) -> Table:
+    probes = 100 if quick else 400
+    reps = 1 if quick else 3
+    table = Table("End-to-end latency: publish a displacement sample -> receive the first force that includes it "
+                  "(round trip through the node, one machine, monotonic clock)",
+                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes"])
+    cases = [("bare relay (republish in the callback)", "relay", ()),
+             ("damper_node, step_on: timer (1 kHz)", "damper", ()),
+             ("damper_node, step_on: input", "damper", ("-p", "step_on:=input"))]
+    probe = _Probe()
+    out: dict[str, list[float]] = {}
+    try:
+        for label, kind, extra in cases:
+            lat: list[float] = []
+            for _ in range(reps):
+                proc = _start(_target(kind, "events", extra), env)
+                try:
+                    if not probe.wait_for(lambda: probe.pub.get_subscription_count() > 0
+                                          and probe.node.count_publishers("force") > 0, 20.0):
+                        raise RuntimeError(f"{label}: no discovery")
+                    # warm up: a few samples at rest
+                    for _ in range(50):
+                        probe.pub.publish(probe.Float64(data=0.0))
+                        probe.spin_for(0.002)
+                    sign = 1.0
+                    for _ in range(probes):
+                        probe.arrivals.clear()
+                        u = 0.001 * sign  # a 1 mm step: F_d of its sign, thousands of N
+                        t_pub = time.monotonic_ns()
+                        probe.pub.publish(probe.Float64(data=u))
+                        hit = None
+                        end = time.monotonic() + 0.5
+                        while hit is None and time.monotonic() < end:
+                            probe.executor.spin_once(timeout_sec=0.001)
+                            for t_arr, F in probe.arrivals:
+                                if t_arr >= t_pub and F * sign > (0.0 if kind == "relay" else 100.0):
+                                    hit = t_arr
+                                    break
+                        if hit is not None:
+                            lat.append((hit - t_pub) * 1e-6)
+                        probe.spin_for(0.008)
+                        sign = -sign
+                finally:
+                    _stop(proc)
+            out[label] = lat
+    finally:
+        probe.close()
+    for label, lat in out.items():
+        a = np.array(lat)
+        table.rows.append([label, f"{np.percentile(a, 50):.3f}", f"{np.percentile(a, 99):.3f}", f"{a.max():.2f}",
+                           str(len(a))] if len(a) else [label, "-", "-", "-", "0"])
+    bare = np.array(out[cases[0][0]])
+    if len(bare):
+        table.notes.append(f"targets: timer mode p99 <= bare p99 + one tick ({np.percentile(bare, 99) + 1.0:.3f} ms); "
+                           f"input mode p99 <= bare p99 + 0.2 ms ({np.percentile(bare, 99) + 0.2:.3f} ms).")
+    table.notes.append("probes alternate +-1 mm steps every 10 ms; the first force of the step's sign (|F| > 100 N) "
+                       "after the publish counts; the relay's `force` is the sample itself.  All with the EventsExecutor.")
+    return table
+
+
+def bench_node_rate(quick: bool, env: dict) -> Table:
+    duration = 1.5 if quick else 3.0
+    rates = (1000, 5000, 10000, 20000)
+    table = Table(f"Highest input rate without losing samples (damper_node, default parameters, {duration:g} s per rate)",
+                  ["offered rate [samples/s]", "sent", "received by the node", "lost", "rejected"])
+    import rclpy  # noqa: PLC0415
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+
+    probe = _Probe()
+    latest: dict[str, str] = {}
+
+    def on_diag(msg) -> None:
+        for s in msg.status:
+            if s.hardware_id == "damper_ros":
+                latest.clear()
+                latest.update({kv.key: kv.value for kv in s.values})
+
+    probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    try:
+        for rate in rates:
+            proc = _start(_target("damper", "events", ("-p", "diagnostics_period:=0.25")), env)
+            rig = _start(["damper_ros.rig", "--case", "2", "--rate", str(rate), "--duration", str(duration)], env)
+            try:
+                rig.wait(duration + 30)
+                text = rig.stderr.read() if rig.stderr else ""
+                m = re.search(r"done: (\d+) samples", text)
+                sent = int(m.group(1)) if m else -1
+                latest.clear()
+                probe.wait_for(lambda: bool(latest) and int(latest.get("samples_received", "0")) >= sent, 3.0)
+                probe.spin_for(0.6)  # one more diagnostics period
+                recv = int(latest.get("samples_received", "0"))
+                rej = sum(int(latest.get(k, "0")) for k in ("rejected_nonfinite", "rejected_displacement",
+                                                           "rejected_velocity"))
+                table.rows.append([str(rate), str(sent), str(recv), str(max(sent - recv, 0)), str(rej)])
+            finally:
+                _stop(rig)
+                _stop(proc)
+    finally:
+        probe.close()
+    del rclpy
+    table.notes.append("the rig publishes from its own process with a sleep-paced loop (reliable QoS, depth 10 on "
+                       "both sides); `received` is the node's `samples_received` diagnostic.  Target: >= 10k/s "
+                       "(20k/s stretch).")
+    return table
+
+
+# ---------------------------------------------------------------------------
+# Command line
+# ---------------------------------------------------------------------------
+
+SECTIONS = ("model", "ivp", "batch", "node")
+
+
+def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
+    started = time.monotonic()
+    domain, lock = claim_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    tables: list[Table] = []
+    try:
+        for section in only or SECTIONS:
+            print(f"damper_bench: {section} ...", file=sys.stderr, flush=True)
+            if section == "model":
+                tables.append(bench_model(quick))
+            elif section == "ivp":
+                tables.append(bench_ivp(quick))
+            elif section == "batch":
+                tables.append(bench_batch(quick))
+            elif section == "node":
+                tables += [bench_node_cpu(quick, env), bench_node_latency(quick, env), bench_node_rate(quick, env)]
+    finally:
+        release_domain(lock)
+    cmd = "damper_bench " + " ".join(sys.argv[1:]) if sys.argv[1:] else "damper_bench"
+    head = ["# Benchmarks", "",
+            f"Written by `{cmd}` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')} "
+            f"in {time.monotonic() - started:.0f} s.", ""]
+    head += [f"- {line}" for line in machine_info()]
+    head += ["- ratios are measured side by side in this run; absolute figures on this shared machine are "
+             "only indicative.", ""]
+    text = "\n".join(head) + "\n" + "\n".join(t.markdown() for t in tables)
+    extra = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "OPTIMISATION.md")
+    if os.path.exists(extra):
+        with open(extra, encoding="utf-8") as fh:
+            text += "\n" + fh.read()
+    if out:
+        with open(out, "w", encoding="utf-8") as fh:
+            fh.write(text)
+    return text
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="damper_bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes: under a minute")
+    ap.add_argument("--only", action="append", choices=SECTIONS, help="run only this section (repeatable)")
+    ap.add_argument("--out", default="BENCHMARKS.md", help="Markdown file to write ('-' for stdout only)")
+    opts = ap.parse_args(sys.argv[1:] if args is None else args)
+    text = run(opts.quick, opts.only, None if opts.out == "-" else opts.out)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

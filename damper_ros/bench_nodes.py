@@ -1,0 +1,79 @@
+"""Peers for the node benchmarks (``python -m damper_ros.bench_nodes bare|relay``).
+
+``bare``: the plumbing of damper_node without the model: the same executor loop,
+a timer at ``--rate``, the ``displacement`` subscription and the three output
+publishers (publishing every tick), so the benchmark can subtract what rclpy
+itself costs.  ``relay``: republishes every ``displacement`` sample on ``force``
+at once, the bare rclpy hop that the latency figures are set against.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Optional
+
+import rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64
+
+from .node import _spin, _StopRequest
+
+
+class BareNode(Node):
+    """damper_node's plumbing: timer, subscription, three publishers; no model."""
+
+    def __init__(self, rate: float, executor: str, publishers: int = 3) -> None:
+        super().__init__("damper_bare")
+        self.settings = argparse.Namespace(executor=executor)
+        self.latest = 0.0
+        self.sub = self.create_subscription(Float64, "displacement", self._on_sample, 10)
+        names = ("force", "energy/upper", "energy/lower")[:publishers]
+        self.pubs = [self.create_publisher(Float64, n, 10) for n in names]
+        self.msg = Float64()
+        self.timer = self.create_timer(1.0 / rate, self._on_tick)
+
+    def _on_sample(self, msg: Float64) -> None:
+        self.latest = msg.data
+
+    def _on_tick(self) -> None:
+        self.msg.data = self.latest
+        for p in self.pubs:
+            p.publish(self.msg)
+
+
+class RelayNode(Node):
+    """Republishes each displacement sample on ``force`` in its callback."""
+
+    def __init__(self, executor: str) -> None:
+        super().__init__("damper_relay")
+        self.settings = argparse.Namespace(executor=executor)
+        self.pub = self.create_publisher(Float64, "force", 10)
+        self.sub = self.create_subscription(Float64, "displacement", self.pub.publish, 10)
+
+
+def main(args: Optional[list[str]] = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m damper_ros.bench_nodes")
+    ap.add_argument("kind", choices=("bare", "relay"))
+    ap.add_argument("--executor", default="events", choices=("events", "single_threaded"))
+    ap.add_argument("--rate", type=float, default=1000.0)
+    ap.add_argument("--publishers", type=int, default=3)
+    opts = ap.parse_args(sys.argv[1:] if args is None else args)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopRequest()
+    node = None
+    try:
+        node = (BareNode(opts.rate, opts.executor, opts.publishers) if opts.kind == "bare"
+                else RelayNode(opts.executor))
+        _spin(node, stop)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        stop.restore()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,39 @@
+"""DDS isolation for tests and benchmarks: a ROS domain id no other process on this machine holds.
+
+A domain id is claimed with an ``flock`` on ``/tmp/damper_ros_domain_<id>.lock``
+and held until released, so two test or benchmark runs never share a domain.
+Pair it with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` so nothing leaves loopback.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+import time
+from typing import IO
+
+__all__ = ["claim_domain", "release_domain", "DOMAIN_IDS"]
+
+#: Valid Fast DDS domain ids, without 0 (the default that an unconfigured process uses).
+DOMAIN_IDS = range(1, 233)
+
+
+def claim_domain() -> tuple[int, IO]:
+    """Claim a free domain id; returns ``(id, lock)``: keep ``lock`` open while using the id."""
+    ids = list(DOMAIN_IDS)
+    random.Random(os.getpid() ^ time.monotonic_ns()).shuffle(ids)
+    for domain in ids:
+        fh = open(f"/tmp/damper_ros_domain_{domain}.lock", "w")  # noqa: SIM115 - held by the caller
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            continue
+        return domain, fh
+    raise RuntimeError("no free ROS domain id on this machine")
+
+
+def release_domain(lock: IO) -> None:
+    fcntl.flock(lock, fcntl.LOCK_UN)
+    lock.close()
