@@ -80,6 +80,7 @@ class DamperNode(Node):
 
         self.damper = Damper(self.params)
         self._dt_ns = self.params.dt_ns
+        self._clock = self.get_clock()  # ROS time: /clock with use_sim_time
         self._track = PiecewiseLinearInput()
         self._model_ns = 0
         self._v_m = 0.0
@@ -163,7 +164,7 @@ class DamperNode(Node):
     # Input
     # ------------------------------------------------------------------
     def _now_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
+        return self._clock.now().nanoseconds
 
     def _on_displacement(self, msg: Float64) -> None:
         """Accept or reject one sample; in ``step_on: input`` mode step and publish at once."""

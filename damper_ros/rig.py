@@ -37,7 +37,8 @@ class RigNode(Node):
         self.case = CASES[case]
         self.rate = rate
         self.duration = self.case.T if duration is None else duration
-        self.pub = self.create_publisher(Float64, "displacement", 10)
+        # a deep reliable history, so a descheduled reader does not lose samples at high rates
+        self.pub = self.create_publisher(Float64, "displacement", 1000)
         self.sent = 0
 
     def wait_for_subscribers(self, node_names: list[str], timeout: float) -> bool:
@@ -84,6 +85,8 @@ def main(args: Optional[list[str]] = None) -> int:
     ap.add_argument("--wait-for", default="damper_node",
                     help="comma-separated subscriber node names to wait for ('' = any subscriber)")
     ap.add_argument("--wait-timeout", type=float, default=20.0, help="seconds to wait for it")
+    ap.add_argument("--settle", type=float, default=0.3,
+                    help="seconds to wait after that, for discovery to settle on both sides")
     opts = ap.parse_args(own_args)
     rclpy.init(args=["damper_rig", *argv])
     node = None
@@ -94,6 +97,7 @@ def main(args: Optional[list[str]] = None) -> int:
             if node.context.ok():
                 node.get_logger().warn(f"no subscriber '{opts.wait_for}' after {opts.wait_timeout:g} s; "
                                        "publishing anyway")
+        time.sleep(opts.settle)
         node.run()
         node.get_logger().info(f"done: {node.sent} samples published")
     except (KeyboardInterrupt, ExternalShutdownException):
