@@ -198,6 +198,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--dt", type=float, default=None, help="time step in s (overrides the file)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="override one parameter (repeatable), e.g. --set rho=835.0")
+    ap.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
+                    help="run the grid of all combinations of these values (repeatable) in lockstep; "
+                         "--out then writes one summary row per parameter set (needs --case)")
+    ap.add_argument("--every", type=int, default=10, metavar="K",
+                    help="with --grid: evaluate F_d every K steps (default 10: 1 kHz at dt = 1e-4)")
     ap.add_argument("--out", metavar="OUT.csv", help="write every step: " + ",".join(COLUMNS))
     ap.add_argument("--plot", metavar="OUT.png", help="write F_d(t), F_d(v_m), energies and gaps")
     ap.add_argument("--quiet", action="store_true", help="no summary and no progress bar")
@@ -222,6 +227,100 @@ def _format_summary(run: Run, label: str, elapsed: float) -> str:
     return "\n".join(lines)
 
 
+def _parse_grid(items: Sequence[str]) -> dict[str, list]:
+    grid: dict[str, list] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if not sep or not text.strip():
+            raise InputError(f"--grid {item!r}: expected NAME=V1,V2,...")
+        if name not in SPECS:
+            raise InputError(f"--grid {item!r}: unknown parameter '{name}'")
+        values = []
+        for part in text.split(","):
+            one = _parse_set([f"{name}={part.strip()}"])
+            values.append(one[name])
+        grid[name] = values
+    return grid
+
+
+def _run_grid_cli(args, values: dict, path: str, case, label: str) -> int:
+    import itertools  # noqa: PLC0415
+
+    from .simulate import GRID_COLUMNS, run_grid  # noqa: PLC0415
+
+    grid = _parse_grid(args.grid)
+    if args.every < 1:
+        raise InputError(f"--every {args.every}: expected a whole number >= 1")
+    names = list(grid)
+    combos = list(itertools.product(*grid.values()))
+    params = []
+    for combo in combos:
+        try:
+            params.append(ModelParams.from_mapping({**values, **dict(zip(names, combo))}))
+        except ValueError as exc:
+            raise InputError(f"--grid combination {dict(zip(names, combo))}: {exc}") from None
+    progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
+    start = time.monotonic()
+    run = run_grid(params, case.u_m, case.v_m, case.T, every=args.every, progress=progress)
+    progress.close()
+    elapsed = time.monotonic() - start
+    if args.out:
+        tmp = _atomic_target(args.out)
+        try:
+            cols = [np.array([c[i] for c in combos], dtype=float) for i in range(len(names))]
+            cols += [run.summary[k].astype(float) for k in GRID_COLUMNS]
+            fmt = ["%.17g"] * len(names) + ["%.17g"] * 4 + ["%d"] * 5 + ["%.3g"]
+            np.savetxt(tmp, np.column_stack(cols), delimiter=",", header=",".join(names + list(GRID_COLUMNS)),
+                       comments="", fmt=fmt)
+            os.replace(tmp, args.out)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    if args.plot:
+        _write_grid_plot(run, names, combos, args.plot, label)
+    if not args.quiet:
+        print(f"damper_sim: {label}; grid of {len(combos)} parameter sets ({' x '.join(names)}) "
+              f"in {elapsed:.2f} s wall, F_d every {args.every} steps")
+        for combo, i in zip(combos, range(len(combos))):
+            desc = ", ".join(f"{n}={v!r}" for n, v in zip(names, combo))
+            s = run.summary
+            print(f"  {desc}: F_d in [{s['F_min'][i]:.6g}, {s['F_max'][i]:.6g}] N, projections "
+                  f"u {s['proj_u_closed'][i]}/{s['proj_u_open'][i]}, l {s['proj_l_closed'][i]}/{s['proj_l_open'][i]}"
+                  f" (closed/open), lock {s['lock_steps'][i]}")
+        for what, where in (("csv", args.out), ("plot", args.plot)):
+            if where:
+                print(f"  wrote {what}: {where}")
+    return 0
+
+
+def _write_grid_plot(run, names, combos, path: str, title: str) -> None:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    tmp = _atomic_target(path)
+    try:
+        fig, ax = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
+        for i, combo in enumerate(combos[:12]):
+            lab = ", ".join(f"{n}={v:g}" for n, v in zip(names, combo))
+            ax[0].plot(run.t, run.F[:, i], lw=1, label=lab)
+            ax[1].plot(run.v_m, run.F[:, i], lw=1, label=lab)
+        ax[0].set(xlabel="t [s]", ylabel="F_d [N]", title="damper force against time")
+        ax[1].set(xlabel="v_m [m/s]", ylabel="F_d [N]", title="damper force against velocity")
+        for a in ax:
+            a.grid(True, alpha=0.3)
+        ax[1].legend(fontsize=7)
+        fig.suptitle(title + (f" (first 12 of {len(combos)})" if len(combos) > 12 else ""))
+        fig.savefig(tmp, dpi=110)
+        plt.close(fig)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
 def run_cli(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     path = args.params or default_parameter_file()
@@ -242,6 +341,10 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
     else:
         ts, us = read_input_csv(args.input)
         label = f"replay of {args.input} ({len(ts)} samples, {ts[-1] - ts[0]:g} s)"
+    if args.grid:
+        if args.case is None:
+            raise InputError("--grid: needs --case (a grid runs every parameter set on the same analytic input)")
+        return _run_grid_cli(args, values, path, case, label)
     try:
         params = ModelParams.from_mapping(values)
     except ValueError as exc:

@@ -14,7 +14,8 @@ import numpy as np
 from .model import PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput
 from .params import ModelParams
 
-__all__ = ["COLUMNS", "Run", "run_function", "run_samples", "Summary", "summarize"]
+__all__ = ["COLUMNS", "GRID_COLUMNS", "Run", "GridRun", "run_function", "run_samples", "run_grid", "Summary",
+           "summarize"]
 
 #: The columns of a run, in the order ``damper_sim --out`` writes them (SI units).
 COLUMNS = ("t", "u_m", "v_m", "u_u", "v_u", "u_l", "v_l", "t_u", "t_l", "F_d",
@@ -158,3 +159,62 @@ def summarize(run: Run) -> Summary:
                    proj_counts=counts, proj_first_t=first, max_res_before_proj=res,
                    lock_steps=d.lock_steps,
                    E_max={s: float(np.max(run[f"E_{s}"])) for s in ("u", "l")})
+
+
+#: Columns of a parameter-grid summary, after the grid's own parameter columns.
+GRID_COLUMNS = ("F_min", "F_max", "E_u_max", "E_l_max", "proj_u_closed", "proj_u_open",
+                "proj_l_closed", "proj_l_open", "lock_steps", "max_abs_res_minus_P")
+
+
+@dataclass
+class GridRun:
+    """A parameter grid run in lockstep with :class:`damper_ros.batch.BatchDamper`."""
+
+    params: list[ModelParams]
+    t: np.ndarray  # output times, s, shape (M,)
+    v_m: np.ndarray  # shape (M,)
+    F: np.ndarray  # F_d at the output times, N, shape (M, N)
+    summary: dict[str, np.ndarray]  # GRID_COLUMNS, each shape (N,)
+
+
+def run_grid(params: Sequence[ModelParams], u_m: Callable[[float], float], v_m: Callable[[float], float],
+             T: float, every: int = 10,
+             progress: Optional[Callable[[float], None]] = None) -> GridRun:
+    """Every parameter set of ``params`` on the same analytic input, in lockstep, to ``T`` (s).
+
+    F_d is evaluated every ``every`` steps (and at t = 0); the summary's F and E
+    extremes are taken over those outputs.  The numbers are the scalar stepper's.
+    """
+    from .batch import BatchDamper  # noqa: PLC0415
+
+    b = BatchDamper(list(params), u_m(0.0))
+    dt = b.dt
+    N = int(math.floor(T / dt + 1e-9))
+    ones = np.ones(b.N)
+    outs_t, outs_v, outs_F = [0.0], [v_m(0.0)], [b.force(v_m(0.0) * ones).copy()]
+    E_max_u, E_max_l = b.energies()
+    E_max_u, E_max_l = E_max_u.copy(), E_max_l.copy()
+    for n in range(N):
+        t1 = (n + 1) * dt
+        out = (n + 1) % every == 0 or n == N - 1
+        F = b.step(u_m((n + 0.5) * dt) * ones, u_m(t1) * ones, v_m(t1) * ones if out else None)
+        if out:
+            outs_t.append(t1)
+            outs_v.append(v_m(t1))
+            outs_F.append(F.copy())
+            E_u, E_l = b.energies()
+            np.maximum(E_max_u, E_u, out=E_max_u)
+            np.maximum(E_max_l, E_l, out=E_max_l)
+            if progress is not None and (n // every) % 100 == 0:
+                progress(n / N)
+    F_all = np.array(outs_F)
+    res_u, res_l = b.residuals()
+    proj = b.proj
+    summary = {
+        "F_min": F_all.min(axis=0), "F_max": F_all.max(axis=0), "E_u_max": E_max_u, "E_l_max": E_max_l,
+        "proj_u_closed": proj[("u", PROJ_CLOSED)], "proj_u_open": proj[("u", PROJ_OPEN)],
+        "proj_l_closed": proj[("l", PROJ_CLOSED)], "proj_l_open": proj[("l", PROJ_OPEN)],
+        "lock_steps": b.lock_steps.copy(),
+        "max_abs_res_minus_P": np.maximum(np.abs(res_u - b.P_u), np.abs(res_l - b.P_l)),
+    }
+    return GridRun(list(params), np.array(outs_t), np.array(outs_v), F_all, summary)

@@ -1,0 +1,91 @@
+"""The batch stepper against the scalar one, the grid mode of damper_sim, and a benchmark smoke run."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from damper_ros.batch import BatchDamper
+from damper_ros.cases import CASES
+from damper_ros.model import Damper
+from damper_ros.params import ModelParams
+from damper_ros.simulate import run_function, run_grid
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+SETS = [ModelParams(), ModelParams(r_u=1e-3, r_l=1e-3, rho=835.0), ModelParams(K_u=30000.0, M_l=0.1),
+        ModelParams(u_u0=1e-4, u_l0=-1.1e-4), ModelParams(rho=0.0, C_d=0.9, n_u=3),
+        ModelParams(R_u1=0.003, t_l0=0.0005, C_m_max=5e5)]
+
+
+def test_batch_equals_scalar_per_damper():
+    """Each damper of a batch (own parameters, own input) equals the scalar stepper, to 1e-12."""
+    c = CASES[2]
+    dt = 1e-4
+    amp = np.array([1.0, 0.7, 1.2, 0.3, 0.9, 0.05])
+    b = BatchDamper(SETS, u_m0=0.0)
+    ds = [Damper(p) for p in SETS]
+    F_b, F_s = [], []
+    for n in range(4000):
+        uh, ue, v = amp * c.u_m((n + 0.5) * dt), amp * c.u_m((n + 1) * dt), amp * c.v_m((n + 1) * dt)
+        F_b.append(b.step(uh, ue, v).copy())
+        row = []
+        for j, d in enumerate(ds):
+            f = []
+            d.advance([uh[j]], [ue[j]], [v[j]], f)
+            row.append(f[0])
+        F_s.append(row)
+    F_b, F_s = np.array(F_b), np.array(F_s)
+    scale = np.maximum(np.max(np.abs(F_s), axis=0), 1.0)
+    assert np.max(np.abs(F_b - F_s) / scale) <= 1e-12
+    for j, d in enumerate(ds):
+        assert b.U_u[j] == pytest.approx(d.U_u, rel=1e-12, abs=1e-15)
+        assert b.V_l[j] == pytest.approx(d.V_l, rel=1e-9, abs=1e-12)
+        for key, counts in b.proj.items():
+            assert counts[j] == d.proj_counts[key], (j, key)
+        res_u, res_l = b.residuals()
+        assert res_u[j] == pytest.approx(d.ledger_u.residual, rel=1e-9, abs=1e-9)
+    assert sum(int(v.sum()) for v in b.proj.values()) > 1000  # projections were exercised
+
+
+def test_batch_refuses_mixed_dt():
+    with pytest.raises(ValueError, match="share one dt"):
+        BatchDamper([ModelParams(), ModelParams(dt=2e-4)])
+
+
+def test_grid_rows_equal_scalar_runs():
+    c = CASES[3]
+    params = [ModelParams().replace(**c.initial, r_u=r, r_l=r) for r in (1e-4, 1e-3)]
+    grid = run_grid(params, c.u_m, c.v_m, 2.0, every=10)
+    for i, p in enumerate(params):
+        ref = run_function(p, c.u_m, c.v_m, 2.0)
+        F_ref = ref["F_d"][::10]
+        np.testing.assert_allclose(grid.F[:, i], F_ref, rtol=1e-12, atol=1e-9)
+        assert grid.summary["proj_u_closed"][i] == np.count_nonzero(ref["proj_u"] == -1)
+        assert grid.summary["max_abs_res_minus_P"][i] <= 1e-9 * max(grid.summary["E_u_max"][i], 1.0)
+
+
+def test_damper_sim_grid_command(tmp_path):
+    out = tmp_path / "grid.csv"
+    r = subprocess.run([sys.executable, "-m", "damper_ros.sim", "--case", "3", "--grid", "r_u=1e-4,1e-3",
+                        "--grid", "rho=0.835,835.0", "--out", str(out)], capture_output=True, text=True,
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert rows.shape == (4, 2 + 10)
+    assert open(out).readline().startswith("r_u,rho,F_min,F_max")
+    bad = subprocess.run([sys.executable, "-m", "damper_ros.sim", "--case", "3", "--grid", "r_u=1e-4,-1.0"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert bad.returncode == 2 and "'r_u' = -1.0 is out of range" in bad.stderr
+
+
+def test_benchmark_smoke(tmp_path):
+    """The benchmark command runs (tiny sizes, model section); it asserts no speed."""
+    out = tmp_path / "BENCH.md"
+    r = subprocess.run([sys.executable, "-m", "damper_ros.bench", "--quick", "--only", "model", "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    text = out.read_text()
+    assert "Full model step" in text and "plain Python step (peer)" in text and "machine:" in text
