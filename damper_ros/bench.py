@@ -652,6 +652,108 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
 
 
 # ---------------------------------------------------------------------------
+# 5. Soak (RELIABILITY.md)
+# ---------------------------------------------------------------------------
+
+def _rss_kib(pid: int) -> int:
+    with open(f"/proc/{pid}/status", encoding="ascii") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    return -1
+
+
+def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[Table, bool]:
+    """damper_node (default parameters, 1 kHz) with ``input_rate`` samples/s for ``seconds``.
+
+    Returns the table and whether the hard checks held: the node ran throughout,
+    no non-finite output, and every sample is accounted for.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+    from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+    probe = _Probe()
+    probe.executor.remove_node(probe.node)
+    probe.executor = EventsExecutor()  # the listener takes three 1 kHz topics: the cheaper executor
+    probe.executor.add_node(probe.node)
+    counts = {"force": 0, "energy/upper": 0, "energy/lower": 0, "nonfinite": 0}
+    latest: dict[str, str] = {}
+
+    def counter(topic: str):
+        def cb(msg) -> None:
+            counts[topic] += 1
+            if not math.isfinite(msg.data):
+                counts["nonfinite"] += 1
+        return cb
+
+    for topic in ("energy/upper", "energy/lower"):
+        probe.node.create_subscription(probe.Float64, topic, counter(topic), 100)
+    probe.arrivals = None  # the force callback below replaces the latency recorder
+    probe.node.destroy_subscription(next(s for s in probe.node.subscriptions if s.topic_name == "/force"))
+    probe.node.create_subscription(probe.Float64, "force", counter("force"), 100)
+
+    def on_diag(msg) -> None:
+        for st in msg.status:
+            if st.hardware_id == "damper_ros":
+                latest.clear()
+                latest.update({kv.key: kv.value for kv in st.values})
+                latest["_level"] = str(ord(st.level))
+
+    probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    proc = _start(_target("damper", "events"), env)
+    rig = _start(["damper_ros.rig", "--case", "2", "--rate", str(input_rate), "--duration", str(seconds)], env)
+    rss: list[tuple[float, int]] = []
+    t0 = time.monotonic()
+    ok = True
+    try:
+        while rig.poll() is None:
+            probe.spin_for(1.0)
+            if proc.poll() is not None:
+                ok = False
+                break
+            rss.append((time.monotonic() - t0, _rss_kib(proc.pid)))
+        text = rig.stderr.read() if rig.stderr else ""
+        m = re.search(r"done: (\d+) samples", text)
+        sent = int(m.group(1)) if m else -1
+        probe.wait_for(lambda: int(latest.get("samples_received", "0")) >= sent, 5.0)
+        probe.spin_for(1.2)
+        alive = proc.poll() is None
+    finally:
+        _stop(rig)
+        _stop(proc)
+        probe.close()
+    g = lambda k: int(latest.get(k, "0"))  # noqa: E731
+    received, accepted = g("samples_received"), g("samples_accepted")
+    rejected = g("rejected_nonfinite") + g("rejected_displacement") + g("rejected_velocity")
+    dropped = sent - received
+    warm = min(max(5.0, 0.1 * seconds), 60.0)
+    after = [kib for t, kib in rss if t >= warm]
+    growth = (after[-1] - after[0]) / 1024 if len(after) >= 2 else float("nan")
+    peak_growth = (max(after) - after[0]) / 1024 if len(after) >= 2 else float("nan")
+    accounted = sent >= 0 and received == accepted + rejected and dropped >= 0
+    ok = ok and alive and counts["nonfinite"] == 0 and accounted
+    table = Table(f"Soak: damper_node at 1 kHz, {input_rate:g} samples/s input, {seconds:g} s",
+                  ["figure", "value"])
+    table.rows += [
+        ["node alive at the end", str(alive)],
+        ["samples sent / received / accepted / rejected / dropped by QoS",
+         f"{sent} / {received} / {accepted} / {rejected} / {dropped}"],
+        ["accounted for (received = accepted + rejected, sent = received + dropped)", str(accounted)],
+        ["outputs received: force / energy/upper / energy/lower",
+         f"{counts['force']} / {counts['energy/upper']} / {counts['energy/lower']}"],
+        ["non-finite outputs", str(counts["nonfinite"])],
+        ["tick overruns / dropped steps", f"{g('overruns')} / {g('dropped_steps')}"],
+        [f"resident memory after {warm:g} s warm-up -> end [MiB]",
+         f"{after[0] / 1024:.2f} -> {after[-1] / 1024:.2f}" if after else "-"],
+        ["memory growth after warm-up: end / peak [MiB]", f"{growth:.3f} / {peak_growth:.3f}"],
+        ["last diagnostics level (0 OK, 1 WARN, 2 ERROR)", latest.get("_level", "-")],
+    ]
+    table.notes.append("targets: memory growth at most 1 MiB after warm-up, zero non-finite outputs, every sample "
+                       "accounted for; overruns are reported (this shared VM deschedules processes now and then).")
+    return table, ok
+
+
+# ---------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------
 
@@ -699,9 +801,33 @@ def main(args: Optional[list[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="damper_bench", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="small sizes: under a minute")
     ap.add_argument("--only", action="append", choices=SECTIONS, help="run only this section (repeatable)")
-    ap.add_argument("--out", default="BENCHMARKS.md", help="Markdown file to write ('-' for stdout only)")
+    ap.add_argument("--soak", type=float, metavar="SECONDS",
+                    help="instead: the soak of RELIABILITY.md for SECONDS (exit 1 if a hard check fails)")
+    ap.add_argument("--out", default=None,
+                    help="Markdown file to write ('-': stdout only; default BENCHMARKS.md, or out/soak.md for --soak)")
     opts = ap.parse_args(sys.argv[1:] if args is None else args)
-    text = run(opts.quick, opts.only, None if opts.out == "-" else opts.out)
+    if opts.soak is not None:
+        domain, lock = claim_domain()
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        try:
+            table, ok = bench_soak(opts.soak, env)
+        finally:
+            release_domain(lock)
+        cmd = "damper_bench " + " ".join(sys.argv[1:] if args is None else args)
+        text = (f"Written by `{cmd}` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}.\n\n"
+                + "\n".join(f"- {line}" for line in machine_info()) + "\n\n" + table.markdown())
+        out = opts.out or "out/soak.md"
+        if out != "-":
+            os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+            with open(out, "w", encoding="utf-8") as fh:
+                fh.write(text)
+        print(text)
+        if not ok:
+            print("damper_bench: soak: a hard check failed (see the table)", file=sys.stderr)
+        return 0 if ok else 1
+    out = opts.out or "BENCHMARKS.md"
+    text = run(opts.quick, opts.only, None if out == "-" else out)
     print(text)
     return 0
 

@@ -92,7 +92,7 @@ class DamperNode(Node):
         self.stats = dict(received=0, accepted=0, rejected_nonfinite=0, rejected_displacement=0,
                           rejected_velocity=0, ticks=0, overruns=0, steps=0, dropped_steps=0,
                           reanchors=0, clock_jumps=0, model_faults=0, published=0,
-                          ticks_without_sample=0, ticks_with_several=0)
+                          ticks_without_sample=0, ticks_with_several=0, duplicates=0)
         self._period_marks = dict(self.stats)
         self._last_diag_ns: Optional[int] = None
         self._substeps_last = 0
@@ -187,6 +187,8 @@ class DamperNode(Node):
                 self.stats["rejected_velocity"] += 1
                 return
         self.stats["accepted"] += 1
+        if self._latest is not None and u == self._latest[1]:
+            self.stats["duplicates"] += 1  # a repeated value: harmless (a held sensor), counted
         previous, self._latest = self._latest, (now, u)
         if self._input_mode:
             self._step_on_input(now, u, previous)
@@ -377,6 +379,10 @@ class DamperNode(Node):
         if s["model_faults"] - mark["model_faults"]:
             level = DiagnosticStatus.ERROR
             msgs.append("non-finite model output suppressed")
+        publishers = self.sub.get_publisher_count()
+        if publishers > 1:
+            level = max(level, DiagnosticStatus.WARN)
+            msgs.append(f"{publishers} publishers on {self.sub.topic_name}: their samples interleave")
         if not msgs:
             msgs.append("running")
         age = (now - self._latest[0]) * 1e-9 if self._latest is not None else float("nan")
@@ -390,7 +396,9 @@ class DamperNode(Node):
             "steps_per_s": f"{rate('steps'):.0f}",
             "overruns": str(s["overruns"]),
             "dropped_steps": str(s["dropped_steps"]),
+            "input_publishers": str(publishers),
             "samples_received": str(s["received"]),
+            "duplicate_samples": str(s["duplicates"]),
             "samples_accepted": str(s["accepted"]),
             "rejected_nonfinite": str(s["rejected_nonfinite"]),
             "rejected_displacement": str(s["rejected_displacement"]),
