@@ -2,7 +2,8 @@
 
     damper_bench                 # everything, a few minutes
     damper_bench --quick         # the same tables on small sizes, under a minute
-    damper_bench --only model    # one section: model, ivp, batch, node
+    damper_bench --only model    # one section: model, ivp, batch, node, faults
+    damper_bench --soak 600      # the soak of RELIABILITY.md (node at 1 kHz, 5 kHz input)
 
 Every ratio is measured side by side in one run; absolute figures on a shared
 2-core machine are only indicative.  Each table gives the median and the spread
@@ -652,7 +653,84 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
 
 
 # ---------------------------------------------------------------------------
-# 5. Soak (RELIABILITY.md)
+# 5. Process faults (RELIABILITY.md)
+# ---------------------------------------------------------------------------
+
+def bench_faults(quick: bool, env: dict) -> Table:
+    """kill -9 and restart, against a plain rclpy publisher in the same situation; signal exit times."""
+    import glob  # noqa: PLC0415
+
+    reps = 2 if quick else 5
+    probe = _Probe()
+    rows: dict[str, list[float]] = {}
+    shm_left = []
+
+    def first_message_after_start(kind: str) -> float:
+        """Start ``kind``, feed it samples, return seconds from the start to the first force received."""
+        probe.arrivals.clear()
+        t0 = time.monotonic()
+        proc = _start(_target(kind, "events"), env)
+        try:
+            k = 0
+            while not probe.arrivals:
+                if time.monotonic() - t0 > 30.0:
+                    return float("nan")
+                probe.pub.publish(probe.Float64(data=1e-6 * k))
+                k += 1
+                probe.executor.spin_once(timeout_sec=0.001)
+            took = probe.arrivals[0][0] * 1e-9 - t0
+            probe.spin_for(0.3)
+            before = set(glob.glob("/dev/shm/fastrtps_*"))
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(5)
+            shm_left.append(len(set(glob.glob("/dev/shm/fastrtps_*")) - before))
+            probe.spin_for(0.3)
+            return took
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+    try:
+        for kind, label in (("bare1", "plain rclpy publisher (1 kHz timer, 1 publisher)"),
+                            ("relay", "plain rclpy relay (publishes each sample it receives)"),
+                            ("damper", "damper_node")):
+            first_message_after_start(kind)  # a first start, then kill -9
+            rows[f"{label}: restart after kill -9, start -> first message [s]"] = [
+                first_message_after_start(kind) for _ in range(reps)]
+        for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
+            times, codes = [], []
+            for _ in range(reps):
+                proc = subprocess.Popen([sys.executable, "-m", "damper_ros.node"], env=env,
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                probe.wait_for(lambda: probe.node.count_publishers("force") > 0, 20.0)
+                probe.spin_for(0.5)
+                t0 = time.monotonic()
+                proc.send_signal(sig)
+                _, err = proc.communicate(timeout=10)
+                times.append(time.monotonic() - t0)
+                codes.append(f"{proc.returncode}{' traceback' if 'Traceback' in err else ''}")
+                probe.wait_for(lambda: probe.node.count_publishers("force") == 0, 10.0)
+            rows[f"damper_node: {name} -> exit [s] (exit codes: {', '.join(sorted(set(codes)))})"] = times
+    finally:
+        probe.close()
+    table = Table("Process faults", ["scenario", "median (min..max)", "repetitions"])
+    for label, vals in rows.items():
+        table.rows.append([label, _spread(vals, "{:.3f}"), str(len(vals))])
+    table.notes += [
+        "restart: the process is started again at once after `kill -9` of the previous one, with the benchmark "
+        "publishing displacement all along; the figure is from the start to the first `force` received.",
+        f"Fast DDS shared-memory files left in /dev/shm by each kill -9: {shm_left}; none stopped a restart "
+        "(Fast DDS reclaims segments whose owner is gone; `fastdds shm clean` in a ROS install removes them).",
+        "damper_node, like the relay, publishes only once a sample has reached it (nothing before the first "
+        "sample), so it needs discovery in both directions; the plain publisher needs only one.",
+        "target: damper_node streams again within 1 s of the plain publisher; SIGINT and SIGTERM exit 0 within 1 s.",
+    ]
+    return table
+
+
+# ---------------------------------------------------------------------------
+# 6. Soak (RELIABILITY.md)
 # ---------------------------------------------------------------------------
 
 def _rss_kib(pid: int) -> int:
@@ -757,7 +835,7 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
 # Command line
 # ---------------------------------------------------------------------------
 
-SECTIONS = ("model", "ivp", "batch", "node")
+SECTIONS = ("model", "ivp", "batch", "node", "faults")
 
 
 def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
@@ -777,6 +855,8 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
                 tables.append(bench_batch(quick))
             elif section == "node":
                 tables += [bench_node_cpu(quick, env), bench_node_latency(quick, env), bench_node_rate(quick, env)]
+            elif section == "faults":
+                tables.append(bench_faults(quick, env))
     finally:
         release_domain(lock)
     cmd = "damper_bench " + " ".join(sys.argv[1:]) if sys.argv[1:] else "damper_bench"

@@ -60,8 +60,8 @@ def main(args: Optional[list[str]] = None) -> int:
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--publishers", type=int, default=3)
     opts = ap.parse_args(sys.argv[1:] if args is None else args)
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopRequest()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = (BareNode(opts.rate, opts.executor, opts.publishers) if opts.kind == "bare"

@@ -505,8 +505,8 @@ def _warn_foreign_parameter_files(argv: list[str], node: Node) -> None:
 
 def main(args: Optional[list[str]] = None) -> int:
     """``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0)."""
+    stop = _StopRequest()  # first: a signal during rclpy.init or the node's start-up is honoured too
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = _StopRequest()
     node = None
     status = 0
     try:
