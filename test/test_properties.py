@@ -92,3 +92,52 @@ def test_every_validation_rule_refuses_its_bad_value(spec, kind):
         assert f"'{spec.name}'" in text and repr(value) in text and spec.range_text() in text, text
     else:
         raise AssertionError(f"{spec.name} = {value!r} accepted")
+
+
+@st.composite
+def hostile_input(draw):
+    """u_m on the dt grid, built from segments: holds, steps, spikes, fast oscillation, ramps, limits."""
+    n_seg = draw(st.integers(1, 6))
+    u = [draw(pos(-2.0, 2.0))]
+    for _ in range(n_seg):
+        kind = draw(st.sampled_from(["hold", "step", "spike", "oscillation", "ramp", "limit"]))
+        n = draw(st.integers(1, 400))
+        last = u[-1]
+        if kind == "hold":
+            seg = [last] * n
+        elif kind == "step":
+            seg = [draw(pos(-2.0, 2.0))] * n
+        elif kind == "spike":
+            seg = [draw(pos(-2.0, 2.0))] + [last] * n
+        elif kind == "oscillation":  # up to the Nyquist rate of the step
+            amp, period = draw(pos(1e-6, 0.5)), draw(st.integers(2, 40))
+            seg = [last + amp * math.sin(2 * math.pi * k / period) for k in range(n)]
+        elif kind == "ramp":
+            target = draw(pos(-2.0, 2.0))
+            seg = [last + (target - last) * (k + 1) / n for k in range(n)]
+        else:
+            seg = [draw(st.sampled_from([-2.0, 2.0, 1e-300, -1e-300, 0.0]))] * n
+        u += seg
+    return u
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(p=valid_params(), u=hostile_input())
+def test_hostile_inputs_keep_the_model_finite_in_domain_and_the_ledger_consistent(p, u):
+    d = Damper(p, u[0])
+    dt = p.dt
+    uh = [0.5 * (a + b) for a, b in zip(u, u[1:])]
+    ue = u[1:]
+    ve = [(b - a) / dt for a, b in zip(u, u[1:])]  # up to 4e4 m/s on a 2 m step at dt = 1e-4
+    forces = []
+    d.advance(uh, ue, ve, forces)
+    assert all(map(math.isfinite, forces))
+    state = (d.U_u, d.V_u, d.U_l, d.V_l, d.C_m, d.Ct_m_pos, d.Ct_m_neg, d.ledger_u.E, d.ledger_l.E)
+    assert all(map(math.isfinite, state)), state
+    for ch, U in ((d.coef.ch_u, d.U_u), (d.coef.ch_l, d.U_l)):
+        gap = ch.t0 + (ch.R1 - ch.R0) / p.L_m * (U - d.u_m)
+        tol = 1e-12 * ch.t_max + 1e-15 * abs(U) / p.L_m
+        assert -tol <= gap <= ch.t_max + tol
+    for led in (d.ledger_u, d.ledger_l):
+        scale = max(abs(led.E0), abs(led.E), abs(led.D), abs(led.W), abs(led.P), 1e-30)
+        assert abs(led.residual - led.P) <= 1e-9 * scale
