@@ -26,6 +26,7 @@ setup(
             'damper_rig = damper_ros.rig:main',
             'damper_demo = damper_ros.demo:main',
             'damper_sim = damper_ros.sim:main',
+            'damper_bench = damper_ros.bench:main',
         ],
     },
 )

@@ -46,7 +46,7 @@ damper_node:
     max_substeps: 100  # cap on model steps per tick; beyond it the tick is an overrun and the backlog is dropped
     input_timeout: 0.1  # input older than this is stale: u_m is held and diagnostics WARN [s]
     input_qos: "reliable"  # QoS of the displacement subscription
-    input_depth: 1000  # history depth of the displacement subscription (samples kept while the node is descheduled; only the latest one per tick is used)
+    input_depth: 10000  # history depth of the displacement subscription (samples kept while the node is descheduled; only the latest one per tick is used)
     max_displacement: 2.0  # samples with abs(u_m) beyond this are rejected [m]
     max_velocity: 20.0  # samples implying a speed beyond this are rejected [m/s]
     executor: "events"  # executor used by main(): events (rclpy.experimental.EventsExecutor, driven by a spin_once loop) or single_threaded

@@ -646,8 +646,8 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
     finally:
         probe.close()
     del rclpy
-    table.notes.append("the rig publishes from its own process with a sleep-paced loop (reliable QoS; depth 1000 on the "
-                       "rig, the node's default input_depth 1000); `received` is the node's `samples_received` diagnostic.  Target: >= 10k/s "
+    table.notes.append("the rig publishes from its own process with a sleep-paced loop (reliable QoS; depth 10000 on the "
+                       "rig, the node's default input_depth 10000); `received` is the node's `samples_received` diagnostic.  Target: >= 10k/s "
                        "(20k/s stretch).")
     return table
 

@@ -242,7 +242,7 @@ class NodeSettings:
                               "node", lo=0.0, lo_open=True, hi=3600.0)
     input_qos: str = _p("reliable", "", "QoS of the displacement subscription", "node",
                         choices=("reliable", "sensor_data"), read_only=True)
-    input_depth: int = _p(1000, "1", "history depth of the displacement subscription (samples kept while "
+    input_depth: int = _p(10000, "1", "history depth of the displacement subscription (samples kept while "
                           "the node is descheduled; only the latest one per tick is used)", "node",
                           lo=1, hi=100_000, read_only=True)
     max_displacement: float = _p(2.0, "m", "samples with abs(u_m) beyond this are rejected", "node", **_POS)

@@ -38,7 +38,7 @@ class RigNode(Node):
         self.rate = rate
         self.duration = self.case.T if duration is None else duration
         # a deep reliable history, so a descheduled reader does not lose samples at high rates
-        self.pub = self.create_publisher(Float64, "displacement", 1000)
+        self.pub = self.create_publisher(Float64, "displacement", 10000)
         self.sent = 0
 
     def wait_for_subscribers(self, node_names: list[str], timeout: float) -> bool:

@@ -232,3 +232,17 @@ def test_diagnostics_content(harness):
     assert float(kv["tick_rate_hz"]) == pytest.approx(1000.0, rel=0.02)  # per sim-time second
     assert float(kv["input_rate_hz"]) == pytest.approx(1000.0, rel=0.02)
     assert status.level == OK and kv["state"] == "running"
+
+
+def test_clock_going_backwards_reanchors(harness):
+    """A bag loop or a simulator restart: /clock jumps back; the model re-anchors, counted, no bad value."""
+    h = harness()
+    h.set_clock(T0_NS)
+    h.lockstep(case_samples(3, 50))
+    back = T0_NS - 5_000_000_000
+    h.send(0.01)
+    h.set_clock(back, expect_tick=False)
+    h.lockstep([0.01, 0.0101, 0.0102], start_ns=back)
+    assert h.node.stats["clock_jumps"] >= 1
+    assert h.node.damper.n < 50  # restarted from the anchor, not carried on from the old timeline
+    assert h.all_outputs_finite() and max(map(abs, h.force)) < 1e4
