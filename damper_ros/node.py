@@ -205,6 +205,17 @@ class DamperNode(Node):
         self._v_m = 0.0
         self._anchored = True
 
+    def _restart_if_needed(self, now: int, u: float) -> bool:
+        """Anchor at ``(now, u)`` before the first step, after a reset request, or if the clock went back."""
+        if self._anchored and not self._reset_requested and now >= self._model_ns:
+            return False
+        if self._anchored and not self._reset_requested:
+            self.stats["clock_jumps"] += 1
+            self.get_logger().warn("clock went backwards: model re-anchored at the latest sample")
+        self._reset_requested = False
+        self._anchor(now, u)
+        return True
+
     def _apply_pending(self) -> None:
         if self._pending is not None:
             self.damper.set_params(self._pending)
@@ -239,16 +250,10 @@ class DamperNode(Node):
         elif not stale and self._stale and self._anchored:
             self._reanchor(u)
         self._stale = stale
-        if not self._anchored or self._reset_requested:
-            self._reset_requested = False
-            self._anchor(now, u)
-        elif now < self._model_ns:
-            self.stats["clock_jumps"] += 1
-            self.get_logger().warn("clock went backwards: model re-anchored at the latest sample")
-            self._anchor(now, u)
-        elif new or stale or 2 * (now - self._model_ns) > self.settings.max_substeps * self._dt_ns:
+        restarted = self._restart_if_needed(now, u)
+        if not restarted and (new or stale or 2 * (now - self._model_ns) > self.settings.max_substeps * self._dt_ns):
             self._advance(now, u)
-        else:
+        elif not restarted:
             # No new sample this tick: the model waits for the input (instead of holding
             # u_m), so a late sample or a slower input adds no kink.  It waits at most half
             # of max_substeps * dt, so that catching up always fits in one tick; beyond
@@ -260,21 +265,15 @@ class DamperNode(Node):
         """``step_on: input``: advance the model by this sample's own elapsed time and publish."""
         self.stats["ticks"] += 1
         self._apply_pending()
-        if not self._anchored or self._reset_requested:
-            self._reset_requested = False
-            self._anchor(now, u)
-        elif now < self._model_ns:
-            self.stats["clock_jumps"] += 1
-            self.get_logger().warn("clock went backwards: model re-anchored at the latest sample")
-            self._anchor(now, u)
-        elif previous is not None and now - previous[0] > int(self.settings.input_timeout * 1e9):
+        restarted = self._restart_if_needed(now, u)
+        if not restarted and previous is not None and now - previous[0] > int(self.settings.input_timeout * 1e9):
             # resumed after a stale gap: translate (no impulse) and restart the line at this sample
             self._reanchor(u)
             self._track = PiecewiseLinearInput()
             self._track.push(now, u)
             self._model_ns = now
             self._v_m = 0.0
-        else:
+        elif not restarted:
             self._advance(now, u)
         self._stale = False
         self._publish()

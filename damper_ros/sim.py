@@ -13,6 +13,7 @@ row or parameter; no traceback and no partial output file).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import math
 import os
@@ -82,26 +83,36 @@ def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ts), np.array(us)
 
 
-def _atomic_target(path: str) -> str:
+@contextlib.contextmanager
+def _atomic(path: str):
+    """Yield a temporary path next to ``path``; on success it replaces ``path``, else it is removed."""
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise InputError(f"{path}: output folder {folder} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=".damper_sim_", suffix=os.path.splitext(path)[1], dir=folder)
     os.close(fd)
-    return tmp
-
-
-def write_csv(run: Run, path: str) -> None:
-    """Write every column of :data:`COLUMNS` to ``path`` (atomically: all or nothing)."""
-    tmp = _atomic_target(path)
     try:
-        arr = np.column_stack([run[c] for c in COLUMNS])
-        fmt = ["%.17g"] * (len(COLUMNS) - 2) + ["%d", "%d"]
-        np.savetxt(tmp, arr, delimiter=",", header=",".join(COLUMNS), comments="", fmt=fmt)
+        yield tmp
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def write_csv(run: Run, path: str) -> None:
+    """Write every column of :data:`COLUMNS` to ``path`` (atomically: all or nothing)."""
+    with _atomic(path) as tmp:
+        arr = np.column_stack([run[c] for c in COLUMNS])
+        fmt = ["%.17g"] * (len(COLUMNS) - 2) + ["%d", "%d"]
+        np.savetxt(tmp, arr, delimiter=",", header=",".join(COLUMNS), comments="", fmt=fmt)
+
+
+def _save(fig, tmp: str, title: str) -> None:
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig.suptitle(title)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
 
 
 def write_plot(run: Run, path: str, title: str) -> None:
@@ -111,8 +122,7 @@ def write_plot(run: Run, path: str, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    tmp = _atomic_target(path)
-    try:
+    with _atomic(path) as tmp:
         fig, ax = plt.subplots(2, 2, figsize=(11, 7.5), constrained_layout=True)
         t = run["t"]
         ax[0, 0].plot(t, run["F_d"], lw=1)
@@ -129,13 +139,7 @@ def write_plot(run: Run, path: str, title: str) -> None:
         ax[1, 1].legend()
         for a in ax.flat:
             a.grid(True, alpha=0.3)
-        fig.suptitle(title)
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _save(fig, tmp, title)
 
 
 # ---------------------------------------------------------------------------
@@ -266,17 +270,12 @@ def _run_grid_cli(args, values: dict, path: str, case, label: str) -> int:
     progress.close()
     elapsed = time.monotonic() - start
     if args.out:
-        tmp = _atomic_target(args.out)
-        try:
+        with _atomic(args.out) as tmp:
             cols = [np.array([c[i] for c in combos], dtype=float) for i in range(len(names))]
             cols += [run.summary[k].astype(float) for k in GRID_COLUMNS]
             fmt = ["%.17g"] * len(names) + ["%.17g"] * 4 + ["%d"] * 5 + ["%.3g"]
             np.savetxt(tmp, np.column_stack(cols), delimiter=",", header=",".join(names + list(GRID_COLUMNS)),
                        comments="", fmt=fmt)
-            os.replace(tmp, args.out)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
     if args.plot:
         _write_grid_plot(run, names, combos, args.plot, label)
     if not args.quiet:
@@ -300,8 +299,7 @@ def _write_grid_plot(run, names, combos, path: str, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    tmp = _atomic_target(path)
-    try:
+    with _atomic(path) as tmp:
         fig, ax = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
         for i, combo in enumerate(combos[:12]):
             lab = ", ".join(f"{n}={v:g}" for n, v in zip(names, combo))
@@ -312,13 +310,7 @@ def _write_grid_plot(run, names, combos, path: str, title: str) -> None:
         for a in ax:
             a.grid(True, alpha=0.3)
         ax[1].legend(fontsize=7)
-        fig.suptitle(title + (f" (first 12 of {len(combos)})" if len(combos) > 12 else ""))
-        fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _save(fig, tmp, title + (f" (first 12 of {len(combos)})" if len(combos) > 12 else ""))
 
 
 def run_cli(argv: Optional[Sequence[str]] = None) -> int:
