@@ -349,7 +349,6 @@ class Damper:
         self.U_l, self.V_l = self.u_m + p.u_l0, p.v_l0
         self.proj_counts = {("u", PROJ_CLOSED): 0, ("u", PROJ_OPEN): 0,
                             ("l", PROJ_CLOSED): 0, ("l", PROJ_OPEN): 0}
-        self.first_proj_step: dict[tuple[str, int], int] = {}
         self.lock_steps = 0
         self.ledger_u = Ledger()
         self.ledger_l = Ledger()
@@ -432,7 +431,6 @@ class Damper:
         lu, ll = self.ledger_u, self.ledger_l
         Du, Wu, Pu, Dl, Wl, Pl = lu.D, lu.W, lu.P, ll.D, ll.W, ll.P
         n_ulo = n_uhi = n_llo = n_lhi = 0  # projections at each bound in this call
-        f_ulo = f_uhi = f_llo = f_lhi = 0  # the step of the first of each (0: none)
         n_lock = 0
         with_force = forces is not None
         if with_force:
@@ -458,13 +456,11 @@ class Damper:
                 Pu += hKu * (Uu * Uu - U1 * U1)  # J, energy added by the projection
                 pu = clu
                 n_ulo += 1
-                f_ulo = f_ulo or n
             elif rel > hiu:
                 Uu = ue + hiu
                 Pu += hKu * (Uu * Uu - U1 * U1)
                 pu = chu
                 n_uhi += 1
-                f_uhi = f_uhi or n
             else:
                 Uu = U1
                 pu = PROJ_NONE
@@ -482,13 +478,11 @@ class Damper:
                 Pl += hKl * (Ul * Ul - U1 * U1)
                 pl = cll
                 n_llo += 1
-                f_llo = f_llo or n
             elif rel > hil:
                 Ul = ue + hil
                 Pl += hKl * (Ul * Ul - U1 * U1)
                 pl = chl
                 n_lhi += 1
-                f_lhi = f_lhi or n
             else:
                 Ul = U1
                 pl = PROJ_NONE
@@ -522,11 +516,8 @@ class Damper:
         lu.E = 0.5 * c.upper.M * Vu * Vu + hKu * Uu * Uu  # (3.5), J
         ll.E = 0.5 * c.lower.M * Vl * Vl + hKl * Ul * Ul
         if n_ulo or n_uhi or n_llo or n_lhi:
-            for key, count, first in ((("u", clu), n_ulo, f_ulo), (("u", chu), n_uhi, f_uhi),
-                                      (("l", cll), n_llo, f_llo), (("l", chl), n_lhi, f_lhi)):
-                if count:
-                    self.proj_counts[key] += count
-                    self.first_proj_step.setdefault(key, first)
+            for key, count in ((("u", clu), n_ulo), (("u", chu), n_uhi), (("l", cll), n_llo), (("l", chl), n_lhi)):
+                self.proj_counts[key] += count
         locked = self._update_main()
         self.lock_steps += n_lock if with_force else locked
         return StepReport(pu, pl, locked)
@@ -549,11 +540,6 @@ class Damper:
         return ((self.C_m * v_m + Ct_m * abs(v_m) * v_m)  # (2.9), main piston
                 + (up.C * Vu + up.Ct * abs(Vu) * Vu)  # upper sub-piston
                 + (lo.C * Vl + lo.Ct * abs(Vl) * Vl))  # lower sub-piston
-
-    # -- reporting ----------------------------------------------------------------
-    def energies(self) -> tuple[float, float]:
-        """``(E_u, E_l)`` of (3.5), J."""
-        return self.ledger_u.E, self.ledger_l.E
 
 
 class PiecewiseLinearInput:

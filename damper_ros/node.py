@@ -268,9 +268,7 @@ class DamperNode(Node):
         restarted = self._restart_if_needed(now, u)
         if not restarted and previous is not None and now - previous[0] > int(self.settings.input_timeout * 1e9):
             # resumed after a stale gap: translate (no impulse) and restart the line at this sample
-            self._reanchor(u)
-            self._track = PiecewiseLinearInput()
-            self._track.push(now, u)
+            self._reanchor(u, at_ns=now)
             self._model_ns = now
             self._v_m = 0.0
         elif not restarted:
@@ -278,18 +276,19 @@ class DamperNode(Node):
         self._stale = False
         self._publish()
 
-    def _reanchor(self, u: float) -> None:
+    def _reanchor(self, u: float, at_ns: Optional[int] = None) -> None:
         """Samples resumed after a stale gap: translate the model by the jump (no velocity impulse).
 
         The displacement during the gap is unknown; it is taken as a slow motion that
         the sub-pistons followed, so their relative positions and velocities are kept
-        (:meth:`Damper.translate`) and the line to the next tick starts at the new value.
+        (:meth:`Damper.translate`) and the input line restarts at the new value, from
+        ``at_ns`` (default: the last knot).
         """
         t_last, held = self._track.last
         shift = u - held
         self.damper.translate(shift)
         self._track = PiecewiseLinearInput()
-        self._track.push(t_last, u)
+        self._track.push(t_last if at_ns is None else at_ns, u)
         self.stats["reanchors"] += 1
         self.get_logger().info(f"input resumed: model translated by {shift:.6g} m (no velocity impulse)")
 
