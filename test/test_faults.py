@@ -223,9 +223,13 @@ def test_parameter_attacks_through_the_service(setup):
     assert [Parameter.from_parameter_msg(type("P", (), {"name": n, "value": v})()).value
             for n, v in zip(names, before)] == [Parameter.from_parameter_msg(
                 type("P", (), {"name": n, "value": v})()).value for n, v in zip(names, after)]
+    # the node still takes and steps a new stream (waits, not a count in a fixed time: this VM stalls)
+    accepted0 = int(w.diags[-1][2]["samples_accepted"])
     n0 = len(w.outputs["force"])
     w.stream(ramp(200, start=0.01))
-    assert len(w.outputs["force"]) > n0 + 100 and w.all_finite() and proc.poll() is None
+    w.spin_until(lambda: int(w.diags[-1][2]["samples_accepted"]) >= accepted0 + 190, 10.0, "the new samples")
+    w.spin_until(lambda: len(w.outputs["force"]) > n0 + 100, 10.0, "outputs of the new stream")
+    assert w.all_finite() and proc.poll() is None
 
 
 def test_kill9_restart_streams_fresh(setup, tmp_path):
