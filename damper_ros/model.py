@@ -574,6 +574,16 @@ class PiecewiseLinearInput:
             del self._t[0]
             del self._u[0]
 
+    def trim(self, t_ns: int) -> None:
+        """Forget the samples that no query at a time ``> t_ns`` needs (keeps at least two)."""
+        ts, us = self._t, self._u
+        k = 0
+        while len(ts) - k > 2 and ts[k + 1] <= t_ns:
+            k += 1
+        if k:
+            del ts[:k]
+            del us[:k]
+
     @property
     def last(self) -> tuple[int, float]:
         return self._t[-1], self._u[-1]

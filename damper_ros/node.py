@@ -36,6 +36,11 @@ from .simulate import advance_along
 
 __all__ = ["DamperNode", "ParameterStartupError", "main"]
 
+# Knots kept on the node's input line: one per tick with a new sample, trimmed to the
+# model's time after every step, so it only grows while the model lags (at most
+# input_timeout + max_substeps * dt, then the lag is dropped); this is a memory bound only.
+_TRACK_KEEP = 1 << 16
+
 class ParameterStartupError(RuntimeError):
     """The parameters given at start-up are refused; the message names parameter, value and range."""
 
@@ -81,7 +86,7 @@ class DamperNode(Node):
         self.damper = Damper(self.params)
         self._dt_ns = self.params.dt_ns
         self._clock = self.get_clock()  # ROS time: /clock with use_sim_time
-        self._track = PiecewiseLinearInput()
+        self._track = PiecewiseLinearInput(keep=_TRACK_KEEP)
         self._model_ns = 0
         self._v_m = 0.0
         self._anchored = False
@@ -199,7 +204,7 @@ class DamperNode(Node):
     def _anchor(self, now: int, u: float) -> None:
         """(Re)start the model at rest relative to ``u``, at time ``now``."""
         self.damper.reset(u)
-        self._track = PiecewiseLinearInput()
+        self._track = PiecewiseLinearInput(keep=_TRACK_KEEP)
         self._track.push(now, u)
         self._model_ns = now
         self._v_m = 0.0
@@ -222,12 +227,15 @@ class DamperNode(Node):
             self.params, self._pending = self._pending, None
 
     def _on_tick(self) -> None:
-        """Advance the model to now along the input line and publish once.
+        """Advance the model along the input line and publish once.
 
-        The line runs from the model's last knot to ``(now, latest sample)``.  A tick
-        that brought no new sample does not advance the model while it is less than
-        half of ``max_substeps * dt`` behind (it waits for the input); beyond that,
-        and once the input is stale, u_m is held and the model steps on.
+        A tick that brought a new sample adds the knot ``(now, latest sample)`` and
+        advances the model towards now.  A tick without one adds no knot: the model
+        advances only to the last knot and then waits for the input, so a late sample,
+        a stalled source or a burst after a stall is a line of its true mean slope,
+        never a hold-then-jump (a false velocity spike).  Once the input is stale,
+        u_m is held from the last knot and the model steps on to now.  At most
+        ``max_substeps`` steps per tick; the rest is carried (see :meth:`_advance_to`).
         """
         now = self._now_ns()
         self.stats["ticks"] += 1
@@ -250,15 +258,12 @@ class DamperNode(Node):
         elif not stale and self._stale and self._anchored:
             self._reanchor(u)
         self._stale = stale
-        restarted = self._restart_if_needed(now, u)
-        if not restarted and (new or stale or 2 * (now - self._model_ns) > self.settings.max_substeps * self._dt_ns):
-            self._advance(now, u)
-        elif not restarted:
-            # No new sample this tick: the model waits for the input (instead of holding
-            # u_m), so a late sample or a slower input adds no kink.  It waits at most half
-            # of max_substeps * dt, so that catching up always fits in one tick; beyond
-            # that u_m is held until the sample comes.
-            self._substeps_last = 0
+        if not self._restart_if_needed(now, u):
+            if new or stale:
+                self._track.push(now, u)  # stale: u is the held value, the last knot's
+                self._advance_to(now)
+            else:
+                self._advance_to(self._track.last[0])  # catch up to the last knot, then wait
         self._publish()
 
     def _step_on_input(self, now: int, u: float, previous: Optional[tuple[int, float]]) -> None:
@@ -287,24 +292,45 @@ class DamperNode(Node):
         t_last, held = self._track.last
         shift = u - held
         self.damper.translate(shift)
-        self._track = PiecewiseLinearInput()
+        self._track = PiecewiseLinearInput(keep=_TRACK_KEEP)
         self._track.push(t_last if at_ns is None else at_ns, u)
         self.stats["reanchors"] += 1
         self.get_logger().info(f"input resumed: model translated by {shift:.6g} m (no velocity impulse)")
 
     def _advance(self, now: int, u: float) -> None:
         self._track.push(now, u)
+        self._advance_to(now)
+
+    def _advance_to(self, target_ns: int) -> None:
+        """Step the model along the input line towards ``target_ns``, at most ``max_substeps`` steps.
+
+        A tick that needs more steps is an overrun: the rest is carried, and the model
+        lags (``model_lag_s``) until later ticks catch up.  Only a lag beyond
+        ``input_timeout + max_substeps * dt`` (a process descheduled for that long) is
+        dropped: the model skips that stretch of the input by a translation, which keeps
+        gaps, velocities and F_d, so the skip adds no force jump (counted in
+        ``dropped_steps``).  The remainder below one ``dt`` carries to the next tick.
+        """
         dt_ns = self._dt_ns
-        n = (now - self._model_ns) // dt_ns
         cap = self.settings.max_substeps
-        if n > cap:
+        behind = (target_ns - self._model_ns) // dt_ns
+        if behind > cap:
             self.stats["overruns"] += 1
-            self.stats["dropped_steps"] += n - cap
-            self._model_ns = now - cap * dt_ns - (now - self._model_ns) % dt_ns
-            n = cap
-        if n:
+            limit = (int(self.settings.input_timeout * 1e9) + cap * dt_ns) // dt_ns
+            if behind > limit:
+                skip = behind - cap
+                t_new = self._model_ns + skip * dt_ns
+                self.damper.translate(self._track.value(t_new) - self.damper.u_m)
+                self._model_ns = t_new
+                self.stats["dropped_steps"] += skip
+                behind = cap
+        n = min(behind, cap)
+        if n > 0:
             _, self._v_m = advance_along(self.damper, self._track, self._model_ns, n, dt_ns)
             self._model_ns += n * dt_ns
+            self._track.trim(self._model_ns)
+        else:
+            n = 0
         self._substeps_last = n
         self.stats["steps"] += n
 
@@ -355,7 +381,8 @@ class DamperNode(Node):
         d = self.damper
         rejected_now = sum(s[k] - mark[k] for k in ("rejected_nonfinite", "rejected_displacement",
                                                       "rejected_velocity"))
-        overruns_now = s["overruns"] - mark["overruns"]
+        dropped_now = s["dropped_steps"] - mark["dropped_steps"]
+        lag_ns = now - self._model_ns if self._anchored else 0
         level, msgs = DiagnosticStatus.OK, []
         if self._latest is None:
             level, state = DiagnosticStatus.WARN, "waiting"
@@ -368,9 +395,12 @@ class DamperNode(Node):
         if rejected_now:
             level = max(level, DiagnosticStatus.WARN)
             msgs.append(f"{rejected_now} samples rejected")
-        if overruns_now:
+        if dropped_now:
             level = max(level, DiagnosticStatus.WARN)
-            msgs.append(f"{overruns_now} tick overruns")
+            msgs.append(f"{dropped_now} model steps dropped (the node fell behind by more than input_timeout)")
+        if lag_ns > self.settings.max_substeps * self._dt_ns:
+            level = max(level, DiagnosticStatus.WARN)
+            msgs.append(f"model {lag_ns * 1e-6:.3g} ms behind the clock (late input, or catching up)")
         if self._anchored and d.locked:
             level = DiagnosticStatus.ERROR
             msgs.append("hydraulic lock: both channels closed, C_m held at C_m_max")
@@ -414,6 +444,7 @@ class DamperNode(Node):
             "gap_upper_m": f"{d.t_u:.6g}",
             "gap_lower_m": f"{d.t_l:.6g}",
             "model_time_s": f"{d.t:.4f}",
+            "model_lag_s": f"{lag_ns * 1e-9:.4f}" if self._anchored else "none",
             "ticks_without_sample": str(s["ticks_without_sample"]),
             "ticks_with_several_samples": str(s["ticks_with_several"]),
             "reanchors": str(s["reanchors"]),

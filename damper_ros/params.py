@@ -237,7 +237,8 @@ class NodeSettings:
     publish_rate: float = _p(1000.0, "Hz", "timer rate: the model is advanced and force/energies published "
                              "once per tick", "node", lo=1.0, hi=20000.0, read_only=True)
     max_substeps: int = _p(100, "1", "cap on model steps per tick; beyond it the tick is an overrun and "
-                           "the backlog is dropped", "node", lo=1, hi=1_000_000)
+                           "the rest is carried (the model lags); a lag beyond input_timeout + "
+                           "max_substeps dt is dropped by a translation", "node", lo=1, hi=1_000_000)
     input_timeout: float = _p(0.1, "s", "input older than this is stale: u_m is held and diagnostics WARN",
                               "node", lo=0.0, lo_open=True, hi=3600.0)
     input_qos: str = _p("reliable", "", "QoS of the displacement subscription", "node",

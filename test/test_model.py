@@ -437,3 +437,16 @@ def test_piecewise_linear_values_equal_value():
         track.push(k * 1_000_000, u)
     times = [200_000 + j * 70_000 for j in range(70)]
     assert track.values(200_000, 70_000, 70) == [track.value(t) for t in times]
+
+
+def test_piecewise_linear_trim_keeps_every_later_query():
+    track = PiecewiseLinearInput(keep=100)
+    for k, u in enumerate([0.0, 0.3, -0.1, 0.25, 0.25, 0.4]):
+        track.push(k * 1_000_000, u)
+    later = [2_500_000 + j * 37_000 for j in range(80)]
+    before = ([track.value(t) for t in later], [track.slope(t) for t in later])
+    track.trim(2_500_000)
+    assert len(track) == 4  # the knots at 0 and 1 ms are no longer needed; the one at 2 ms is
+    assert ([track.value(t) for t in later], [track.slope(t) for t in later]) == before
+    track.trim(10_000_000)
+    assert len(track) == 2 and track.last == (5_000_000, 0.4)

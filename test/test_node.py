@@ -193,6 +193,60 @@ def test_stale_input_holds_and_resumes_without_impulse(harness):
     assert h.node.diagnostics().level == OK, h.node.diagnostics().message
 
 
+def test_stalled_source_then_burst_is_its_mean_slope_not_a_spike(harness):
+    """A source that stalls 20 ms and then bursts its backlog (as a descheduled process does).
+
+    The node waits for the input instead of holding u_m, so the stall becomes one
+    segment of the true mean slope: the stream equals the offline simulator fed the
+    samples the node kept (its knots), and no force exceeds what the physics gives.
+    """
+    h = harness()
+    h.set_clock(T0_NS)
+    samples = case_samples(2, 200)
+    h.lockstep(samples[:100])
+    for k in range(101, 121):  # 20 ticks without a sample
+        h.set_clock(T0_NS + k * 1_000_000)
+    assert h.node.diagnostics().level == WARN and "behind the clock" in h.node.diagnostics().message
+    for u in samples[100:121]:  # the backlog, all at once
+        h.send(u)
+    h.set_clock(T0_NS + 121 * 1_000_000)
+    h.lockstep(samples[121:], start_ns=T0_NS + 121 * 1_000_000)
+    # the knots: sample k at tick k + 1, except the stalled ones; the burst's last at tick 121
+    kept = list(range(100)) + list(range(120, 200))
+    ref = run_samples(ModelParams(), [k * 1e-3 for k in kept], [samples[k] for k in kept])
+    assert h.node.stats["steps"] == 10 * 199 and h.node.stats["dropped_steps"] == 0
+    assert h.node.stats["overruns"] == 2  # 210 steps caught up as 100 + 100 + 10 over three ticks
+    F_ref = ref["F_d"][::10]
+    np.testing.assert_allclose(h.force[:100], F_ref[:100], rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(h.force[-70:], F_ref[-70:], rtol=1e-9, atol=1e-6)
+    # and the physics bound: nothing above the force of the undisturbed stream
+    true = run_samples(ModelParams(), [k * 1e-3 for k in range(200)], samples)
+    assert max(abs(F) for F in h.force) <= 1.05 * float(np.max(np.abs(true["F_d"])))
+    assert h.node.diagnostics().level == OK, h.node.diagnostics().message
+
+
+def test_node_far_behind_drops_the_backlog_by_a_translation(harness):
+    """The first tick in 300 ms (a node descheduled that long, seen as a clock jump):
+    input_timeout + max_substeps dt of lag may be caught up, the rest is dropped,
+    counted and reported, by translating the model, so the force does not jump."""
+    h = harness()
+    h.set_clock(T0_NS)
+    samples = case_samples(2, 500)
+    h.lockstep(samples[:100])
+    F_before = h.force[-1]
+    h.set_clock(T0_NS + 400 * 1_000_000)  # 3000 steps due, 100 allowed per tick, 1100 of lag allowed
+    h.wait_outputs(h.node.stats["published"])
+    assert h.node.stats["dropped_steps"] == 2900 and h.node.stats["overruns"] == 1
+    assert h.node._model_ns == T0_NS + 400 * 1_000_000
+    assert abs(h.force[-1]) <= abs(F_before)  # held input: the damper relaxes, the skip adds nothing
+    d = h.node.diagnostics()
+    assert d.level == WARN and "2900 model steps dropped" in d.message, d.message
+    h.lockstep(samples[400:], start_ns=T0_NS + 400 * 1_000_000)
+    assert h.node.stats["reanchors"] == 1 and h.all_outputs_finite()
+    led = h.node.damper.ledger_u
+    assert abs(led.residual - led.P) <= 1e-9 * max(1.0, abs(led.E))  # the ledger is still consistent
+
+
 def test_bad_samples_are_rejected_and_never_published(harness):
     h = harness(overrides={"max_displacement": 0.5, "max_velocity": 5.0})
     h.set_clock(T0_NS)
