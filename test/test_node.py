@@ -226,15 +226,15 @@ def test_stalled_source_then_burst_is_its_mean_slope_not_a_spike(harness):
 
 
 def test_node_far_behind_drops_the_backlog_by_a_translation(harness):
-    """The first tick in 300 ms (a node descheduled that long, seen as a clock jump):
-    input_timeout + max_substeps dt of lag may be caught up, the rest is dropped,
-    counted and reported, by translating the model, so the force does not jump."""
+    """The first tick in 300 ms (a node descheduled that long, seen as a clock jump): more
+    than input_timeout + max_substeps dt behind, so the tick takes max_substeps steps and
+    the rest is dropped, counted and reported, by translating the model (no force jump)."""
     h = harness()
     h.set_clock(T0_NS)
     samples = case_samples(2, 500)
     h.lockstep(samples[:100])
     F_before = h.force[-1]
-    h.set_clock(T0_NS + 400 * 1_000_000)  # 3000 steps due, 100 allowed per tick, 1100 of lag allowed
+    h.set_clock(T0_NS + 400 * 1_000_000)  # 3000 steps due; 1100 may be carried; 100 per tick
     h.wait_outputs(h.node.stats["published"])
     assert h.node.stats["dropped_steps"] == 2900 and h.node.stats["overruns"] == 1
     assert h.node._model_ns == T0_NS + 400 * 1_000_000
