@@ -8,10 +8,18 @@ ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST keeps traffic on loopback.
 import os
 
 import pytest
+from hypothesis import settings
 
 from damper_ros.isolation import claim_domain, release_domain
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+# Property tests: the same examples on every run by default (a suite that gates a merge
+# should not change its verdict by chance); HYPOTHESIS_PROFILE=explore draws new ones on
+# every run.  A counterexample found while exploring becomes a fixed test.
+settings.register_profile("repeatable", derandomize=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 
 @pytest.fixture

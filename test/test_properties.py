@@ -39,6 +39,7 @@ inputs = st.lists(pos(-0.3, 0.3), min_size=2, max_size=40)
 def test_random_parameters_and_inputs_stay_finite_and_in_domain(p, knots, steps_per_knot):
     d = Damper(p, knots[0])
     u_prev = knots[0]
+    n_steps, U_max = 0, max(abs(d.U_u), abs(d.U_l))
     for u_next in knots[1:]:
         for j in range(steps_per_knot):
             a, b = j / steps_per_knot, (j + 1) / steps_per_knot
@@ -50,15 +51,19 @@ def test_random_parameters_and_inputs_stay_finite_and_in_domain(p, knots, steps_
             state = (F, d.U_u, d.V_u, d.U_l, d.V_l, d.C_m, d.Ct_m_pos, d.Ct_m_neg,
                      d.ledger_u.E, d.ledger_l.E, d.ledger_u.residual, d.ledger_l.residual)
             assert all(map(math.isfinite, state)), state
+            n_steps, U_max = n_steps + 1, max(U_max, abs(d.U_u), abs(d.U_l))
             for ch, U in ((d.coef.ch_u, d.U_u), (d.coef.ch_l, d.U_l)):
                 gap = ch.t0 + (ch.R1 - ch.R0) / p.L_m * (U - d.u_m)  # (2.12), typed again
                 tol = 1e-12 * ch.t_max + 1e-15 * abs(U) / p.L_m
                 assert -tol <= gap <= ch.t_max + tol
         u_prev = u_next
-    # the ledger: residual = projection defects, within rounding
-    for led in (d.ledger_u, d.ledger_l):
+    # the ledger: residual = projection defects, within rounding.  Its terms are energies
+    # of absolute displacements (K U^2 / 2), so the rounding of n sums scales with that,
+    # not with the final totals (which may cancel to far less).
+    for led, K in ((d.ledger_u, p.K_u), (d.ledger_l, p.K_l)):
         scale = max(abs(led.E0), abs(led.E), abs(led.D), abs(led.W), abs(led.P), 1e-30)
-        assert abs(led.residual - led.P) <= 1e-9 * scale
+        rounding = 16 * n_steps * 2.2e-16 * K * U_max * U_max
+        assert abs(led.residual - led.P) <= 1e-9 * scale + rounding
 
 
 def _bad_value(spec, kind):
@@ -137,6 +142,9 @@ def test_hostile_inputs_keep_the_model_finite_in_domain_and_the_ledger_consisten
         gap = ch.t0 + (ch.R1 - ch.R0) / p.L_m * (U - d.u_m)
         tol = 1e-12 * ch.t_max + 1e-15 * abs(U) / p.L_m
         assert -tol <= gap <= ch.t_max + tol
-    for led in (d.ledger_u, d.ledger_l):
+    u_max = max(map(abs, u))
+    for led, K, ch in ((d.ledger_u, p.K_u, d.coef.ch_u), (d.ledger_l, p.K_l, d.coef.ch_l)):
         scale = max(abs(led.E0), abs(led.E), abs(led.D), abs(led.W), abs(led.P), 1e-30)
-        assert abs(led.residual - led.P) <= 1e-9 * scale
+        U_max = u_max + p.L_m * ch.t_max / abs(ch.R1 - ch.R0)  # |U| inside the gap domain (2.12)
+        rounding = 16 * len(ue) * 2.2e-16 * K * U_max * U_max  # as in the test above
+        assert abs(led.residual - led.P) <= 1e-9 * scale + rounding
