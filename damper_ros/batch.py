@@ -42,21 +42,27 @@ class BatchDamper:
         self.dt = dts.pop()
         self.N = len(params)
         col = lambda values: np.array(values, dtype=float)  # noqa: E731
-        ku = np.array([c.kern_u[:9] for c in coefs], dtype=float).T
-        kl = np.array([c.kern_l[:9] for c in coefs], dtype=float).T
+        # coefficient rows as contiguous arrays (rows of a transposed (N, k) array would be
+        # strided views, which made every operation on them about 1.5 times slower)
+        rows = lambda table: np.ascontiguousarray(np.array(table, dtype=float).T)  # noqa: E731
+        ku = rows([c.kern_u[:9] for c in coefs])
+        kl = rows([c.kern_l[:9] for c in coefs])
         (self._Ku, self._tMu, self._au, self._a2u, self._c4u, self._Cu, self._Ctu, self._lou, self._hiu) = ku
         (self._Kl, self._tMl, self._al, self._a2l, self._c4l, self._Cl, self._Ctl, self._lol, self._hil) = kl
         self._code_u = (coefs[0].kern_u[9], coefs[0].kern_u[10])  # same for every valid geometry
         self._code_l = (coefs[0].kern_l[9], coefs[0].kern_l[10])
-        km = np.array([c.kern_main for c in coefs], dtype=float).T
+        km = rows([c.kern_main for c in coefs])
         (self._t0u, self._su, self._tmu, self._gu, self._c1u, self._c2u, self._nu, self._eu_pos, self._eu_neg,
          self._t0l, self._sl, self._tml, self._gl, self._c1l, self._c2l, self._nl, self._el_pos, self._el_neg,
          self._S_lock, self._A2, self._k_dyn) = km
         self._hKu, self._hKl = 0.5 * self._Ku, 0.5 * self._Kl
+        dt = self.dt  # pre-scaled coefficients of _sub: -a/2, a^2/4, 4C~/4, C dt, C~ dt
+        self._pre_u = (-0.5 * self._au, 0.25 * self._a2u, 0.25 * self._c4u, self._Cu * dt, self._Ctu * dt)
+        self._pre_l = (-0.5 * self._al, 0.25 * self._a2l, 0.25 * self._c4l, self._Cl * dt, self._Ctl * dt)
         self._deu, self._del = self._eu_pos - self._eu_neg, self._el_pos - self._el_neg
         self._Mu = col([c.upper.M for c in coefs])
         self._Ml = col([c.lower.M for c in coefs])
-        self._init = np.array([[p.u_u0, p.v_u0, p.u_l0, p.v_l0] for p in params], dtype=float).T
+        self._init = rows([[p.u_u0, p.v_u0, p.u_l0, p.v_l0] for p in params])
         self.reset(u_m0)
 
     def reset(self, u_m0: np.ndarray | float = 0.0) -> None:
@@ -81,12 +87,15 @@ class BatchDamper:
     # The arithmetic below is Damper.advance's, element by element, written with
     # in-place numpy operations on preallocated buffers: at N = 10,000 the
     # temporaries of the plain expressions cost more than the arithmetic.
-    def _sub(self, U, V, U1, uh, ue, K, tM, a, a2, c4, C, Ct, lo, hi, hK, D, W, P, n_lo, n_hi) -> None:
+    def _sub(self, U, V, U1, uh, ue, K, tM, nha, qa2, qc4, Cdt, Ctdt, lo, hi, hK, D, W, P, n_lo, n_hi) -> None:
         """(3.4) by Theorem 1, ledger (3.5) and projection (4.1) for one sub-piston of every damper.
 
         Updates ``U`` (m), ``V`` (m/s), ``D``, ``W``, ``P`` (J) and the counters in place.
+        Coefficients are pre-scaled once (``nha = -a/2``, ``qa2 = a^2/4``, ``qc4 = C~``,
+        ``Cdt = C dt``, ``Ctdt = C~ dt``), so a step is about 30 array operations
+        when no damper meets a bound; the projection's operations run only when one does.
         """
-        f, b, t1, t2, t3 = self._f, self._b, self._t1, self._t2, self._t3
+        f, b, t1, t2 = self._f, self._b, self._t1, self._t2
         below, above = self._below, self._above
         dt = self.dt
         np.multiply(K, uh, out=f)  # f_{n+1/2} = K u_m, N
@@ -94,48 +103,47 @@ class BatchDamper:
         np.multiply(tM, V, out=t1)
         b -= t1
         b -= f
-        np.abs(b, out=t1)  # a + sqrt(a^2 + 4 C~ |b|)
-        t1 *= c4
-        t1 += a2
+        # Vb = -2 b / (a + sqrt(a^2 + 4 C~ |b|)) = b / (-a/2 - sqrt(a^2/4 + C~ |b|)): the same
+        # number (scaling by 2 and 4 is exact), one operation fewer; m/s
+        np.abs(b, out=t1)
+        t1 *= qc4
+        t1 += qa2
         np.sqrt(t1, out=t1)
-        t1 += a
-        np.divide(b, t1, out=t1)  # Vb = -2 b / (...), m/s
-        t1 *= -2.0
+        np.subtract(nha, t1, out=t1)
+        np.divide(b, t1, out=t1)
         Vb = t1
-        np.multiply(Vb, dt, out=U1)  # U1 = U + Vb dt
-        U1 += U
-        V *= -1.0  # V_{n+1} = 2 Vb - V_n
-        np.multiply(Vb, 2.0, out=t2)
-        V += t2
+        np.multiply(Vb, 2.0, out=t2)  # V_{n+1} = 2 Vb - V_n, m/s
+        np.subtract(t2, V, out=V)
+        np.multiply(Vb, dt, out=t2)  # U1 = U_n + Vb dt, m (into U; kept in U1 only if a bound is met)
+        U += t2
         np.abs(Vb, out=t2)  # D += (C + C~|Vb|) Vb^2 dt, J
-        t2 *= Ct
-        t2 += C
+        t2 *= Ctdt
+        t2 += Cdt
         t2 *= Vb
         t2 *= Vb
-        t2 *= dt
         D += t2
         np.multiply(Vb, f, out=t2)  # W += Vb f dt, J
         t2 *= dt
         W += t2
-        np.subtract(U1, ue, out=t1)  # rel = U1 - u_m
+        np.subtract(U, ue, out=t1)  # rel = U1 - u_m, m
         np.less(t1, lo, out=below)
         np.greater(t1, hi, out=above)
-        # U = U1 + below ((ue + lo) - U1) + above ((ue + hi) - U1): U1 exactly where nothing crosses
-        np.add(ue, lo, out=t2)
-        t2 -= U1
-        t2 *= below
-        np.add(ue, hi, out=t3)
-        t3 -= U1
-        t3 *= above
-        np.add(U1, t2, out=U)
-        U += t3
-        np.multiply(U, U, out=t2)  # P += K/2 (U_proj^2 - U1^2), J
-        np.multiply(U1, U1, out=t3)
-        t2 -= t3
-        t2 *= hK
-        P += t2
-        n_lo += below
-        n_hi += above
+        lo_hit, hi_hit = below.any(), above.any()
+        if lo_hit or hi_hit:  # (4.1) onto the whole gap domain, where a bound is crossed
+            np.copyto(U1, U)
+            if lo_hit:
+                np.add(ue, lo, out=t2)
+                np.copyto(U, t2, where=below)
+                n_lo += below
+            if hi_hit:
+                np.add(ue, hi, out=t2)
+                np.copyto(U, t2, where=above)
+                n_hi += above
+            np.multiply(U, U, out=t2)  # P += K/2 (U_proj^2 - U1^2), J (0 where nothing crossed)
+            np.multiply(U1, U1, out=t1)
+            t2 -= t1
+            t2 *= hK
+            P += t2
 
     def step(self, u_half: np.ndarray, u_end: np.ndarray,
              v_end: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
@@ -145,12 +153,10 @@ class BatchDamper:
         ``(N,)`` (an array reused by the next step: copy it to keep it).  Without
         it, the force is not evaluated (call :meth:`force` when an output is due).
         """
-        self._sub(self.U_u, self.V_u, self._U1, u_half, u_end, self._Ku, self._tMu, self._au, self._a2u,
-                  self._c4u, self._Cu, self._Ctu, self._lou, self._hiu, self._hKu, self.D_u, self.W_u,
-                  self.P_u, self._n_ulo, self._n_uhi)
-        self._sub(self.U_l, self.V_l, self._U1, u_half, u_end, self._Kl, self._tMl, self._al, self._a2l,
-                  self._c4l, self._Cl, self._Ctl, self._lol, self._hil, self._hKl, self.D_l, self.W_l,
-                  self.P_l, self._n_llo, self._n_lhi)
+        self._sub(self.U_u, self.V_u, self._U1, u_half, u_end, self._Ku, self._tMu, *self._pre_u, self._lou,
+                  self._hiu, self._hKu, self.D_u, self.W_u, self.P_u, self._n_ulo, self._n_uhi)
+        self._sub(self.U_l, self.V_l, self._U1, u_half, u_end, self._Kl, self._tMl, *self._pre_l, self._lol,
+                  self._hil, self._hKl, self.D_l, self.W_l, self.P_l, self._n_llo, self._n_lhi)
         np.copyto(self.u_m, u_end)
         self.n += 1
         return None if v_end is None else self.force(v_end)

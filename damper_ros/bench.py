@@ -14,6 +14,7 @@ Every ratio is measured side by side in one run; absolute figures on a shared
 from __future__ import annotations
 
 import argparse
+import copy
 import datetime
 import importlib.metadata
 import math
@@ -344,7 +345,8 @@ def bench_batch(quick: bool) -> Table:
     steps = 100 if quick else 300
     reps = 3 if quick else 5
     table = Table("Batch stepper: N independent dampers in lockstep (Case 2 scaled by a per-damper amplitude)",
-                  ["N", "F_d evaluated", "BatchDamper [damper-steps/s]", "plain numpy peer [damper-steps/s]",
+                  ["N", "window of Case 2", "sub-piston steps projected", "F_d evaluated",
+                   "BatchDamper [damper-steps/s]", "plain numpy peer [damper-steps/s]",
                    "x plain numpy", "x scalar Damper.advance"])
     # scalar reference rate, same run
     p = ModelParams()
@@ -361,38 +363,47 @@ def bench_batch(quick: bool) -> Table:
         d.advance(uh, ue, ve, F)
         scalar.append(n / (time.perf_counter() - t))
     scalar_med = statistics.median(scalar)
+    # two windows of Case 2: the start, where no gap is at a bound (the projection's
+    # operations are skipped), and 250 ms in, where most sub-piston steps are projected
+    windows = [("0-30 ms (gaps free)", 0)] + ([] if quick else [("250-280 ms (gaps at a bound)", 2500)])
     for N in sizes:
         amp = np.linspace(0.5, 1.5, N)
         params = [ModelParams()] * N
-        inputs = [(amp * case.u_m((k + 0.5) * dt), amp * case.u_m((k + 1) * dt), amp * case.v_m((k + 1) * dt))
-                  for k in range(steps)]
+        for window, k0 in windows if N == max(sizes) else windows[:1]:
+            def inp(k):
+                return amp * case.u_m((k + 0.5) * dt), amp * case.u_m((k + 1) * dt), amp * case.v_m((k + 1) * dt)
 
-        def fast() -> float:
-            b = BatchDamper(params)
-            t = time.perf_counter()
-            for uhk, uek, vk in inputs:
-                b.step(uhk, uek, vk)
-            return N * steps / (time.perf_counter() - t)
+            inputs = [inp(k) for k in range(k0, k0 + steps)]
+            b0 = BatchDamper(params)
+            c0, s0 = _plain_setup(params)
+            for k in range(k0):  # the state at the window's start, for both (untimed)
+                uhk, uek, vk = inp(k)
+                b0.step(uhk, uek)
+                plain_numpy_step(c0, s0, uhk, uek, vk)
+            projected = sum(int(v.sum()) for v in b0.proj.values())
 
-        def fast_decimated() -> float:  # F_d every 10th step: a 1 kHz output at dt = 1e-4
-            b = BatchDamper(params)
-            t = time.perf_counter()
-            for k, (uhk, uek, vk) in enumerate(inputs):
-                b.step(uhk, uek, vk if k % 10 == 9 else None)
-            return N * steps / (time.perf_counter() - t)
+            def fast(every: int) -> float:
+                b = copy.deepcopy(b0)
+                t = time.perf_counter()
+                for k, (uhk, uek, vk) in enumerate(inputs):
+                    b.step(uhk, uek, vk if k % every == every - 1 else None)
+                rate = N * steps / (time.perf_counter() - t)
+                share.append((sum(int(v.sum()) for v in b.proj.values()) - projected) / (2 * N * steps))
+                return rate
 
-        def plain() -> float:
-            c, s = _plain_setup(params)
-            t = time.perf_counter()
-            for uhk, uek, vk in inputs:
-                plain_numpy_step(c, s, uhk, uek, vk)
-            return N * steps / (time.perf_counter() - t)
+            def plain() -> float:
+                s = copy.deepcopy(s0)
+                t = time.perf_counter()
+                for uhk, uek, vk in inputs:
+                    plain_numpy_step(c0, s, uhk, uek, vk)
+                return N * steps / (time.perf_counter() - t)
 
-        f, fd, pl = _reps(fast, reps), _reps(fast_decimated, reps), _reps(plain, reps)
-        for label, vals in (("every step", f), ("every 10th step", fd)):
-            table.rows.append([str(N), label, _spread(vals), _spread(pl),
-                               f"{statistics.median(vals) / statistics.median(pl):.2f}",
-                               f"{statistics.median(vals) / scalar_med:.1f}"])
+            share: list = []
+            f, fd, pl = _reps(lambda: fast(1), reps), _reps(lambda: fast(10), reps), _reps(plain, reps)
+            for label, vals in (("every step", f), ("every 10th step", fd)):
+                table.rows.append([str(N), window, f"{100 * share[-1]:.0f}%", label, _spread(vals), _spread(pl),
+                                   f"{statistics.median(vals) / statistics.median(pl):.2f}",
+                                   f"{statistics.median(vals) / scalar_med:.1f}"])
     # agreement with the scalar stepper, per damper
     ps = [ModelParams(), ModelParams(r_u=1e-3, r_l=1e-3, rho=835.0), ModelParams(K_u=30000.0, M_l=0.1)]
     b = BatchDamper(ps)
@@ -411,6 +422,8 @@ def bench_batch(quick: bool) -> Table:
                     f"BatchDamper and the scalar stepper agree to {worst:.1e} (relative F_d, 2000 steps, 3 parameter sets).",
                     "the plain numpy peer evaluates F_d every step; 'every 10th step' is BatchDamper with "
                     "F_d at a 1 kHz output rate (dt = 1e-4), as the node and `damper_sim --grid` use it.",
+                    "the projection's array operations run only in a step where some damper meets a "
+                    "bound, so the window matters: both are shown.",
                     "target: >= 2e7 damper-steps/s at N = 10,000."]
     return table
 
