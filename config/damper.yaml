@@ -52,3 +52,4 @@ damper_node:
     executor: "events"  # executor used by main(): events (rclpy.experimental.EventsExecutor, driven by a spin_once loop) or single_threaded
     step_on: "timer"  # what advances the model: timer (a tick at publish_rate) or input (every accepted sample steps by its own elapsed time and publishes at once)
     diagnostics_period: 1.0  # period of the /diagnostics status [s]
+    energy_every: 1  # publish energy/upper and energy/lower with every Nth force (1: with every one); force is published every tick

@@ -35,7 +35,7 @@ from .batch import BatchDamper
 from .cases import CASES
 from .isolation import claim_domain, release_domain
 from .model import Damper, coefficients, integrate_subpiston, midpoint_step, phi
-from .params import ModelParams
+from .params import ModelParams, NodeSettings
 
 __all__ = ["main"]
 
@@ -497,6 +497,8 @@ class _Probe:
 def _target(kind: str, executor: str, extra: tuple[str, ...] = ()) -> list[str]:
     if kind == "damper":
         return ["damper_ros.node", "--ros-args", "-p", f"executor:={executor}", *extra]
+    if kind == "damper_e10":
+        return ["damper_ros.node", "--ros-args", "-p", f"executor:={executor}", "-p", "energy_every:=10", *extra]
     if kind == "bare3":
         return ["damper_ros.bench_nodes", "bare", "--executor", executor]
     if kind == "bare1":
@@ -506,7 +508,7 @@ def _target(kind: str, executor: str, extra: tuple[str, ...] = ()) -> list[str]:
 
 def bench_node_cpu(quick: bool, env: dict) -> Table:
     window = 2.0 if quick else 5.0
-    reps = 1 if quick else 3
+    reps = 1 if quick else 4
     table = Table(f"Node CPU at publish_rate 1000 Hz, dt 1e-4 (10 steps per tick), 1 kHz input; "
                   f"{window:g} s windows",
                   ["process", "executor", "CPU [% of one core]", "above the bare plumbing [points]",
@@ -514,11 +516,13 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
     results: dict[tuple[str, str], list[tuple[float, float, list[float]]]] = {}
     probe = _Probe()
     try:
+        # interleaved (damper, bare, damper, bare, ...) so that the machine's drift hits both
+        # alike; "above the bare plumbing" is the median of the paired differences
         for executor in ("events", "single_threaded"):
-            for kind in ("damper", "bare3", "bare1"):
-                if kind == "bare1" and executor != "events":
-                    continue
-                for _ in range(reps):
+            for _ in range(reps):
+                for kind in ("damper", "damper_e10", "bare3", "bare1"):
+                    if kind in ("damper_e10", "bare1") and executor != "events":
+                        continue
                     proc = _start(_target(kind, executor), env)
                     rig = _start(["damper_ros.rig", "--case", "2", "--rate", "1000", "--duration", str(window + 4),
                                   "--wait-for", ""], env)
@@ -539,13 +543,13 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
                         probe.arrivals.clear()
     finally:
         probe.close()
-    names = {"damper": "damper_node", "bare3": "bare plumbing (timer, sub, 3 pubs)",
-             "bare1": "bare plumbing, 1 publisher (force only)"}
+    names = {"damper": "damper_node", "damper_e10": "damper_node, energy_every:=10 (energies at 100 Hz)",
+             "bare3": "bare plumbing (timer, sub, 3 pubs)", "bare1": "bare plumbing, 1 publisher (force only)"}
     for (kind, executor), runs in results.items():
         cpus = [r[0] for r in runs]
         bare = results.get(("bare3", executor))
-        above = _spread([c - statistics.median([b[0] for b in bare]) for c in cpus], "{:+.1f}") \
-            if bare and kind == "damper" else "-"
+        above = (_spread([c - b[0] for c, b in zip(cpus, bare)], "{:+.1f}")
+                 if bare and kind.startswith("damper") else "-")
         periods = np.concatenate([r[2] for r in runs])
         jit = (f"{np.percentile(periods, 50):.3f} / {np.percentile(periods, 99):.3f} / {periods.max():.1f}"
                if len(periods) else "-")
@@ -554,8 +558,83 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
     table.notes += [
         "CPU from /proc/<pid>/stat (user + system) over the window; the rig and the listener are separate processes.",
         "the tick period is the listener's inter-arrival time of `force`: it includes the transport's jitter.",
+        f"{reps} interleaved repetitions; 'above the bare plumbing' is the median (min..max) of the paired "
+        "differences, damper_node minus the bare plumbing run next to it.",
+        "the bare plumbing's subscription has damper_node's default QoS (reliable, depth "
+        f"{NodeSettings().input_depth}).",
         "target: damper_node at most 5 points of one core above the bare plumbing with the same executor.",
     ]
+    return table
+
+
+def bench_node_callbacks(quick: bool) -> Table:
+    """The node's own Python per sample and tick, in-process (no DDS, no executor), beside the bare plumbing's."""
+    import rclpy  # noqa: PLC0415
+    from rclpy.parameter import Parameter  # noqa: PLC0415
+    from rclpy.time import Time  # noqa: PLC0415
+    from std_msgs.msg import Float64  # noqa: PLC0415
+
+    from .bench_nodes import BareNode  # noqa: PLC0415
+    from .node import DamperNode  # noqa: PLC0415
+
+    n, reps = (2000, 3) if quick else (10_000, 5)
+    case = CASES[2]
+    msgs = [Float64(data=case.u_m(k * 1e-3)) for k in range(n)]
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    table = Table("Node callbacks in-process: one 1 kHz sample and one tick (10 steps + F_d + 3 publishes)",
+                  ["callbacks", "per sample + tick [us]", "at 1 kHz [% of one core]"])
+    try:
+        sim = [Parameter("use_sim_time", value=True)]
+        node = DamperNode(context=ctx, parameter_overrides=sim)
+        bare = BareNode(1000.0, "events", context=ctx, parameter_overrides=sim)
+        clock = node.get_clock()
+        clock._set_ros_time_is_active(True)  # the sim-time override, set here instead of by /clock
+        t_ns = 10**12
+
+        def run(on_sample, on_tick) -> float:
+            nonlocal t_ns
+            spent = 0.0
+            for m in msgs:
+                t_ns += 1_000_000
+                clock.set_ros_time_override(Time(nanoseconds=t_ns))
+                t0 = time.perf_counter()
+                on_sample(m)
+                on_tick()
+                spent += time.perf_counter() - t0
+            return spent / n * 1e6
+
+        def now_handle() -> float:
+            t0 = time.perf_counter()
+            for _ in range(n):
+                node._now_ns()
+            return (time.perf_counter() - t0) / n * 1e6
+
+        def now_clock() -> float:
+            t0 = time.perf_counter()
+            for _ in range(n):
+                clock.now().nanoseconds
+            return (time.perf_counter() - t0) / n * 1e6
+
+        rows = {"damper_node: _on_displacement + _on_tick": [], "bare plumbing: _on_sample + _on_tick": [],
+                "clock read: node._now_ns() (rcl handle)": [], "clock read: Clock.now().nanoseconds": []}
+        for _ in range(reps):  # interleaved
+            rows["damper_node: _on_displacement + _on_tick"].append(run(node._on_displacement, node._on_tick))
+            rows["bare plumbing: _on_sample + _on_tick"].append(run(bare._on_sample, bare._on_tick))
+            rows["clock read: node._now_ns() (rcl handle)"].append(now_handle())
+            rows["clock read: Clock.now().nanoseconds"].append(now_clock())
+        assert node.stats["steps"] >= 10 * (n - 1)  # it did step: 10 steps per tick
+        for label, vals in rows.items():
+            per_khz = [v / 10.0 for v in vals] if not label.startswith("clock") else None
+            table.rows.append([label, _spread(vals), _spread(per_khz, "{:.2f}") if per_khz else "-"])
+        node.destroy_node()
+        bare.destroy_node()
+    finally:
+        ctx.try_shutdown()
+    table.notes += [f"{reps} interleaved repetitions of {n} samples and ticks of Case 2 (sim time set directly); "
+                    "the time is that of the callbacks alone, timed around them.",
+                    "the difference of the first two rows is what the model adds in Python; the CPU table above "
+                    "adds the executor, DDS and the process as a whole."]
     return table
 
 
@@ -867,7 +946,8 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
             elif section == "batch":
                 tables.append(bench_batch(quick))
             elif section == "node":
-                tables += [bench_node_cpu(quick, env), bench_node_latency(quick, env), bench_node_rate(quick, env)]
+                tables += [bench_node_cpu(quick, env), bench_node_callbacks(quick), bench_node_latency(quick, env),
+                           bench_node_rate(quick, env)]
             elif section == "faults":
                 tables.append(bench_faults(quick, env))
     finally:

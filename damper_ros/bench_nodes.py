@@ -1,7 +1,7 @@
 """Peers for the node benchmarks (``python -m damper_ros.bench_nodes bare|relay``).
 
 ``bare``: the plumbing of damper_node without the model: the same executor loop,
-a timer at ``--rate``, the ``displacement`` subscription and the three output
+a timer at ``--rate``, the ``displacement`` subscription (same QoS) and the three output
 publishers (publishing every tick), so the benchmark can subtract what rclpy
 itself costs.  ``relay``: republishes every ``displacement`` sample on ``force``
 at once, the bare rclpy hop that the latency figures are set against.
@@ -15,20 +15,26 @@ from typing import Optional
 
 import rclpy
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
 
 from .node import _spin, _StopRequest
+from .params import NodeSettings
+
+# damper_node's default input QoS (reliable, its default input_depth): the same subscription
+_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=NodeSettings().input_depth,
+                        reliability=ReliabilityPolicy.RELIABLE)
 
 
 class BareNode(Node):
     """damper_node's plumbing: timer, subscription, three publishers; no model."""
 
-    def __init__(self, rate: float, executor: str, publishers: int = 3) -> None:
-        super().__init__("damper_bare")
+    def __init__(self, rate: float, executor: str, publishers: int = 3, **node_kwargs) -> None:
+        super().__init__("damper_bare", **node_kwargs)
         self.settings = argparse.Namespace(executor=executor)
         self.latest = 0.0
-        self.sub = self.create_subscription(Float64, "displacement", self._on_sample, 10)
+        self.sub = self.create_subscription(Float64, "displacement", self._on_sample, _INPUT_QOS)
         names = ("force", "energy/upper", "energy/lower")[:publishers]
         self.pubs = [self.create_publisher(Float64, n, 10) for n in names]
         self.msg = Float64()
@@ -50,7 +56,7 @@ class RelayNode(Node):
         super().__init__("damper_relay")
         self.settings = argparse.Namespace(executor=executor)
         self.pub = self.create_publisher(Float64, "force", 10)
-        self.sub = self.create_subscription(Float64, "displacement", self.pub.publish, 10)
+        self.sub = self.create_subscription(Float64, "displacement", self.pub.publish, _INPUT_QOS)
 
 
 def main(args: Optional[list[str]] = None) -> int:

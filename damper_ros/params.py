@@ -256,6 +256,8 @@ class NodeSettings:
                       choices=("timer", "input"), read_only=True)
     diagnostics_period: float = _p(1.0, "s", "period of the /diagnostics status", "node",
                                    lo=0.01, hi=60.0, read_only=True)
+    energy_every: int = _p(1, "1", "publish energy/upper and energy/lower with every Nth force (1: with "
+                           "every one); force is published every tick", "node", lo=1, hi=1_000_000)
 
     def __post_init__(self) -> None:
         for spec in NODE_SPECS:

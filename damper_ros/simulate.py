@@ -124,7 +124,9 @@ def advance_along(d: Damper, track: PiecewiseLinearInput, model_ns: int, n: int,
     the slope of the segment holding the last end time.
     """
     t_end = model_ns + n * dt_ns
-    rep = d.advance(track.values(model_ns + 0.5 * dt_ns, dt_ns, n), track.values(model_ns + dt_ns, dt_ns, n))
+    # half and end times interleaved in one pass (the same times: all are exact in binary)
+    both = track.values(model_ns + 0.5 * dt_ns, 0.5 * dt_ns, 2 * n)
+    rep = d.advance(both[0::2], both[1::2])
     return rep, track.slope(t_end)
 
 

@@ -61,6 +61,21 @@ def test_sim_time_stream_equals_offline_simulator(harness):
     assert h.node.stats["steps"] == 10 * (len(samples) - 1)
 
 
+def test_energy_every_decimates_the_energy_topics_only(harness):
+    """energy_every = 5: force on every tick, the energies with every 5th force, each equal to the simulator's."""
+    h = harness(overrides={"energy_every": 5})
+    h.set_clock(T0_NS)
+    samples = case_samples(2, 100)
+    for k, u in enumerate(samples):
+        h.send(u)
+        h.set_clock(T0_NS + (k + 1) * 1_000_000)
+    h.spin_until(lambda: len(h.force) == 100 and len(h.e_u) == len(h.e_l) == 20, 5.0, "100 forces, 20 energies")
+    ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
+    np.testing.assert_allclose(h.force, ref["F_d"][::10], rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(h.e_u, ref["E_u"][::10][::5], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(h.e_l, ref["E_l"][::10][::5], rtol=1e-9, atol=1e-12)
+
+
 def test_input_mode_stream_equals_offline_simulator(harness):
     """step_on: input: every sample steps by its own elapsed time and publishes at once; same numbers."""
     h = harness(overrides={"step_on": "input"})
