@@ -499,6 +499,8 @@ def _target(kind: str, executor: str, extra: tuple[str, ...] = ()) -> list[str]:
         return ["damper_ros.node", "--ros-args", "-p", f"executor:={executor}", *extra]
     if kind == "damper_e10":
         return ["damper_ros.node", "--ros-args", "-p", f"executor:={executor}", "-p", "energy_every:=10", *extra]
+    if kind == "nomodel":
+        return ["damper_ros.bench_nodes", "no-model", "--ros-args", "-p", f"executor:={executor}", *extra]
     if kind == "bare3":
         return ["damper_ros.bench_nodes", "bare", "--executor", executor]
     if kind == "bare1":
@@ -520,8 +522,8 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
         # alike; "above the bare plumbing" is the median of the paired differences
         for executor in ("events", "single_threaded"):
             for _ in range(reps):
-                for kind in ("damper", "damper_e10", "bare3", "bare1"):
-                    if kind in ("damper_e10", "bare1") and executor != "events":
+                for kind in ("damper", "damper_e10", "nomodel", "bare3", "bare1"):
+                    if kind in ("damper_e10", "nomodel", "bare1") and executor != "events":
                         continue
                     proc = _start(_target(kind, executor), env)
                     rig = _start(["damper_ros.rig", "--case", "2", "--rate", "1000", "--duration", str(window + 4),
@@ -544,6 +546,7 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
     finally:
         probe.close()
     names = {"damper": "damper_node", "damper_e10": "damper_node, energy_every:=10 (energies at 100 Hz)",
+             "nomodel": "damper_node with the model's stepping a no-op (peer: the node minus its model)",
              "bare3": "bare plumbing (timer, sub, 3 pubs)", "bare1": "bare plumbing, 1 publisher (force only)"}
     for (kind, executor), runs in results.items():
         cpus = [r[0] for r in runs]
@@ -560,6 +563,9 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
         "the tick period is the listener's inter-arrival time of `force`: it includes the transport's jitter.",
         f"{reps} interleaved repetitions; 'above the bare plumbing' is the median (min..max) of the paired "
         "differences, damper_node minus the bare plumbing run next to it.",
+        "the no-model peer (`python -m damper_ros.bench_nodes no-model`) splits damper_node's figure into the "
+        "model's stepping (damper_node minus it) and the node's own input checks, tick logic and publishing "
+        "(it minus the bare plumbing).",
         "the bare plumbing's subscription has damper_node's default QoS (reliable, depth "
         f"{NodeSettings().input_depth}).",
         "target: damper_node at most 5 points of one core above the bare plumbing with the same executor.",

@@ -5,6 +5,8 @@ a timer at ``--rate``, the ``displacement`` subscription (same QoS) and the thre
 publishers (publishing every tick), so the benchmark can subtract what rclpy
 itself costs.  ``relay``: republishes every ``displacement`` sample on ``force``
 at once, the bare rclpy hop that the latency figures are set against.
+``no-model``: damper_node with its model stepping replaced by a no-op, to split the
+node's cost into the model and the rest.
 """
 
 from __future__ import annotations
@@ -59,13 +61,26 @@ class RelayNode(Node):
         self.sub = self.create_subscription(Float64, "displacement", self.pub.publish, _INPUT_QOS)
 
 
+def _no_model(d, track, model_ns, n, dt_ns):
+    """Stands in for ``simulate.advance_along`` in the ``no-model`` peer: no step at all."""
+    return None, 0.0
+
+
 def main(args: Optional[list[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m damper_ros.bench_nodes")
-    ap.add_argument("kind", choices=("bare", "relay"))
+    ap.add_argument("kind", choices=("bare", "relay", "no-model"))
     ap.add_argument("--executor", default="events", choices=("events", "single_threaded"))
     ap.add_argument("--rate", type=float, default=1000.0)
     ap.add_argument("--publishers", type=int, default=3)
-    opts = ap.parse_args(sys.argv[1:] if args is None else args)
+    opts, rest = ap.parse_known_args(sys.argv[1:] if args is None else args)
+    if opts.kind == "no-model":
+        # damper_node itself with the model's stepping replaced by a no-op: what the node
+        # costs apart from the model (input checks, tick logic, F_d from the held state,
+        # publishing, diagnostics).  A benchmark peer only; it publishes meaningless forces.
+        from . import node as damper_node  # noqa: PLC0415
+
+        damper_node.advance_along = _no_model
+        return damper_node.main(["damper_node", *rest])
     stop = _StopRequest()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
