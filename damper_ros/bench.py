@@ -664,27 +664,43 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                     if not probe.wait_for(lambda: probe.pub.get_subscription_count() > 0
                                           and probe.node.count_publishers("force") > 0, 20.0):
                         raise RuntimeError(f"{label}: no discovery")
-                    # warm up: a few samples at rest
-                    for _ in range(50):
-                        probe.pub.publish(probe.Float64(data=0.0))
-                        probe.spin_for(0.002)
+                    # a 1 kHz stream, as a rig sends it: the held value, with a +-1 mm step
+                    # every 10 ms; each probe is the step's first sample
+                    u, period = 0.0, 1_000_000
+                    next_ns = time.monotonic_ns()
+
+                    def keep_streaming(until_ns: int, t_pub: int = 0, sign: float = 0.0, stop_on_hit=False):
+                        """Stream the held value until ``until_ns``; the first hit of the probe at ``t_pub``."""
+                        nonlocal next_ns
+                        hit = None
+                        while time.monotonic_ns() < until_ns and not (stop_on_hit and hit is not None):
+                            now = time.monotonic_ns()
+                            if now >= next_ns:
+                                probe.pub.publish(probe.Float64(data=u))
+                                next_ns += period
+                                if next_ns < now:  # descheduled: no burst to catch up
+                                    next_ns = now + period
+                            probe.executor.spin_once(timeout_sec=0.0002)
+                            if sign and hit is None:
+                                for t_arr, F in probe.arrivals:
+                                    if t_arr >= t_pub and F * sign > (0.0 if kind == "relay" else 100.0):
+                                        hit = t_arr
+                                        break
+                        return hit
+
+                    keep_streaming(time.monotonic_ns() + 200_000_000)  # warm up at rest
                     sign = 1.0
                     for _ in range(probes):
                         probe.arrivals.clear()
                         u = 0.001 * sign  # a 1 mm step: F_d of its sign, thousands of N
                         t_pub = time.monotonic_ns()
                         probe.pub.publish(probe.Float64(data=u))
-                        hit = None
-                        end = time.monotonic() + 0.5
-                        while hit is None and time.monotonic() < end:
-                            probe.executor.spin_once(timeout_sec=0.001)
-                            for t_arr, F in probe.arrivals:
-                                if t_arr >= t_pub and F * sign > (0.0 if kind == "relay" else 100.0):
-                                    hit = t_arr
-                                    break
+                        next_ns = t_pub + period
+                        hit = keep_streaming(t_pub + 10_000_000, t_pub, sign)
+                        if hit is None:  # not within 10 ms: keep looking (up to 0.5 s), streaming on
+                            hit = keep_streaming(t_pub + 500_000_000, t_pub, sign, stop_on_hit=True)
                         if hit is not None:
                             lat.append((hit - t_pub) * 1e-6)
-                        probe.spin_for(0.008)
                         sign = -sign
                 finally:
                     _stop(proc)
@@ -699,8 +715,10 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     if len(bare):
         table.notes.append(f"targets: timer mode p99 <= bare p99 + one tick ({np.percentile(bare, 99) + 1.0:.3f} ms); "
                            f"input mode p99 <= bare p99 + 0.2 ms ({np.percentile(bare, 99) + 0.2:.3f} ms).")
-    table.notes.append("probes alternate +-1 mm steps every 10 ms; the first force of the step's sign (|F| > 100 N) "
-                       "after the publish counts; the relay's `force` is the sample itself.  All with the EventsExecutor.")
+    table.notes.append("the benchmark streams displacement at 1 kHz, as a rig does: the held value, with a step of "
+                       "+-1 mm every 10 ms; a probe is the step's first sample, and the first force of the step's "
+                       "sign (|F| > 100 N) after its publish counts; the relay's `force` is the sample itself.  "
+                       "All with the EventsExecutor.")
     return table
 
 
