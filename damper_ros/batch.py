@@ -43,7 +43,7 @@ class BatchDamper:
         self.N = len(params)
         col = lambda values: np.array(values, dtype=float)  # noqa: E731
         # coefficient rows as contiguous arrays (rows of a transposed (N, k) array would be
-        # strided views, which made every operation on them about 1.5 times slower)
+        # strided views, and every operation on them markedly slower: docs/OPTIMISATION.md)
         rows = lambda table: np.ascontiguousarray(np.array(table, dtype=float).T)  # noqa: E731
         ku = rows([c.kern_u[:9] for c in coefs])
         kl = rows([c.kern_l[:9] for c in coefs])

@@ -41,6 +41,7 @@ __all__ = ["DamperNode", "ParameterStartupError", "main"]
 # input_timeout + max_substeps * dt, then the lag is dropped); this is a memory bound only.
 _TRACK_KEEP = 1 << 16
 
+
 class ParameterStartupError(RuntimeError):
     """The parameters given at start-up are refused; the message names parameter, value and range."""
 
@@ -180,7 +181,8 @@ class DamperNode(Node):
         """The node clock's time (ROS time: /clock with use_sim_time), ns.
 
         Read from the clock's rcl handle, as ``Clock.now()`` does, without building a
-        ``Time`` object: 0.9 us instead of 3.7 us here, twice per sample and tick.
+        ``Time`` object (twice per sample and tick; the two clock rows of the callbacks
+        table in BENCHMARKS.md).
         """
         handle = self._clock_handle
         with handle:
@@ -339,13 +341,11 @@ class DamperNode(Node):
                 self._model_ns = t_new
                 self.stats["dropped_steps"] += skip
                 behind = cap
-        n = min(behind, cap)
-        if n > 0:
+        n = max(0, min(behind, cap))  # 0 when the target is less than one dt ahead (or behind)
+        if n:
             _, self._v_m = advance_along(self.damper, self._track, self._model_ns, n, dt_ns)
             self._model_ns += n * dt_ns
             self._track.trim(self._model_ns)
-        else:
-            n = 0
         self._substeps_last = n
         self.stats["steps"] += n
 
@@ -413,7 +413,8 @@ class DamperNode(Node):
             msgs.append(f"{rejected_now} samples rejected")
         if dropped_now:
             level = max(level, DiagnosticStatus.WARN)
-            msgs.append(f"{dropped_now} model steps dropped (the node fell behind by more than input_timeout)")
+            msgs.append(f"{dropped_now} model steps dropped (the node fell behind by more than "
+                        f"input_timeout + max_substeps dt)")
         if lag_ns > self.settings.max_substeps * self._dt_ns:
             level = max(level, DiagnosticStatus.WARN)
             msgs.append(f"model {lag_ns * 1e-6:.3g} ms behind the clock (late input, or catching up)")
