@@ -315,25 +315,29 @@ class DamperNode(Node):
         self.get_logger().info(f"input resumed: model translated by {shift:.6g} m (no velocity impulse)")
 
     def _advance(self, now: int, u: float) -> None:
+        """``step_on: input``: add the sample and step to it (no backlog is carried: no tick would take it)."""
         self._track.push(now, u)
-        self._advance_to(now)
+        self._advance_to(now, carry=False)
 
-    def _advance_to(self, target_ns: int) -> None:
+    def _advance_to(self, target_ns: int, carry: bool = True) -> None:
         """Step the model along the input line towards ``target_ns``, at most ``max_substeps`` steps.
 
-        A tick that needs more steps is an overrun: the rest is carried, and the model
-        lags (``model_lag_s``) until later ticks catch up.  Only a lag beyond
-        ``input_timeout + max_substeps * dt`` (a process descheduled for that long) is
-        dropped: the model skips that stretch of the input by a translation, which keeps
-        gaps, velocities and F_d, so the skip adds no force jump (counted in
-        ``dropped_steps``).  The remainder below one ``dt`` carries to the next tick.
+        A call that needs more steps is an overrun.  With ``carry`` (timer mode) the
+        rest is carried, and the model lags (``model_lag_s``) until later ticks catch
+        up; only a lag beyond ``input_timeout + max_substeps * dt`` (a process
+        descheduled for that long) is dropped.  Without it (input mode, where nothing
+        but the next sample would step the model) everything beyond ``max_substeps`` is
+        dropped at once, so each sample's output is at the sample's time.  A drop skips
+        that stretch of the input by a translation, which keeps gaps, velocities and
+        F_d, so it adds no force jump (counted in ``dropped_steps``).  The remainder
+        below one ``dt`` carries to the next call.
         """
         dt_ns = self._dt_ns
         cap = self.settings.max_substeps
         behind = (target_ns - self._model_ns) // dt_ns
         if behind > cap:
             self.stats["overruns"] += 1
-            limit = (self._timeout_ns + cap * dt_ns) // dt_ns
+            limit = (self._timeout_ns + cap * dt_ns) // dt_ns if carry else cap
             if behind > limit:
                 skip = behind - cap
                 t_new = self._model_ns + skip * dt_ns

@@ -88,6 +88,20 @@ def test_input_mode_stream_equals_offline_simulator(harness):
     np.testing.assert_allclose(h.e_l, ref["E_l"][::10], rtol=1e-9, atol=1e-12)
 
 
+def test_input_mode_sparse_samples_never_lag(harness):
+    """step_on: input, samples 10.05 ms apart (100.5 steps, max_substeps 100): each output is at
+    its sample's time; the half step beyond the cap is dropped, never carried (no tick would
+    take it, and the lag would grow with every sample)."""
+    h = harness(overrides={"step_on": "input"})
+    period = 10_050_000
+    samples = [0.001 * (1 if k % 2 else -1) for k in range(40)]
+    h.lockstep_input(samples, period_ns=period)
+    assert h.node._model_ns > T0_NS + 39 * period - h.node._dt_ns  # caught up with the last sample
+    assert h.node.stats["dropped_steps"] > 0 and h.node.stats["overruns"] > 0
+    # every step of the square wave shows in the force of its own sign, at its own sample
+    assert all(F * u > 0 for F, u in zip(h.force[1:], samples[1:])), list(zip(h.force, samples))
+
+
 def test_input_mode_resumes_after_stale_gap_without_impulse(harness):
     h = harness(overrides={"step_on": "input", "input_timeout": 0.05})
     samples = case_samples(3, 100)
