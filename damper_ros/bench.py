@@ -31,6 +31,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from . import participant
 from .batch import BatchDamper
 from .cases import CASES
 from .isolation import claim_domain, release_domain
@@ -781,11 +782,11 @@ def bench_faults(quick: bool, env: dict) -> Table:
     rows: dict[str, list[float]] = {}
     shm_left = []
 
-    def first_message_after_start(kind: str) -> float:
+    def first_message_after_start(kind: str, run_env: dict) -> float:
         """Start ``kind``, feed it samples, return seconds from the start to the first force received."""
         probe.arrivals.clear()
         t0 = time.monotonic()
-        proc = _start(_target(kind, "events"), env)
+        proc = _start(_target(kind, "events"), run_env)
         try:
             k = 0
             while not probe.arrivals:
@@ -808,12 +809,15 @@ def bench_faults(quick: bool, env: dict) -> Table:
                 proc.wait()
 
     try:
-        for kind, label in (("bare1", "plain rclpy publisher (1 kHz timer, 1 publisher)"),
-                            ("relay", "plain rclpy relay (publishes each sample it receives)"),
-                            ("damper", "damper_node")):
-            first_message_after_start(kind)  # a first start, then kill -9
+        fastdds_id = dict(env, **{participant.ENV_CHOICE: "auto"})
+        for kind, label, run_env in (
+                ("bare1", "plain rclpy publisher (1 kHz timer, 1 publisher)", env),
+                ("relay", "plain rclpy relay (publishes each sample it receives)", env),
+                ("damper", "damper_node", env),
+                ("damper", f"damper_node with {participant.ENV_CHOICE}=auto (Fast DDS picks the id)", fastdds_id)):
+            first_message_after_start(kind, run_env)  # a first start, then kill -9
             rows[f"{label}: restart after kill -9, start -> first message [s]"] = [
-                first_message_after_start(kind) for _ in range(reps)]
+                first_message_after_start(kind, run_env) for _ in range(reps)]
         for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
             times, codes = [], []
             for _ in range(reps):
@@ -839,7 +843,10 @@ def bench_faults(quick: bool, env: dict) -> Table:
         f"Fast DDS shared-memory files left in /dev/shm by each kill -9: {shm_left}; none stopped a restart "
         "(Fast DDS reclaims segments whose owner is gone; `fastdds shm clean` in a ROS install removes them).",
         "damper_node, like the relay, publishes only once a sample has reached it (nothing before the first "
-        "sample), so it needs discovery in both directions; the plain publisher needs only one.",
+        "sample), so a sample must reach the restarted process; the plain publisher's samples go to the probe's "
+        "unchanged ports.  Started again at once, a process gets the killed one's participant id and ports from "
+        "Fast DDS, and the probe, which still holds the killed participant, reaches a reader there only seconds "
+        "later (the relay's and the `auto` row); damper_node takes the next id of its own (damper_ros/participant.py).",
         "target: damper_node streams again within 1 s of the plain publisher; SIGINT and SIGTERM exit 0 within 1 s.",
     ]
     return table

@@ -30,6 +30,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from . import participant
 from .model import PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput
 from .params import NODE_NAME, SPECS, ModelParams, NodeSettings, Spec, validate_settings
 from .simulate import advance_along
@@ -556,11 +557,13 @@ def _warn_foreign_parameter_files(argv: list[str], node: Node) -> None:
 def main(args: Optional[list[str]] = None) -> int:
     """``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0)."""
     stop = _StopRequest()  # first: a signal during rclpy.init or the node's start-up is honoured too
+    participant_note = participant.apply()  # before the DDS participant exists (it comes with the node)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     status = 0
     try:
         node = DamperNode()
+        node.get_logger().info(participant_note)
         _warn_foreign_parameter_files(sys.argv if args is None else args, node)
         _spin(node, stop)
     except ParameterStartupError as exc:

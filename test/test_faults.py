@@ -7,6 +7,7 @@ watches force, energies and /diagnostics.  Every test claims its own ROS domain.
 import glob
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -76,6 +77,13 @@ class Watcher:
 def start_node(*extra):
     return subprocess.Popen(node_command(*OVERRIDES, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
+
+
+def participant_id(log):
+    """The Fast DDS participant id damper_node logs at start (damper_ros.participant)."""
+    found = re.search(r"Fast DDS participant id (\d+) ", log)
+    assert found, f"no participant id in the node's log: {log[-500:]}"
+    return int(found.group(1))
 
 
 def stop_node(proc):
@@ -238,6 +246,7 @@ def test_kill9_restart_streams_fresh(setup, tmp_path):
     shm_before = set(glob.glob("/dev/shm/fastrtps_*"))
     proc.send_signal(signal.SIGKILL)
     proc.wait(5)
+    killed_id = participant_id(proc.stderr.read())
     w.spin(0.5)  # take what the killed process had already delivered
     left = set(glob.glob("/dev/shm/fastrtps_*")) - shm_before
     # start again, as a user would, while the killed process's segments may still be there
@@ -261,5 +270,8 @@ def test_kill9_restart_streams_fresh(setup, tmp_path):
         assert w.outputs["force"][n0] == 0.0
         assert all(math.isfinite(x) for x in w.outputs["force"][n0:])
     finally:
-        stop_node(proc2)
+        err = stop_node(proc2)
+    # the restart did not take the killed process's ports (damper_ros.participant): its peers still
+    # hold the killed one's locators, and a reader on them is reached only seconds later
+    assert participant_id(err) != killed_id
     del left  # segments left by the kill (reported in RELIABILITY.md) did not stop the start
