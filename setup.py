@@ -1,8 +1,26 @@
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
+from setuptools.command.build_ext import build_ext
 
 package_name = 'damper_ros'
+
+
+class OptionalBuildExt(build_ext):
+    """The C kernel is a speed-up only: without a compiler the package installs and runs in Python."""
+
+    def run(self):
+        try:
+            super().run()
+        except Exception as exc:  # noqa: BLE001 - any build failure: fall back to the Python loops
+            print(f'damper_ros: C kernel not built ({exc}); the model runs its Python loops')
+
+    def build_extension(self, ext):
+        try:
+            super().build_extension(ext)
+        except Exception as exc:  # noqa: BLE001
+            print(f'damper_ros: C kernel not built ({exc}); the model runs its Python loops')
+
 
 setup(
     name=package_name,
@@ -13,8 +31,12 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
+    # the model's hot loops, compiled; same numbers as the Python (damper_ros/_kernel.c)
+    ext_modules=[Extension(f'{package_name}._kernel', [f'{package_name}/_kernel.c'],
+                           extra_compile_args=['-O2', '-ffp-contract=off'])],
+    cmdclass={'build_ext': OptionalBuildExt},
     install_requires=['setuptools'],
-    zip_safe=True,
+    zip_safe=False,
     maintainer='damper_ros maintainers',
     maintainer_email='damper-ros@example.com',
     description='Sub-piston oil damper model (Watanabe & Yoshikawa 2024) as a ROS 2 force source.',

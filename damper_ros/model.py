@@ -20,10 +20,12 @@ magnitude: positive while extending).
 from __future__ import annotations
 
 import math
+import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 from itertools import repeat
 from math import log1p, sqrt
-from typing import NamedTuple, Optional, Sequence
+from typing import Iterator, NamedTuple, Optional, Sequence
 
 from .params import ModelParams
 
@@ -106,6 +108,8 @@ class DamperCoefficients:
     kern_l: tuple = ()
     # the main-piston constants of the force in the stepping loop (see Damper.advance)
     kern_main: tuple = ()
+    # the constants of _main_coefficients, for the compiled kernel's main_coefficients
+    kern_mc: tuple = ()
 
 
 def subpiston_coefficients(mu: float, rho: float, C_d: float, L_s: float, A_s: float,
@@ -152,6 +156,10 @@ def coefficients(p: ModelParams) -> DamperCoefficients:
         kern_l=_kernel(lower, ch_l, dt),
         kern_main=_channel_kernel(ch_u) + _channel_kernel(ch_l) + (
             p.A_m**2 / p.C_m_max, p.A_m**2, p.rho * p.A_m**3 / (2.0 * p.C_d**2) / math.pi**2),
+        kern_mc=tuple(float(x) for x in (
+            ch_u.t0, ch_u.slope, ch_u.t_max, ch_u.g, ch_u.R0, ch_u.R1, ch_u.n,
+            ch_l.t0, ch_l.slope, ch_l.t_max, ch_l.g, ch_l.R0, ch_l.R1, ch_l.n,
+            p.A_m**2 / p.C_m_max, p.A_m, p.rho * p.A_m**3 / (2.0 * p.C_d**2))),
     )
 
 
@@ -187,6 +195,14 @@ def phi(ch: ChannelGeometry, t: float) -> float:
 
 
 def _main_coefficients(c: "DamperCoefficients", rel_u: float, rel_l: float) -> tuple[float, float, float, bool]:
+    """See :func:`_main_coefficients_py`; compiled as ``damper_ros._kernel.main_coefficients``."""
+    if _main_coefficients_c is not None:
+        return _main_coefficients_c(c.kern_mc, rel_u, rel_l)
+    return _main_coefficients_py(c, rel_u, rel_l)
+
+
+def _main_coefficients_py(c: "DamperCoefficients", rel_u: float,
+                          rel_l: float) -> tuple[float, float, float, bool]:
     """``(C_m, C~_m for V_m >= 0, C~_m for V_m < 0, locked)`` at relative displacements ``u_s - u_m``.
 
     ``C_m = A_m^2 / S`` with ``S = n_u phi_u + n_l phi_l`` (2.10), N s/m.  When both
@@ -295,6 +311,157 @@ class Ledger:
     @property
     def residual(self) -> float:
         return self.E + self.D - self.W - self.E0
+
+
+def _loop_py(kern_u: tuple, kern_l: tuple, kern_main: Optional[tuple], dt: float, state: tuple,
+             u_half: Sequence[float], u_end: Sequence[float], v_end: Optional[Sequence[float]],
+             forces: Optional[list]) -> tuple:
+    """The stepping loop of :meth:`Damper.advance`, in Python (the C kernel ``_kernel.loop`` is the same).
+
+    ``state`` = ``(U_u, V_u, U_l, V_l, D_u, W_u, P_u, D_l, W_l, P_l, n, u_m)``; returns the new
+    state followed by ``(proj_u, proj_l, n_ulo, n_uhi, n_llo, n_lhi, n_lock)`` (last step's
+    projection codes, projections per bound, locked steps).  With ``kern_main`` (and lists
+    ``v_end``, ``forces``) F_d at the end of every step is appended to ``forces``.
+    Steps: ``min(len(u_half), len(u_end)[, len(v_end)])``.
+    """
+    Ku, tMu, au, a2u, c4u, Cu, Ctu, lou, hiu, clu, chu = kern_u
+    Kl, tMl, al, a2l, c4l, Cl, Ctl, lol, hil, cll, chl = kern_l
+    hKu, hKl = 0.5 * Ku, 0.5 * Kl
+    Uu, Vu, Ul, Vl, Du, Wu, Pu, Dl, Wl, Pl, n, ue = state
+    n_ulo = n_uhi = n_llo = n_lhi = 0  # projections at each bound in this call
+    n_lock = 0
+    with_force = kern_main is not None
+    if with_force:
+        (t0u, su, tmu, gu_, c1u, c2u, nu, eu_pos, eu_neg,
+         t0l, sl, tml, gl_, c1l, c2l, nl, el_pos, el_neg, S_lock, A2, k_dyn) = kern_main
+        append = forces.append
+    pu = pl = PROJ_NONE
+    for uh, ue, v in zip(u_half, u_end, v_end if with_force else repeat(0.0)):
+        n += 1
+        # upper sub-piston: (3.4) by Theorem 1, cancellation-free root
+        f = Ku * uh  # N
+        b = Ku * Uu - tMu * Vu - f  # N
+        Vb = -2.0 * b / (au + sqrt(a2u + c4u * abs(b)))  # m/s, (V_n + V_{n+1})/2
+        U1 = Uu + Vb * dt
+        Vu = 2.0 * Vb - Vu
+        Du += (Cu + Ctu * abs(Vb)) * Vb * Vb * dt  # (3.5), J
+        Wu += Vb * f * dt  # (3.5), J
+        rel = U1 - ue
+        if rel < lou:  # (4.1) on the whole gap domain
+            Uu = ue + lou
+            Pu += hKu * (Uu * Uu - U1 * U1)  # J, energy added by the projection
+            pu = clu
+            n_ulo += 1
+        elif rel > hiu:
+            Uu = ue + hiu
+            Pu += hKu * (Uu * Uu - U1 * U1)
+            pu = chu
+            n_uhi += 1
+        else:
+            Uu = U1
+            pu = PROJ_NONE
+        # lower sub-piston: the same
+        f = Kl * uh
+        b = Kl * Ul - tMl * Vl - f
+        Vb = -2.0 * b / (al + sqrt(a2l + c4l * abs(b)))
+        U1 = Ul + Vb * dt
+        Vl = 2.0 * Vb - Vl
+        Dl += (Cl + Ctl * abs(Vb)) * Vb * Vb * dt
+        Wl += Vb * f * dt
+        rel = U1 - ue
+        if rel < lol:
+            Ul = ue + lol
+            Pl += hKl * (Ul * Ul - U1 * U1)
+            pl = cll
+            n_llo += 1
+        elif rel > hil:
+            Ul = ue + hil
+            Pl += hKl * (Ul * Ul - U1 * U1)
+            pl = chl
+            n_lhi += 1
+        else:
+            Ul = U1
+            pl = PROJ_NONE
+        if with_force:
+            # F_d (2.9) at the end of the step: gaps (2.12), phi (2.5), C_m and C~_m (2.10)-(2.11)
+            tu = t0u + su * (Uu - ue)
+            tu = 0.0 if tu < 0.0 else (tmu if tu > tmu else tu)  # rounding only
+            tl = t0l + sl * (Ul - ue)
+            tl = 0.0 if tl < 0.0 else (tml if tl > tml else tl)
+            gu = gu_ / log1p(c1u / (c2u - tu))  # phi_u / t_u^3
+            gl = gl_ / log1p(c1l / (c2l - tl))
+            ph_u = gu * tu * tu * tu  # m^3/(Pa s)
+            ph_l = gl * tl * tl * tl
+            S = nu * ph_u + nl * ph_l
+            if S <= S_lock:  # hydraulic lock: C_m held at C_m_max
+                S = S_lock
+                n_lock += 1
+            if v >= 0.0:  # exits at the low ends, a = pi t (2 R_0 - t); pi is in k_dyn
+                qu = gu * tu * tu / (eu_pos - tu)
+                ql = gl * tl * tl / (el_pos - tl)
+            else:  # exits at the high ends, a = pi t (2 R_1 - t)
+                qu = gu * tu * tu / (eu_neg - tu)
+                ql = gl * tl * tl / (el_neg - tl)
+            Ct_m = k_dyn * (nu * qu * qu * ph_u + nl * ql * ql * ph_l) / (S * S * S)
+            append((A2 / S + Ct_m * abs(v)) * v + (Cu + Ctu * abs(Vu)) * Vu
+                   + (Cl + Ctl * abs(Vl)) * Vl)  # (2.9), N
+    return (Uu, Vu, Ul, Vl, Du, Wu, Pu, Dl, Wl, Pl, n, ue, pu, pl, n_ulo, n_uhi, n_llo, n_lhi, n_lock)
+
+
+def _half_end_py(ts: list, us: list, t_ns: int, dt_ns: int, n: int) -> tuple[list[float], list[float]]:
+    """:meth:`PiecewiseLinearInput.half_end` on knots ``ts`` (int ns) and values ``us`` (m), in Python.
+
+    Times doubled and taken relative to ``2 t_ns``: small exact integers (the kernel's
+    64-bit arithmetic gives the same), and the fraction in a segment is one correctly
+    rounded division of two of them.
+    """
+    top = len(ts) - 1
+    base2 = 2 * t_ns
+    last2, last_u = 2 * ts[-1] - base2, us[-1]
+    k = top
+    while k > 0 and 2 * ts[k - 1] - base2 >= dt_ns:
+        k -= 1
+    # the segment (k-1, k] in use: ends (doubled ns, relative) and values (m)
+    ta2, ua = (2 * ts[k - 1] - base2, us[k - 1]) if k > 0 else (0, 0.0)
+    tb2, ub = 2 * ts[k] - base2, us[k]
+    half, end = [], []
+    for j in range(1, 2 * n + 1):
+        q = j * dt_ns  # doubled query time, ns, relative
+        if q >= last2:
+            u = last_u
+        else:
+            while k < top and tb2 < q:
+                k += 1
+                ta2, ua = tb2, ub
+                tb2, ub = 2 * ts[k] - base2, us[k]
+            u = ub if k == 0 else ua + (ub - ua) * ((q - ta2) / (tb2 - ta2))
+        (half if j & 1 else end).append(u)
+    return half, end
+
+
+try:  # the same loops compiled (damper_ros/_kernel.c): the same operations in the same order
+    from ._kernel import half_end as _half_end_c, loop as _loop_c, main_coefficients as _main_coefficients_c
+except ImportError:  # not built (no C compiler where the package was installed)
+    _half_end_c = _loop_c = _main_coefficients_c = None
+if os.environ.get("DAMPER_ROS_PURE_PYTHON") == "1":  # the Python reference, for tests and benchmarks
+    _half_end_c = _loop_c = _main_coefficients_c = None
+#: The loops in use: the C kernel if built.
+_loop = _loop_c or _loop_py
+_half_end = _half_end_c or _half_end_py
+#: True if the compiled kernel is in use.
+COMPILED = _loop_c is not None
+
+
+@contextmanager
+def python_loops() -> Iterator[None]:
+    """Run the Python reference loops inside the ``with`` block (benchmarks: kernel against Python)."""
+    global _loop, _half_end, _main_coefficients_c
+    saved = _loop, _half_end, _main_coefficients_c
+    _loop, _half_end, _main_coefficients_c = _loop_py, _half_end_py, None
+    try:
+        yield
+    finally:
+        _loop, _half_end, _main_coefficients_c = saved
 
 
 class Damper:
@@ -417,109 +584,30 @@ class Damper:
         step (the node publishes once per tick).
 
         This is the hot path, so both sub-pistons and the force are written out in
-        one loop with local variables.  The formulas are those of
+        one loop (:func:`_loop_py`, compiled as ``damper_ros._kernel.loop``).  The formulas are those of
         :func:`midpoint_step` (Theorem 1), the ledger (3.5), :meth:`_project` (4.1)
         and :func:`_main_coefficients` (2.9)-(2.12); tests check the loop against
         them and against the paper's printed formulas.
         """
         c = self.coef
-        dt = c.dt
-        Ku, tMu, au, a2u, c4u, Cu, Ctu, lou, hiu, clu, chu = c.kern_u
-        Kl, tMl, al, a2l, c4l, Cl, Ctl, lol, hil, cll, chl = c.kern_l
-        hKu, hKl = 0.5 * Ku, 0.5 * Kl
-        Uu, Vu, Ul, Vl = self.U_u, self.V_u, self.U_l, self.V_l
         lu, ll = self.ledger_u, self.ledger_l
-        Du, Wu, Pu, Dl, Wl, Pl = lu.D, lu.W, lu.P, ll.D, ll.W, ll.P
-        n_ulo = n_uhi = n_llo = n_lhi = 0  # projections at each bound in this call
-        n_lock = 0
-        with_force = forces is not None
-        if with_force:
-            (t0u, su, tmu, gu_, c1u, c2u, nu, eu_pos, eu_neg,
-             t0l, sl, tml, gl_, c1l, c2l, nl, el_pos, el_neg, S_lock, A2, k_dyn) = c.kern_main
-            append = forces.append
-        pu = pl = PROJ_NONE
-        n = self.n
-        ue = self.u_m
-        for uh, ue, v in zip(u_half, u_end, v_end if with_force else repeat(0.0)):
-            n += 1
-            # upper sub-piston: (3.4) by Theorem 1, cancellation-free root
-            f = Ku * uh  # N
-            b = Ku * Uu - tMu * Vu - f  # N
-            Vb = -2.0 * b / (au + sqrt(a2u + c4u * abs(b)))  # m/s, (V_n + V_{n+1})/2
-            U1 = Uu + Vb * dt
-            Vu = 2.0 * Vb - Vu
-            Du += (Cu + Ctu * abs(Vb)) * Vb * Vb * dt  # (3.5), J
-            Wu += Vb * f * dt  # (3.5), J
-            rel = U1 - ue
-            if rel < lou:  # (4.1) on the whole gap domain
-                Uu = ue + lou
-                Pu += hKu * (Uu * Uu - U1 * U1)  # J, energy added by the projection
-                pu = clu
-                n_ulo += 1
-            elif rel > hiu:
-                Uu = ue + hiu
-                Pu += hKu * (Uu * Uu - U1 * U1)
-                pu = chu
-                n_uhi += 1
-            else:
-                Uu = U1
-                pu = PROJ_NONE
-            # lower sub-piston: the same
-            f = Kl * uh
-            b = Kl * Ul - tMl * Vl - f
-            Vb = -2.0 * b / (al + sqrt(a2l + c4l * abs(b)))
-            U1 = Ul + Vb * dt
-            Vl = 2.0 * Vb - Vl
-            Dl += (Cl + Ctl * abs(Vb)) * Vb * Vb * dt
-            Wl += Vb * f * dt
-            rel = U1 - ue
-            if rel < lol:
-                Ul = ue + lol
-                Pl += hKl * (Ul * Ul - U1 * U1)
-                pl = cll
-                n_llo += 1
-            elif rel > hil:
-                Ul = ue + hil
-                Pl += hKl * (Ul * Ul - U1 * U1)
-                pl = chl
-                n_lhi += 1
-            else:
-                Ul = U1
-                pl = PROJ_NONE
-            if with_force:
-                # F_d (2.9) at the end of the step: gaps (2.12), phi (2.5), C_m and C~_m (2.10)-(2.11)
-                tu = t0u + su * (Uu - ue)
-                tu = 0.0 if tu < 0.0 else (tmu if tu > tmu else tu)  # rounding only
-                tl = t0l + sl * (Ul - ue)
-                tl = 0.0 if tl < 0.0 else (tml if tl > tml else tl)
-                gu = gu_ / log1p(c1u / (c2u - tu))  # phi_u / t_u^3
-                gl = gl_ / log1p(c1l / (c2l - tl))
-                ph_u = gu * tu * tu * tu  # m^3/(Pa s)
-                ph_l = gl * tl * tl * tl
-                S = nu * ph_u + nl * ph_l
-                if S <= S_lock:  # hydraulic lock: C_m held at C_m_max
-                    S = S_lock
-                    n_lock += 1
-                if v >= 0.0:  # exits at the low ends, a = pi t (2 R_0 - t); pi is in k_dyn
-                    qu = gu * tu * tu / (eu_pos - tu)
-                    ql = gl * tl * tl / (el_pos - tl)
-                else:  # exits at the high ends, a = pi t (2 R_1 - t)
-                    qu = gu * tu * tu / (eu_neg - tu)
-                    ql = gl * tl * tl / (el_neg - tl)
-                Ct_m = k_dyn * (nu * qu * qu * ph_u + nl * ql * ql * ph_l) / (S * S * S)
-                append((A2 / S + Ct_m * abs(v)) * v + (Cu + Ctu * abs(Vu)) * Vu
-                       + (Cl + Ctl * abs(Vl)) * Vl)  # (2.9), N
+        (Uu, Vu, Ul, Vl, Du, Wu, Pu, Dl, Wl, Pl, n, ue, pu, pl, n_ulo, n_uhi, n_llo, n_lhi, n_lock) = _loop(
+            c.kern_u, c.kern_l, c.kern_main if forces is not None else None, c.dt,
+            (self.U_u, self.V_u, self.U_l, self.V_l, lu.D, lu.W, lu.P, ll.D, ll.W, ll.P, self.n, self.u_m),
+            u_half, u_end, v_end, forces)
         self.n = n
         self.u_m = ue
         self.U_u, self.V_u, self.U_l, self.V_l = Uu, Vu, Ul, Vl
         lu.D, lu.W, lu.P, ll.D, ll.W, ll.P = Du, Wu, Pu, Dl, Wl, Pl
+        hKu, hKl = 0.5 * c.kern_u[0], 0.5 * c.kern_l[0]
         lu.E = 0.5 * c.upper.M * Vu * Vu + hKu * Uu * Uu  # (3.5), J
         ll.E = 0.5 * c.lower.M * Vl * Vl + hKl * Ul * Ul
+        clu, chu, cll, chl = c.kern_u[9], c.kern_u[10], c.kern_l[9], c.kern_l[10]
         if n_ulo or n_uhi or n_llo or n_lhi:
             for key, count in ((("u", clu), n_ulo), (("u", chu), n_uhi), (("l", cll), n_llo), (("l", chl), n_lhi)):
                 self.proj_counts[key] += count
         locked = self._update_main()
-        self.lock_steps += n_lock if with_force else locked
+        self.lock_steps += n_lock if forces is not None else locked
         return StepReport(pu, pl, locked)
 
     # -- the main piston, (2.9)-(2.12) -----------------------------------------
@@ -627,6 +715,17 @@ class PiecewiseLinearInput:
             ta = ts[k - 1]
             out.append(us[k - 1] + (us[k] - us[k - 1]) * ((t - ta) / (ts[k] - ta)))
         return out
+
+    def half_end(self, t_ns: int, dt_ns: int, n: int) -> tuple[list[float], list[float]]:
+        """``u_m`` at ``t + (j + 1/2) dt`` and at ``t + (j + 1) dt`` for ``j < n``: two lists, m.
+
+        The stepping's inputs in one pass.  Times are doubled and kept as integers, so
+        every query time is exact however large ``t_ns`` is (wall-clock ns since 1970
+        exceed the 2^53 that a float holds exactly), and the fraction within a segment
+        is one correctly rounded division of two integers.  Compiled as
+        ``damper_ros._kernel.half_end`` (the same numbers).
+        """
+        return _half_end(self._t, self._u, t_ns, dt_ns, n)
 
     def slope(self, t_ns: float) -> float:
         """``d u_m / dt`` of the segment holding ``t_ns`` (m/s)."""

@@ -123,11 +123,8 @@ def advance_along(d: Damper, track: PiecewiseLinearInput, model_ns: int, n: int,
     ``u_m`` at each half and end time from the piecewise-linear input, ``v_m``
     the slope of the segment holding the last end time.
     """
-    t_end = model_ns + n * dt_ns
-    # half and end times interleaved in one pass (the same times: all are exact in binary)
-    both = track.values(model_ns + 0.5 * dt_ns, 0.5 * dt_ns, 2 * n)
-    rep = d.advance(both[0::2], both[1::2])
-    return rep, track.slope(t_end)
+    rep = d.advance(*track.half_end(model_ns, dt_ns, n))
+    return rep, track.slope(model_ns + n * dt_ns)
 
 
 @dataclass

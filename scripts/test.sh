@@ -7,4 +7,6 @@ cd "$root"
 # Isolate DDS: a per-run domain id (the fixtures also pick one per test) and loopback only.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 200 + 1 ))}"
+# The compiled kernel must be built here (venv.sh compiles it); its tests fail rather than skip.
+export DAMPER_ROS_REQUIRE_KERNEL=1
 exec python -m pytest -q "$@"
