@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import signal
 import sys
+import time
 from typing import Any, Optional
 
 import rclpy
@@ -90,6 +91,7 @@ class DamperNode(Node):
         self._dt_ns = self.params.dt_ns
         self._clock = self.get_clock()  # ROS time: /clock with use_sim_time
         self._clock_handle = self._clock.handle
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)  # kept up to date in the post-set callback
         self._track = PiecewiseLinearInput(keep=_TRACK_KEEP)
         self._model_ns = 0
         self._v_m = 0.0
@@ -164,6 +166,9 @@ class DamperNode(Node):
         """Accepted values: physical parameters apply from the next tick, node settings at once."""
         if self._declaring:
             return
+        for p in parameters:
+            if p.name == "use_sim_time":
+                self._sim_time = bool(p.value)
         names = {p.name for p in parameters if p.name in SPECS}
         if not names:
             return
@@ -181,10 +186,13 @@ class DamperNode(Node):
     def _now_ns(self) -> int:
         """The node clock's time (ROS time: /clock with use_sim_time), ns.
 
-        Read from the clock's rcl handle, as ``Clock.now()`` does, without building a
-        ``Time`` object (twice per sample and tick; the two clock rows of the callbacks
-        table in BENCHMARKS.md).
+        Without sim time, ROS time is the system clock (rcl reads CLOCK_REALTIME, as
+        ``time.time_ns()`` does), read directly; with it, the clock's rcl handle is read
+        as ``Clock.now()`` does, without building a ``Time`` object (twice per sample and
+        tick; the clock rows of the callbacks table in BENCHMARKS.md).
         """
+        if not self._sim_time:
+            return time.time_ns()
         handle = self._clock_handle
         with handle:
             return handle.get_now().nanoseconds

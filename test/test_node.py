@@ -317,6 +317,24 @@ def test_diagnostics_content(harness):
     assert status.level == OK and kv["state"] == "running"
 
 
+def test_node_time_is_ros_time_with_and_without_sim_time(harness):
+    """The node's clock reading (the wall clock read directly without sim time) is ROS time, and
+    follows use_sim_time when it is switched at run time."""
+    h = harness(sim_time=False)
+    n = h.node
+    for _ in range(3):
+        before = n.get_clock().now().nanoseconds
+        mine = n._now_ns()
+        after = n.get_clock().now().nanoseconds
+        assert before <= mine <= after  # the same clock as rclpy's ROS time (the system clock)
+    assert n.set_parameters([Parameter("use_sim_time", value=True)])[0].successful
+    h.spin_until(lambda: h.pub_clock.get_subscription_count() >= 1, 10.0, "/clock discovery")
+    h.set_clock(T0_NS, expect_tick=False)
+    assert n._now_ns() == T0_NS
+    assert n.set_parameters([Parameter("use_sim_time", value=False)])[0].successful
+    assert abs(n._now_ns() - n.get_clock().now().nanoseconds) < 1_000_000_000
+
+
 def test_clock_going_backwards_reanchors(harness):
     """A bag loop or a simulator restart: /clock jumps back; the model re-anchors, counted, no bad value."""
     h = harness()
