@@ -31,7 +31,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import participant
+from . import model as model_module, participant
 from .batch import BatchDamper
 from .cases import CASES
 from .isolation import claim_domain, release_domain
@@ -179,9 +179,20 @@ def bench_model(quick: bool) -> Table:
     F_plain = [plain_step(p, c, s, uh[i], ue[i], ve[i]) for i in range(2000)]
     agree = max(abs(a - b) for a, b in zip(F_fast, F_plain)) / max(map(abs, F_plain))
 
+    def python(fn: Callable[[], float]) -> Callable[[], float]:
+        def run() -> float:
+            with model_module.python_loops():
+                return fn()
+        return run
+
+    kernel = "C kernel" if model_module.COMPILED else "C kernel NOT BUILT: Python loops"
     rows = {}
-    for name, fn in (("Damper.advance, F_d every step", fused), ("Damper.advance, 10 steps + F_d per tick", fused_tick),
-                     ("Damper.step + Damper.force every step", per_step), ("plain Python step (peer)", plain)):
+    for name, fn in ((f"Damper.advance, F_d every step ({kernel})", fused),
+                     (f"Damper.advance, 10 steps + F_d per tick ({kernel})", fused_tick),
+                     (f"Damper.step + Damper.force every step ({kernel})", per_step),
+                     ("Damper.advance, F_d every step (its Python loops)", python(fused)),
+                     ("Damper.advance, 10 steps + F_d per tick (its Python loops)", python(fused_tick)),
+                     ("plain Python step (peer)", plain)):
         rows[name] = _reps(fn, reps)
     base = statistics.median(rows["plain Python step (peer)"])
     table = Table("Full model step, scalar (both sub-pistons, projection, ledger, F_d): Case 2, Table 1, dt = 1e-4 s",
@@ -191,6 +202,9 @@ def bench_model(quick: bool) -> Table:
         table.rows.append([name, _spread(vals), f"{med / base:.2f}", f"{1e4 / med * 100:.2f} %"])
     table.notes.append(f"{reps} repetitions of {N} steps ({n_plain} for the plain step); "
                        f"F_d of the fast path and of the plain step agree to {agree:.1e} (relative).")
+    table.notes.append("the C kernel (damper_ros/_kernel.c, built with the package) runs the same operations in the "
+                       "same order as the Python loops, and gives the same doubles (test/test_kernel.py); the "
+                       "Python loops are what runs where no C compiler was at hand.")
     table.notes.append("targets: >= 5e5 full steps/s; real time at dt = 1e-4 at most 2 % of a core.")
     return table
 
@@ -611,25 +625,30 @@ def bench_node_callbacks(quick: bool) -> Table:
                 spent += time.perf_counter() - t0
             return spent / n * 1e6
 
-        def now_handle() -> float:
+        def per_call(read: Callable[[], object]) -> float:
+            """us per call of a clock read"""
             t0 = time.perf_counter()
             for _ in range(n):
-                node._now_ns()
+                read()
             return (time.perf_counter() - t0) / n * 1e6
 
-        def now_clock() -> float:
-            t0 = time.perf_counter()
-            for _ in range(n):
-                clock.now().nanoseconds
-            return (time.perf_counter() - t0) / n * 1e6
+        def python_loops() -> float:
+            with model_module.python_loops():
+                return run(node._on_displacement, node._on_tick)
 
-        rows = {"damper_node: _on_displacement + _on_tick": [], "bare plumbing: _on_sample + _on_tick": [],
-                "clock read: node._now_ns() (rcl handle)": [], "clock read: Clock.now().nanoseconds": []}
+        kernel = "C kernel" if model_module.COMPILED else "C kernel NOT BUILT: Python loops"
+        own = f"damper_node: _on_displacement + _on_tick ({kernel})"
+        rows = {own: [], "damper_node: _on_displacement + _on_tick (its Python loops)": [],
+                "bare plumbing: _on_sample + _on_tick": [],
+                "clock read: node._now_ns() with sim time (rcl handle)": [], "clock read: Clock.now().nanoseconds": [],
+                "clock read: node._now_ns() without sim time (time.time_ns())": []}
         for _ in range(reps):  # interleaved
-            rows["damper_node: _on_displacement + _on_tick"].append(run(node._on_displacement, node._on_tick))
+            rows[own].append(run(node._on_displacement, node._on_tick))
+            rows["damper_node: _on_displacement + _on_tick (its Python loops)"].append(python_loops())
             rows["bare plumbing: _on_sample + _on_tick"].append(run(bare._on_sample, bare._on_tick))
-            rows["clock read: node._now_ns() (rcl handle)"].append(now_handle())
-            rows["clock read: Clock.now().nanoseconds"].append(now_clock())
+            rows["clock read: node._now_ns() with sim time (rcl handle)"].append(per_call(node._now_ns))
+            rows["clock read: Clock.now().nanoseconds"].append(per_call(lambda: clock.now().nanoseconds))
+            rows["clock read: node._now_ns() without sim time (time.time_ns())"].append(per_call(time.time_ns))
         assert node.stats["steps"] >= 10 * (n - 1)  # it did step: 10 steps per tick
         for label, vals in rows.items():
             per_khz = [v / 10.0 for v in vals] if not label.startswith("clock") else None
@@ -640,8 +659,9 @@ def bench_node_callbacks(quick: bool) -> Table:
         ctx.try_shutdown()
     table.notes += [f"{reps} interleaved repetitions of {n} samples and ticks of Case 2 (sim time set directly); "
                     "the time is that of the callbacks alone, timed around them.",
-                    "the difference of the first two rows is what the model adds in Python; the CPU table above "
-                    "adds the executor, DDS and the process as a whole."]
+                    "the first row minus the bare plumbing's is what the node adds in its callbacks; the second "
+                    "runs the model's Python loops instead of the C kernel (as where no compiler was at hand); "
+                    "the CPU table above adds the executor, DDS and the process as a whole."]
     return table
 
 
