@@ -525,7 +525,7 @@ def _target(kind: str, executor: str, extra: tuple[str, ...] = ()) -> list[str]:
 
 def bench_node_cpu(quick: bool, env: dict) -> Table:
     window = 2.0 if quick else 5.0
-    reps = 1 if quick else 4
+    reps = 1 if quick else 6  # the machine's run-to-run spread is several points: pairs, medians
     table = Table(f"Node CPU at publish_rate 1000 Hz, dt 1e-4 (10 steps per tick), 1 kHz input; "
                   f"{window:g} s windows",
                   ["process", "executor", "CPU [% of one core]", "above the bare plumbing [points]",

@@ -21,6 +21,7 @@ from typing import Any, Optional
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -119,14 +120,22 @@ class DamperNode(Node):
         self.pub_force = self.create_publisher(Float64, "force", 10)
         self.pub_e_u = self.create_publisher(Float64, "energy/upper", 10)
         self.pub_e_l = self.create_publisher(Float64, "energy/lower", 10)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # without rclpy's default QoS-event handlers (an incompatible /diagnostics subscriber is not
+        # logged): each handler is a waitable that the SingleThreadedExecutor visits on every spin
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10,
+                                              event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         self.srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self._msg_force, self._msg_e_u, self._msg_e_l = Float64(), Float64(), Float64()
         self._input_mode = self.settings.step_on == "input"
         # timer mode: a tick at publish_rate steps and publishes; input mode: every sample does
         self.timer = None if self._input_mode else self.create_timer(1.0 / self.settings.publish_rate,
                                                                       self._on_tick)
-        self.diag_timer = self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
+        # diagnostics: from the tick in timer mode (one timer less for the executor to wait on,
+        # which the SingleThreadedExecutor pays for on every spin), from their own timer in input mode
+        self._diag_period_ns = int(self.settings.diagnostics_period * 1e9)
+        self._next_diag_ns: Optional[int] = None  # the first tick publishes at once
+        self.diag_timer = (self.create_timer(self.settings.diagnostics_period, self._publish_diagnostics)
+                           if self._input_mode else None)
         self.get_logger().info(
             f"damper model ready: dt = {self.params.dt:g} s, publish_rate = {self.settings.publish_rate:g} Hz, "
             f"waiting for '{self.sub.topic_name}'")
@@ -135,9 +144,14 @@ class DamperNode(Node):
     # Parameters
     # ------------------------------------------------------------------
     def _derive(self) -> None:
-        """Figures the hot path uses, derived once per settings change."""
-        self._timeout_ns = int(self.settings.input_timeout * 1e9)  # input_timeout, ns
-        self._tick_s = 1.0 / self.settings.publish_rate  # tick period, s
+        """Figures the hot path uses, derived once per settings change (dt is read-only)."""
+        st = self.settings
+        self._timeout_ns = int(st.input_timeout * 1e9)  # input_timeout, ns
+        self._tick_s = 1.0 / st.publish_rate  # tick period, s
+        self._max_u, self._max_v, self._timeout_s = st.max_displacement, st.max_velocity, st.input_timeout
+        self._cap = st.max_substeps
+        # a lag (in steps) beyond which timer mode drops instead of carrying: input_timeout + max_substeps dt
+        self._carry_limit = (self._timeout_ns + st.max_substeps * self.params.dt_ns) // self.params.dt_ns
 
     def _values(self) -> dict[str, Any]:
         return {name: self.get_parameter(name).value for name in SPECS}
@@ -200,27 +214,29 @@ class DamperNode(Node):
     def _on_displacement(self, msg: Float64) -> None:
         """Accept or reject one sample; in ``step_on: input`` mode step and publish at once."""
         u = msg.data
-        self.stats["received"] += 1
+        stats = self.stats
+        stats["received"] += 1
         if not math.isfinite(u):
-            self.stats["rejected_nonfinite"] += 1
+            stats["rejected_nonfinite"] += 1
             return
-        if abs(u) > self.settings.max_displacement:
-            self.stats["rejected_displacement"] += 1
+        if abs(u) > self._max_u:
+            stats["rejected_displacement"] += 1
             return
         now = self._now_ns()
-        if self._latest is not None:
-            t_ref, u_ref = self._latest
+        previous = self._latest
+        if previous is not None:
+            t_ref, u_ref = previous
             gap = (now - t_ref) * 1e-9
             # implied speed against the last accepted sample, over at least one tick (samples
             # between two ticks are collapsed anyway); not checked across a stale gap
-            span = max(gap, self._tick_s)
-            if gap <= self.settings.input_timeout and abs(u - u_ref) / span > self.settings.max_velocity:
-                self.stats["rejected_velocity"] += 1
+            span = gap if gap > self._tick_s else self._tick_s
+            if gap <= self._timeout_s and abs(u - u_ref) / span > self._max_v:
+                stats["rejected_velocity"] += 1
                 return
-        self.stats["accepted"] += 1
-        if self._latest is not None and u == self._latest[1]:
-            self.stats["duplicates"] += 1  # a repeated value: harmless (a held sensor), counted
-        previous, self._latest = self._latest, (now, u)
+            if u == u_ref:
+                stats["duplicates"] += 1  # a repeated value: harmless (a held sensor), counted
+        stats["accepted"] += 1
+        self._latest = (now, u)
         if self._input_mode:
             self._step_on_input(now, u, previous)
 
@@ -264,16 +280,23 @@ class DamperNode(Node):
         ``max_substeps`` steps per tick; the rest is carried (see :meth:`_advance_to`).
         """
         now = self._now_ns()
-        self.stats["ticks"] += 1
+        stats = self.stats
+        stats["ticks"] += 1
+        due = self._next_diag_ns
+        if due is None or now >= due or now < due - self._diag_period_ns:  # (or the clock went back)
+            self._next_diag_ns = now + self._diag_period_ns
+            self._publish_diagnostics()
         if self._latest is None:
             return  # waiting for the first sample: nothing is published
-        self._apply_pending()
-        new = self.stats["accepted"] - self._accepted_at_tick  # input/tick alignment, for diagnostics
-        self._accepted_at_tick = self.stats["accepted"]
+        if self._pending is not None:
+            self._apply_pending()
+        accepted = stats["accepted"]
+        new = accepted - self._accepted_at_tick  # input/tick alignment, for diagnostics
+        self._accepted_at_tick = accepted
         if new == 0:
-            self.stats["ticks_without_sample"] += 1
+            stats["ticks_without_sample"] += 1
         elif new > 1:
-            self.stats["ticks_with_several"] += 1
+            stats["ticks_with_several"] += 1
         t_sample, u = self._latest  # while stale this is the held value
         stale = now - t_sample > self._timeout_ns
         if stale and (not self._stale or now - self._stale_logged_ns > 5_000_000_000):
@@ -342,11 +365,11 @@ class DamperNode(Node):
         below one ``dt`` carries to the next call.
         """
         dt_ns = self._dt_ns
-        cap = self.settings.max_substeps
+        cap = self._cap
         behind = (target_ns - self._model_ns) // dt_ns
         if behind > cap:
             self.stats["overruns"] += 1
-            limit = (self._timeout_ns + cap * dt_ns) // dt_ns if carry else cap
+            limit = self._carry_limit if carry else cap
             if behind > limit:
                 skip = behind - cap
                 t_new = self._model_ns + skip * dt_ns

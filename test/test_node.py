@@ -317,6 +317,24 @@ def test_diagnostics_content(harness):
     assert status.level == OK and kv["state"] == "running"
 
 
+@pytest.mark.parametrize("step_on", ["timer", "input"])
+def test_diagnostics_follow_their_period_on_the_node_clock(harness, step_on):
+    """Every diagnostics_period of ROS time (from the tick in timer mode, a timer in input mode),
+    also after /clock went back."""
+    h = harness(overrides={"diagnostics_period": 0.1, "step_on": step_on})
+    drive = h.lockstep if step_on == "timer" else h.lockstep_input
+    h.set_clock(T0_NS, expect_tick=False)
+    drive(case_samples(2, 500))  # 0.5 s of sim time
+    h.spin_for(0.2)
+    assert 4 <= len(h.diag) <= 7, len(h.diag)  # 0.5 s / 0.1 s, give or take the first and the last
+    back = T0_NS - 10_000_000_000
+    h.set_clock(back, expect_tick=False)
+    n0 = len(h.diag)
+    drive([0.0] * 300, start_ns=back)  # 0.3 s on the new timeline
+    h.spin_for(0.2)
+    assert len(h.diag) - n0 >= 2
+
+
 def test_node_time_is_ros_time_with_and_without_sim_time(harness):
     """The node's clock reading (the wall clock read directly without sim time) is ROS time, and
     follows use_sim_time when it is switched at run time."""
