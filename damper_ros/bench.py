@@ -666,20 +666,22 @@ def bench_node_callbacks(quick: bool) -> Table:
 
 
 def bench_node_latency(quick: bool, env: dict) -> Table:
-    probes = 100 if quick else 400
-    reps = 1 if quick else 3
+    probes = 100 if quick else 200
+    reps = 1 if quick else 6
     table = Table("End-to-end latency: publish a displacement sample -> receive the first force that includes it "
                   "(round trip through the node, one machine, monotonic clock)",
-                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes"])
+                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes", "p99 of each repetition [ms]"])
     cases = [("bare relay (republish in the callback)", "relay", ()),
              ("damper_node, step_on: timer (1 kHz)", "damper", ()),
              ("damper_node, step_on: input", "damper", ("-p", "step_on:=input"))]
     probe = _Probe()
-    out: dict[str, list[float]] = {}
+    out: dict[str, list[list[float]]] = {label: [] for label, _, _ in cases}
     try:
-        for label, kind, extra in cases:
-            lat: list[float] = []
-            for _ in range(reps):
+        # interleaved (relay, timer, input, relay, ...) so that the machine's stalls hit every path alike
+        for _ in range(reps):
+            for label, kind, extra in cases:
+                lat: list[float] = []
+                out[label].append(lat)
                 proc = _start(_target(kind, "events", extra), env)
                 try:
                     if not probe.wait_for(lambda: probe.pub.get_subscription_count() > 0
@@ -725,14 +727,14 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                         sign = -sign
                 finally:
                     _stop(proc)
-            out[label] = lat
     finally:
         probe.close()
-    for label, lat in out.items():
-        a = np.array(lat)
+    for label, runs in out.items():
+        a = np.array([x for lat in runs for x in lat])
+        per_rep = [float(np.percentile(lat, 99)) for lat in runs if lat]
         table.rows.append([label, f"{np.percentile(a, 50):.3f}", f"{np.percentile(a, 99):.3f}", f"{a.max():.2f}",
-                           str(len(a))] if len(a) else [label, "-", "-", "-", "0"])
-    bare = np.array(out[cases[0][0]])
+                           str(len(a)), _spread(per_rep, "{:.2f}")] if len(a) else [label, "-", "-", "-", "0", "-"])
+    bare = np.array([x for lat in out[cases[0][0]] for x in lat])
     if len(bare):
         table.notes.append(f"targets: timer mode p99 <= bare p99 + one tick ({np.percentile(bare, 99) + 1.0:.3f} ms); "
                            f"input mode p99 <= bare p99 + 0.2 ms ({np.percentile(bare, 99) + 0.2:.3f} ms).")
@@ -740,6 +742,9 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                        "+-1 mm every 10 ms; a probe is the step's first sample, and the first force of the step's "
                        "sign (|F| > 100 N) after its publish counts; the relay's `force` is the sample itself.  "
                        "All with the EventsExecutor.")
+    table.notes.append(f"{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool them.  "
+                       "On this VM the p99 is set by the process being descheduled for tens of ms (the max "
+                       "column), and it moves by several ms from one repetition to the next (the last column).")
     return table
 
 
