@@ -525,7 +525,10 @@ def _target(kind: str, executor: str, extra: tuple[str, ...] = ()) -> list[str]:
 
 def bench_node_cpu(quick: bool, env: dict) -> Table:
     window = 2.0 if quick else 5.0
-    reps = 1 if quick else 6  # the machine's run-to-run spread is several points: pairs, medians
+    # the machine's run-to-run spread is several points: the target's pair (damper_node, bare
+    # plumbing) gets the most repetitions; the rows that split or vary it fewer
+    reps = 1 if quick else 10
+    reps_aux = 1 if quick else 4
     table = Table(f"Node CPU at publish_rate 1000 Hz, dt 1e-4 (10 steps per tick), 1 kHz input; "
                   f"{window:g} s windows",
                   ["process", "executor", "CPU [% of one core]", "above the bare plumbing [points]",
@@ -536,9 +539,9 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
         # interleaved (damper, bare, damper, bare, ...) so that the machine's drift hits both
         # alike; "above the bare plumbing" is the median of the paired differences
         for executor in ("events", "single_threaded"):
-            for _ in range(reps):
+            for rep in range(reps):
                 for kind in ("damper", "damper_e10", "nomodel", "bare3", "bare1"):
-                    if kind in ("damper_e10", "nomodel", "bare1") and executor != "events":
+                    if kind in ("damper_e10", "nomodel", "bare1") and (executor != "events" or rep >= reps_aux):
                         continue
                     proc = _start(_target(kind, executor), env)
                     rig = _start(["damper_ros.rig", "--case", "2", "--rate", "1000", "--duration", str(window + 4),
@@ -576,7 +579,8 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
     table.notes += [
         "CPU from /proc/<pid>/stat (user + system) over the window; the rig and the listener are separate processes.",
         "the tick period is the listener's inter-arrival time of `force`: it includes the transport's jitter.",
-        f"{reps} interleaved repetitions; 'above the bare plumbing' is the median (min..max) of the paired "
+        f"{reps} interleaved repetitions of damper_node and the bare plumbing ({reps_aux} of the other rows, "
+        "interleaved with the first of them); 'above the bare plumbing' is the median (min..max) of the paired "
         "differences, damper_node minus the bare plumbing run next to it.",
         "the no-model peer (`python -m damper_ros.bench_nodes no-model`) splits damper_node's figure into the "
         "model's stepping (damper_node minus it) and the node's own input checks, tick logic and publishing "
