@@ -669,17 +669,24 @@ def bench_node_callbacks(quick: bool) -> Table:
     return table
 
 
+#: A gap between two passes of the latency probe's loop beyond which the probe's own process
+#: counts as descheduled during that probe (ns).
+_OWN_STALL_NS = 2_000_000
+
+
 def bench_node_latency(quick: bool, env: dict) -> Table:
     probes = 100 if quick else 200
     reps = 1 if quick else 6
     table = Table("End-to-end latency: publish a displacement sample -> receive the first force that includes it "
                   "(round trip through the node, one machine, monotonic clock)",
-                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes", "p99 of each repetition [ms]"])
+                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes", "p99 of each repetition [ms]",
+                   "p99 of the probes the benchmark ran through [ms] (probes)"])
     cases = [("bare relay (republish in the callback)", "relay", ()),
              ("damper_node, step_on: timer (1 kHz)", "damper", ()),
              ("damper_node, step_on: input", "damper", ("-p", "step_on:=input"))]
     probe = _Probe()
     out: dict[str, list[list[float]]] = {label: [] for label, _, _ in cases}
+    clean: dict[str, list[float]] = {label: [] for label, _, _ in cases}  # probes without a stall of our own
     try:
         # interleaved (relay, timer, input, relay, ...) so that the machine's stalls hit every path alike
         for _ in range(reps):
@@ -696,12 +703,17 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                     u, period = 0.0, 1_000_000
                     next_ns = time.monotonic_ns()
 
+                    stalled = False  # the benchmark's own process descheduled during the probe
+
                     def keep_streaming(until_ns: int, t_pub: int = 0, sign: float = 0.0, stop_on_hit=False):
                         """Stream the held value until ``until_ns``; the first hit of the probe at ``t_pub``."""
-                        nonlocal next_ns
+                        nonlocal next_ns, stalled
                         hit = None
+                        last = time.monotonic_ns()
                         while time.monotonic_ns() < until_ns and not (stop_on_hit and hit is not None):
                             now = time.monotonic_ns()
+                            stalled = stalled or now - last > _OWN_STALL_NS
+                            last = now
                             if now >= next_ns:
                                 probe.pub.publish(probe.Float64(data=u))
                                 next_ns += period
@@ -719,6 +731,7 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                     sign = 1.0
                     for _ in range(probes):
                         probe.arrivals.clear()
+                        stalled = False
                         u = 0.001 * sign  # a 1 mm step: F_d of its sign, thousands of N
                         t_pub = time.monotonic_ns()
                         probe.pub.publish(probe.Float64(data=u))
@@ -728,6 +741,8 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                             hit = keep_streaming(t_pub + 500_000_000, t_pub, sign, stop_on_hit=True)
                         if hit is not None:
                             lat.append((hit - t_pub) * 1e-6)
+                            if not stalled:
+                                clean[label].append((hit - t_pub) * 1e-6)
                         sign = -sign
                 finally:
                     _stop(proc)
@@ -736,8 +751,11 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     for label, runs in out.items():
         a = np.array([x for lat in runs for x in lat])
         per_rep = [float(np.percentile(lat, 99)) for lat in runs if lat]
+        c = clean[label]
         table.rows.append([label, f"{np.percentile(a, 50):.3f}", f"{np.percentile(a, 99):.3f}", f"{a.max():.2f}",
-                           str(len(a)), _spread(per_rep, "{:.2f}")] if len(a) else [label, "-", "-", "-", "0", "-"])
+                           str(len(a)), _spread(per_rep, "{:.2f}"),
+                           f"{np.percentile(c, 99):.3f} ({len(c)})" if c else "-"]
+                          if len(a) else [label, "-", "-", "-", "0", "-", "-"])
     bare = np.array([x for lat in out[cases[0][0]] for x in lat])
     if len(bare):
         table.notes.append(f"targets: timer mode p99 <= bare p99 + one tick ({np.percentile(bare, 99) + 1.0:.3f} ms); "
@@ -748,7 +766,11 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                        "All with the EventsExecutor.")
     table.notes.append(f"{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool them.  "
                        "On this VM the p99 is set by the process being descheduled for tens of ms (the max "
-                       "column), and it moves by several ms from one repetition to the next (the last column).")
+                       "column), and it moves by several ms from one repetition to the next.  The last column "
+                       "keeps only the probes during which the benchmark's own process ran without a gap of more "
+                       f"than {_OWN_STALL_NS / 1e6:g} ms between two passes of its loop (its own stalls inflate "
+                       "every path's figure alike); the node's and DDS's stalls still count there.  The targets "
+                       "are stated for the p99 column.")
     return table
 
 
