@@ -695,27 +695,6 @@ class PiecewiseLinearInput:
         t0, t1 = ts[k - 1], ts[k]
         return us[k - 1] + (us[k] - us[k - 1]) * ((t_ns - t0) / (t1 - t0))
 
-    def values(self, t0_ns: float, step_ns: float, count: int) -> list[float]:
-        """``[value(t0 + j step) for j in range(count)]`` in one pass (same arithmetic), m."""
-        ts, us = self._t, self._u
-        last_t, last_u = ts[-1], us[-1]
-        top = len(ts) - 1
-        k = self._segment(t0_ns)
-        out = []
-        for j in range(count):
-            t = t0_ns + j * step_ns
-            if t >= last_t:
-                out.append(last_u)
-                continue
-            while k < top and ts[k] < t:
-                k += 1
-            if k == 0:
-                out.append(us[0])
-                continue
-            ta = ts[k - 1]
-            out.append(us[k - 1] + (us[k] - us[k - 1]) * ((t - ta) / (ts[k] - ta)))
-        return out
-
     def half_end(self, t_ns: int, dt_ns: int, n: int) -> tuple[list[float], list[float]]:
         """``u_m`` at ``t + (j + 1/2) dt`` and at ``t + (j + 1) dt`` for ``j < n``: two lists, m.
 

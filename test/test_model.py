@@ -431,12 +431,14 @@ def test_fused_loop_matches_the_reference_formulas_step_by_step():
     assert sum(d.proj_counts.values()) > 1000
 
 
-def test_piecewise_linear_values_equal_value():
+def test_piecewise_linear_half_end_equal_value():
+    """The stepping's inputs in one pass are value() at every half and end time (exact here)."""
     track = PiecewiseLinearInput(keep=6)
     for k, u in enumerate([0.0, 0.3, -0.1, 0.25, 0.25]):
         track.push(k * 1_000_000, u)
-    times = [200_000 + j * 70_000 for j in range(70)]
-    assert track.values(200_000, 70_000, 70) == [track.value(t) for t in times]
+    half, end = track.half_end(200_000, 70_000, 70)  # beyond the last knot too
+    assert half == [track.value(200_000 + (j + 0.5) * 70_000) for j in range(70)]
+    assert end == [track.value(200_000 + (j + 1) * 70_000) for j in range(70)]
 
 
 def test_piecewise_linear_trim_keeps_every_later_query():
