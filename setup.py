@@ -7,18 +7,23 @@ package_name = 'damper_ros'
 
 
 class OptionalBuildExt(build_ext):
-    """The C kernel is a speed-up only: without a compiler the package installs and runs in Python."""
+    """The C kernel is a speed-up only: without a compiler the package installs and runs in Python.
+
+    A build failure, in setting up the compiler (``run``) or in compiling (``build_extension``),
+    is reported and skipped.
+    """
 
     def run(self):
-        try:
-            super().run()
-        except Exception as exc:  # noqa: BLE001 - any build failure: fall back to the Python loops
-            print(f'damper_ros: C kernel not built ({exc}); the model runs its Python loops')
+        self._optional(super().run)
 
     def build_extension(self, ext):
+        self._optional(super().build_extension, ext)
+
+    @staticmethod
+    def _optional(step, *args):
         try:
-            super().build_extension(ext)
-        except Exception as exc:  # noqa: BLE001
+            step(*args)
+        except Exception as exc:  # noqa: BLE001 - any build failure: fall back to the Python loops
             print(f'damper_ros: C kernel not built ({exc}); the model runs its Python loops')
 
 

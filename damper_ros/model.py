@@ -440,28 +440,34 @@ def _half_end_py(ts: list, us: list, t_ns: int, dt_ns: int, n: int) -> tuple[lis
 
 
 try:  # the same loops compiled (damper_ros/_kernel.c): the same operations in the same order
-    from ._kernel import half_end as _half_end_c, loop as _loop_c, main_coefficients as _main_coefficients_c
+    from . import _kernel as _compiled
 except ImportError:  # not built (no C compiler where the package was installed)
-    _half_end_c = _loop_c = _main_coefficients_c = None
-if os.environ.get("DAMPER_ROS_PURE_PYTHON") == "1":  # the Python reference, for tests and benchmarks
-    _half_end_c = _loop_c = _main_coefficients_c = None
-#: The loops in use: the C kernel if built.
-_loop = _loop_c or _loop_py
-_half_end = _half_end_c or _half_end_py
+    _compiled = None
+
+
+def _use_kernel(on: bool) -> None:
+    """Run the compiled loops (``on``, if built) or the Python reference ones: the one switch."""
+    global _loop, _half_end, _main_coefficients_c
+    k = _compiled if on else None
+    _loop = k.loop if k else _loop_py
+    _half_end = k.half_end if k else _half_end_py
+    _main_coefficients_c = k.main_coefficients if k else None
+
+
+# DAMPER_ROS_PURE_PYTHON=1: the Python reference, for tests and benchmarks
+_use_kernel(os.environ.get("DAMPER_ROS_PURE_PYTHON") != "1")
 #: True if the compiled kernel is in use.
-COMPILED = _loop_c is not None
+COMPILED = _main_coefficients_c is not None
 
 
 @contextmanager
 def python_loops() -> Iterator[None]:
     """Run the Python reference loops inside the ``with`` block (benchmarks: kernel against Python)."""
-    global _loop, _half_end, _main_coefficients_c
-    saved = _loop, _half_end, _main_coefficients_c
-    _loop, _half_end, _main_coefficients_c = _loop_py, _half_end_py, None
+    _use_kernel(False)
     try:
         yield
     finally:
-        _loop, _half_end, _main_coefficients_c = saved
+        _use_kernel(COMPILED)
 
 
 class Damper:
