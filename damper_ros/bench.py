@@ -672,14 +672,127 @@ def bench_node_callbacks(quick: bool) -> Table:
 #: A gap between two passes of the latency probe's loop beyond which the probe's own process
 #: counts as descheduled during that probe (ns).
 _OWN_STALL_NS = 2_000_000
+#: A probe that no force of its step's sign answers within this is a miss (ns); misses count
+#: as this long in the percentiles.
+_MISS_NS = 500_000_000
+
+
+class _VoidProbe(Exception):
+    """The benchmark's own stream had a gap right before a probe: fire it again."""
+
+
+class _LatencyStream:
+    """The rig side of the latency probe: a 1 kHz stream of a held value with a step every 10 ms.
+
+    A probe is the step's first sample; the first force of the step's sign received after
+    its publish answers it.  Every path's output follows the sign of the last step (the
+    relay's force is the sample itself; damper_node's F_d is thousands of N on the step's
+    segment and, while the value is held, a residual of tens of N of that sign), so a
+    force of the new sign is one that includes the step, whatever its size: a step after
+    an irregular stretch of input is a slower line, a smaller force, answered as early.
+    A probe is fired only once the path has settled: the last force received has the
+    previous step's sign, the previous probe was at least ``HOLD_NS`` and its answer at
+    least ``AFTER_HIT_NS`` ago, and the benchmark's own stream has been regular (no gap
+    over 2 periods between two publishes in the last 5 periods); a probe that waits for
+    that is counted as deferred.  The steps alternate in sign.
+    """
+
+    PERIOD_NS = 1_000_000  # the stream: 1 kHz
+    HOLD_NS = 5_000_000  # a step every 5 ms (F_d settles to its residual within a tick)
+    AFTER_HIT_NS = 3_000_000
+    STEP_M = 0.001  # +-1 mm
+
+    def __init__(self, probe: "_Probe") -> None:
+        self.probe = probe
+        self.u = 0.0
+        self.next_ns = time.monotonic_ns()
+        self.last_pub_ns = self.next_ns
+        self.regular_since_ns = self.next_ns  # start of the current stretch without a publish gap
+        self.stalled = False  # the benchmark's own loop had a gap over _OWN_STALL_NS
+        self.t_probe = 0  # publish time of the last probe
+
+    def _publish(self, now: int) -> None:
+        self.probe.pub.publish(self.probe.Float64(data=self.u))
+        if now - self.last_pub_ns > 2 * self.PERIOD_NS:
+            self.regular_since_ns = now
+        self.last_pub_ns = now
+
+    def run(self, until_ns: int, answer: Optional[Callable[[], bool]] = None) -> None:
+        """Stream the held value until ``until_ns`` or until ``answer()`` is true."""
+        probe = self.probe
+        last = time.monotonic_ns()
+        while True:
+            now = time.monotonic_ns()
+            if now >= until_ns or (answer is not None and answer()):
+                return
+            self.stalled = self.stalled or now - last > _OWN_STALL_NS
+            last = now
+            if now >= self.next_ns:
+                self._publish(now)
+                self.next_ns += self.PERIOD_NS
+                if self.next_ns < now:  # descheduled: no burst to catch up
+                    self.next_ns = now + self.PERIOD_NS
+            # wait for a force or for the next publish, whichever comes first: the benchmark
+            # wakes as the rig would, not in a busy loop that takes a core from the paths
+            probe.executor.spin_once(timeout_sec=max(0, self.next_ns - time.monotonic_ns()) * 1e-9)
+
+    def settle(self, sign: float, not_before_ns: int) -> bool:
+        """Hold until the next probe may be fired (see the class); ``sign``: the held step's.
+
+        False if that took more than 1 s.
+        """
+        arrivals = self.probe.arrivals
+
+        def settled() -> bool:
+            now = time.monotonic_ns()
+            return (now >= not_before_ns and now - self.regular_since_ns >= 5 * self.PERIOD_NS
+                    and now - self.last_pub_ns < 2 * self.PERIOD_NS
+                    and bool(arrivals) and arrivals[-1][1] * sign > 0.0)
+
+        deadline = time.monotonic_ns() + 1_000_000_000
+        self.run(deadline, settled)
+        return settled()
+
+    def fire(self, sign: float) -> tuple[Optional[float], bool]:
+        """Publish a step of ``sign``; return (latency in ms or None for a miss, own stall during it).
+
+        Raises :class:`_VoidProbe`, publishing nothing, if the benchmark's own stream has a
+        gap right before it (the process descheduled since :meth:`settle`): a step after a
+        gap is another input (a slower line, or after ``input_timeout`` a stale gap that
+        the node bridges by a translation), not the probe's.
+        """
+        probe = self.probe
+        t_pub = time.monotonic_ns()
+        if t_pub - self.last_pub_ns > 2 * self.PERIOD_NS:
+            raise _VoidProbe
+        probe.arrivals.clear()
+        self.stalled = False
+        self.u = self.STEP_M * sign
+        self.t_probe = t_pub
+        self._publish(t_pub)
+        self.next_ns = t_pub + self.PERIOD_NS
+        arrivals = probe.arrivals
+        self.run(t_pub + _MISS_NS, lambda: any(F * sign > 0.0 for _, F in arrivals))
+        hit = next((t for t, F in arrivals if F * sign > 0.0), None)
+        return (None if hit is None else (hit - t_pub) * 1e-6), self.stalled
+
+
+def _p99_above(node: np.ndarray, bare: np.ndarray, resamples: int = 2000) -> tuple[float, float, float]:
+    """p99(node) - p99(bare) (ms) and its 5th and 95th percentile over bootstrap resamples of the probes."""
+    rng = np.random.default_rng(0)  # fixed: the interval of given data is reproducible
+    diff = [np.percentile(rng.choice(node, node.size), 99) - np.percentile(rng.choice(bare, bare.size), 99)
+            for _ in range(resamples)]
+    lo, hi = np.percentile(diff, [5, 95])
+    return float(np.percentile(node, 99) - np.percentile(bare, 99)), float(lo), float(hi)
 
 
 def bench_node_latency(quick: bool, env: dict) -> Table:
-    probes = 100 if quick else 200
+    probes = 100 if quick else 400
     reps = 1 if quick else 6
     table = Table("End-to-end latency: publish a displacement sample -> receive the first force that includes it "
                   "(round trip through the node, one machine, monotonic clock)",
-                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes", "p99 of each repetition [ms]",
+                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes (misses, deferred, void)",
+                   "p99 of each repetition [ms]", "p99 above the bare hop [ms] (90 % interval)",
                    "p99 of the probes the benchmark ran through [ms] (probes)"])
     cases = [("bare relay (republish in the callback)", "relay", ()),
              ("damper_node, step_on: timer (1 kHz)", "damper", ()),
@@ -687,90 +800,90 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     probe = _Probe()
     out: dict[str, list[list[float]]] = {label: [] for label, _, _ in cases}
     clean: dict[str, list[float]] = {label: [] for label, _, _ in cases}  # probes without a stall of our own
+    counts = {label: {"misses": 0, "deferred": 0, "void": 0} for label, _, _ in cases}
     try:
         # interleaved (relay, timer, input, relay, ...) so that the machine's stalls hit every path alike
         for _ in range(reps):
             for label, kind, extra in cases:
                 lat: list[float] = []
                 out[label].append(lat)
+                count = counts[label]
                 proc = _start(_target(kind, "events", extra), env)
                 try:
                     if not probe.wait_for(lambda: probe.pub.get_subscription_count() > 0
                                           and probe.node.count_publishers("force") > 0, 20.0):
                         raise RuntimeError(f"{label}: no discovery")
-                    # a 1 kHz stream, as a rig sends it: the held value, with a +-1 mm step
-                    # every 10 ms; each probe is the step's first sample
-                    u, period = 0.0, 1_000_000
-                    next_ns = time.monotonic_ns()
-
-                    stalled = False  # the benchmark's own process descheduled during the probe
-
-                    def keep_streaming(until_ns: int, t_pub: int = 0, sign: float = 0.0, stop_on_hit=False):
-                        """Stream the held value until ``until_ns``; the first hit of the probe at ``t_pub``."""
-                        nonlocal next_ns, stalled
-                        hit = None
-                        last = time.monotonic_ns()
-                        while time.monotonic_ns() < until_ns and not (stop_on_hit and hit is not None):
-                            now = time.monotonic_ns()
-                            stalled = stalled or now - last > _OWN_STALL_NS
-                            last = now
-                            if now >= next_ns:
-                                probe.pub.publish(probe.Float64(data=u))
-                                next_ns += period
-                                if next_ns < now:  # descheduled: no burst to catch up
-                                    next_ns = now + period
-                            probe.executor.spin_once(timeout_sec=0.0002)
-                            if sign and hit is None:
-                                for t_arr, F in probe.arrivals:
-                                    if t_arr >= t_pub and F * sign > (0.0 if kind == "relay" else 100.0):
-                                        hit = t_arr
-                                        break
-                        return hit
-
-                    keep_streaming(time.monotonic_ns() + 200_000_000)  # warm up at rest
-                    sign = 1.0
-                    for _ in range(probes):
-                        probe.arrivals.clear()
-                        stalled = False
-                        u = 0.001 * sign  # a 1 mm step: F_d of its sign, thousands of N
-                        t_pub = time.monotonic_ns()
-                        probe.pub.publish(probe.Float64(data=u))
-                        next_ns = t_pub + period
-                        hit = keep_streaming(t_pub + 10_000_000, t_pub, sign)
-                        if hit is None:  # not within 10 ms: keep looking (up to 0.5 s), streaming on
-                            hit = keep_streaming(t_pub + 500_000_000, t_pub, sign, stop_on_hit=True)
-                        if hit is not None:
-                            lat.append((hit - t_pub) * 1e-6)
-                            if not stalled:
-                                clean[label].append((hit - t_pub) * 1e-6)
+                    stream = _LatencyStream(probe)
+                    stream.run(time.monotonic_ns() + 100_000_000)  # warm up at rest, then
+                    stream.u = -_LatencyStream.STEP_M  # a step to the first probe's opposite
+                    stream.run(time.monotonic_ns() + 100_000_000)
+                    sign, t_prev, t_answer = 1.0, 0, 0
+                    while len(lat) < probes:
+                        due = max(t_prev + _LatencyStream.HOLD_NS, t_answer + _LatencyStream.AFTER_HIT_NS)
+                        stream.settle(-sign, due)
+                        if time.monotonic_ns() > due + 1_000_000:
+                            count["deferred"] += 1
+                        try:
+                            ms, stalled = stream.fire(sign)
+                        except _VoidProbe:
+                            count["void"] += 1
+                            continue
+                        t_prev = stream.t_probe
+                        t_answer = time.monotonic_ns()
+                        if ms is None:
+                            count["misses"] += 1
+                            ms = _MISS_NS * 1e-6
+                        lat.append(ms)
+                        if not stalled:
+                            clean[label].append(ms)
                         sign = -sign
                 finally:
                     _stop(proc)
     finally:
         probe.close()
+    pooled = {label: np.array([x for lat in runs for x in lat]) for label, runs in out.items()}
+    bare = pooled[cases[0][0]]
     for label, runs in out.items():
-        a = np.array([x for lat in runs for x in lat])
+        a = pooled[label]
+        if not len(a):
+            table.rows.append([label, "-", "-", "-", "0", "-", "-", "-"])
+            continue
         per_rep = [float(np.percentile(lat, 99)) for lat in runs if lat]
-        c = clean[label]
+        c, n = clean[label], counts[label]
+        above = "-"
+        if label != cases[0][0] and len(bare):
+            d, lo, hi = _p99_above(a, bare)
+            above = f"{d:+.3f} ({lo:+.2f}..{hi:+.2f})"
         table.rows.append([label, f"{np.percentile(a, 50):.3f}", f"{np.percentile(a, 99):.3f}", f"{a.max():.2f}",
-                           str(len(a)), _spread(per_rep, "{:.2f}"),
-                           f"{np.percentile(c, 99):.3f} ({len(c)})" if c else "-"]
-                          if len(a) else [label, "-", "-", "-", "0", "-", "-"])
-    bare = np.array([x for lat in out[cases[0][0]] for x in lat])
+                           f"{len(a)} ({n['misses']}, {n['deferred']}, {n['void']})", _spread(per_rep, "{:.2f}"),
+                           above, f"{np.percentile(c, 99):.3f} ({len(c)})" if c else "-"])
     if len(bare):
-        table.notes.append(f"targets: timer mode p99 <= bare p99 + one tick ({np.percentile(bare, 99) + 1.0:.3f} ms); "
-                           f"input mode p99 <= bare p99 + 0.2 ms ({np.percentile(bare, 99) + 0.2:.3f} ms).")
-    table.notes.append("the benchmark streams displacement at 1 kHz, as a rig does: the held value, with a step of "
-                       "+-1 mm every 10 ms; a probe is the step's first sample, and the first force of the step's "
-                       "sign (|F| > 100 N) after its publish counts; the relay's `force` is the sample itself.  "
-                       "All with the EventsExecutor.")
+        table.notes.append(f"targets: timer mode p99 <= bare p99 + one tick ({np.percentile(bare, 99) + 1.0:.3f} ms, "
+                           f"+1 ms in the 'above' column); input mode p99 <= bare p99 + 0.2 ms "
+                           f"({np.percentile(bare, 99) + 0.2:.3f} ms).")
+    table.notes.append(f"the benchmark streams displacement at 1 kHz, as a rig does: the held value, with a step of "
+                       f"+-1 mm every {_LatencyStream.HOLD_NS / 1e6:g} ms; a probe is the step's first sample, and "
+                       "the first force of the step's sign after its publish answers it (each path's output "
+                       "follows the sign of the last step: the relay's force is the sample itself, damper_node's "
+                       "F_d keeps a residual of tens of N of that sign while the value is held, so a step after "
+                       "an irregular stretch of input, a slower line and a smaller force, is answered as early).  "
+                       "A probe is fired once the previous one has settled (the last force of its sign, at least "
+                       f"{_LatencyStream.HOLD_NS / 1e6:g} ms since it and {_LatencyStream.AFTER_HIT_NS / 1e6:g} ms "
+                       "since its answer) and the benchmark's own stream has been regular for 5 ms; 'deferred': "
+                       "probes that waited more than 1 ms beyond that; 'void': probes not fired because the "
+                       "benchmark's own stream had a gap right before them (fired again).  A probe unanswered "
+                       f"within {_MISS_NS / 1e6:g} ms is a miss and counts as that long.  All with the "
+                       "EventsExecutor.")
     table.notes.append(f"{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool them.  "
-                       "On this VM the p99 is set by the process being descheduled for tens of ms (the max "
-                       "column), and it moves by several ms from one repetition to the next.  The last column "
-                       "keeps only the probes during which the benchmark's own process ran without a gap of more "
-                       f"than {_OWN_STALL_NS / 1e6:g} ms between two passes of its loop (its own stalls inflate "
-                       "every path's figure alike); the node's and DDS's stalls still count there.  The targets "
-                       "are stated for the p99 column.")
+                       "On this VM the p99 is set by the processes being descheduled for tens of ms (the max "
+                       "column), and it moves by several ms from one repetition to the next.  'above the bare "
+                       "hop': the pooled p99's difference, with the 5th..95th percentile of that difference over "
+                       "2000 bootstrap resamples of each path's probes (probes taken as independent; the machine's "
+                       "stalls come in clusters, so the true interval is wider).  The last column keeps only the "
+                       "probes during which the benchmark's own process ran without a gap of more than "
+                       f"{_OWN_STALL_NS / 1e6:g} ms between two passes of its loop (its own stalls inflate every "
+                       "path's figure alike); the node's and DDS's stalls still count there.  The targets are "
+                       "stated for the p99 column.")
     return table
 
 
