@@ -777,6 +777,19 @@ class _LatencyStream:
         return (None if hit is None else (hit - t_pub) * 1e-6), self.stalled
 
 
+def _grid_wakeups(seconds: float) -> np.ndarray:
+    """Periods (ms) of a plain Python loop sleeping to a 1 kHz grid: the machine's own wake-up jitter."""
+    stamps, due = [], time.monotonic_ns()
+    end = due + int(seconds * 1e9)
+    while due < end:
+        due += 1_000_000
+        wait = due - time.monotonic_ns()
+        if wait > 0:
+            time.sleep(wait * 1e-9)
+        stamps.append(time.monotonic_ns())
+    return np.diff(stamps) * 1e-6
+
+
 def _p99_above(node: np.ndarray, bare: np.ndarray, resamples: int = 2000) -> tuple[float, float, float]:
     """p99(node) - p99(bare) (ms) and its 5th and 95th percentile over bootstrap resamples of the probes."""
     rng = np.random.default_rng(0)  # fixed: the interval of given data is reproducible
@@ -797,6 +810,8 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     cases = [("bare relay (republish in the callback)", "relay", ()),
              ("damper_node, step_on: timer (1 kHz)", "damper", ()),
              ("damper_node, step_on: input", "damper", ("-p", "step_on:=input"))]
+    grid_s = 2.0 if quick else 5.0
+    grid = _grid_wakeups(grid_s)  # before any node runs: the machine alone
     probe = _Probe()
     out: dict[str, list[list[float]]] = {label: [] for label, _, _ in cases}
     clean: dict[str, list[float]] = {label: [] for label, _, _ in cases}  # probes without a stall of our own
@@ -884,6 +899,11 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                        f"{_OWN_STALL_NS / 1e6:g} ms between two passes of its loop (its own stalls inflate every "
                        "path's figure alike); the node's and DDS's stalls still count there.  The targets are "
                        "stated for the p99 column.")
+    table.notes.append(f"the machine's own periodic wake-ups, which a timer-driven path pays on top of the hop (the "
+                       f"relay is woken by the sample alone): a plain Python loop sleeping to a 1 kHz grid, no rclpy, "
+                       f"{grid_s:g} s before the nodes ran: period p50 / p99 / max "
+                       f"{np.percentile(grid, 50):.3f} / {np.percentile(grid, 99):.3f} / {grid.max():.2f} ms, "
+                       f"{(grid > 1.5).mean() * 100:.1f} % of the periods longer than 1.5 ms.")
     return table
 
 
