@@ -800,11 +800,14 @@ def _p99_above(node: np.ndarray, bare: np.ndarray, resamples: int = 2000) -> tup
 
 
 def bench_node_latency(quick: bool, env: dict) -> Table:
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+
     probes = 100 if quick else 400
     reps = 1 if quick else 6
     table = Table("End-to-end latency: publish a displacement sample -> receive the first force that includes it "
                   "(round trip through the node, one machine, monotonic clock)",
                   ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes (misses, deferred, void)",
+                   "node: re-anchors, dropped steps",
                    "p99 of each repetition [ms]", "p99 above the bare hop [ms] (90 % interval)",
                    "p99 of the probes the benchmark ran through [ms] (probes)"])
     cases = [("bare relay (republish in the callback)", "relay", ()),
@@ -815,7 +818,13 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     probe = _Probe()
     out: dict[str, list[list[float]]] = {label: [] for label, _, _ in cases}
     clean: dict[str, list[float]] = {label: [] for label, _, _ in cases}  # probes without a stall of our own
-    counts = {label: {"misses": 0, "deferred": 0, "void": 0} for label, _, _ in cases}
+    counts = {label: {"misses": 0, "reanchors": 0, "dropped": 0, "deferred": 0, "void": 0}
+              for label, _, _ in cases}
+    diag: list[dict[str, str]] = []  # key-values of damper_node's statuses
+    probe.node.create_subscription(
+        DiagnosticArray, "/diagnostics",
+        lambda m: diag.extend({kv.key: kv.value for kv in s.values} for s in m.status if s.hardware_id == "damper_ros"),
+        10)
     try:
         # interleaved (relay, timer, input, relay, ...) so that the machine's stalls hit every path alike
         for _ in range(reps):
@@ -852,16 +861,22 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                         if not stalled:
                             clean[label].append(ms)
                         sign = -sign
+                    if kind != "relay":  # the node's own counters, from its next status
+                        diag.clear()
+                        if probe.wait_for(lambda: bool(diag), 3.0):
+                            count["reanchors"] += int(diag[-1]["reanchors"])
+                            count["dropped"] += int(diag[-1]["dropped_steps"])
                 finally:
                     _stop(proc)
     finally:
         probe.close()
+    kind_of = {label: kind for label, kind, _ in cases}
     pooled = {label: np.array([x for lat in runs for x in lat]) for label, runs in out.items()}
     bare = pooled[cases[0][0]]
     for label, runs in out.items():
         a = pooled[label]
         if not len(a):
-            table.rows.append([label, "-", "-", "-", "0", "-", "-", "-"])
+            table.rows.append([label, "-", "-", "-", "0", "-", "-", "-", "-"])
             continue
         per_rep = [float(np.percentile(lat, 99)) for lat in runs if lat]
         c, n = clean[label], counts[label]
@@ -870,7 +885,8 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
             d, lo, hi = _p99_above(a, bare)
             above = f"{d:+.3f} ({lo:+.2f}..{hi:+.2f})"
         table.rows.append([label, f"{np.percentile(a, 50):.3f}", f"{np.percentile(a, 99):.3f}", f"{a.max():.2f}",
-                           f"{len(a)} ({n['misses']}, {n['deferred']}, {n['void']})", _spread(per_rep, "{:.2f}"),
+                           f"{len(a)} ({n['misses']}, {n['deferred']}, {n['void']})",
+                           f"{n['reanchors']}, {n['dropped']}" if kind_of[label] != "relay" else "-", _spread(per_rep, "{:.2f}"),
                            above, f"{np.percentile(c, 99):.3f} ({len(c)})" if c else "-"])
     if len(bare):
         table.notes.append(f"targets: timer mode p99 <= bare p99 + one tick ({np.percentile(bare, 99) + 1.0:.3f} ms, "
@@ -887,8 +903,12 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                        "since its answer) and the benchmark's own stream has been regular for 5 ms; 'deferred': "
                        "probes that waited more than 1 ms beyond that; 'void': probes not fired because the "
                        "benchmark's own stream had a gap right before them (fired again).  A probe unanswered "
-                       f"within {_MISS_NS / 1e6:g} ms is a miss and counts as that long.  All with the "
-                       "EventsExecutor.")
+                       f"within {_MISS_NS / 1e6:g} ms is a miss and counts as that long.  'node: re-anchors, dropped "
+                       "steps': damper_node's own counters (its status after the probes; summed over the "
+                       "repetitions): a gap in its input beyond input_timeout, or a lag beyond input_timeout + "
+                       "max_substeps dt (the node descheduled that long), is bridged by a translation without a "
+                       "velocity impulse, by design, so a step inside such a gap is not answered by a force of "
+                       "its sign: a miss.  All with the EventsExecutor.")
     table.notes.append(f"{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool them.  "
                        "On this VM the p99 is set by the processes being descheduled for tens of ms (the max "
                        "column), and it moves by several ms from one repetition to the next.  'above the bare "
