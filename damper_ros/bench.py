@@ -682,7 +682,7 @@ class _VoidProbe(Exception):
 
 
 class _LatencyStream:
-    """The rig side of the latency probe: a 1 kHz stream of a held value with a step every 10 ms.
+    """The rig side of the latency probe: a 1 kHz stream of a held value with a step every ``HOLD_NS``.
 
     A probe is the step's first sample; the first force of the step's sign received after
     its publish answers it.  Every path's output follows the sign of the last step (the
@@ -733,7 +733,7 @@ class _LatencyStream:
                 if self.next_ns < now:  # descheduled: no burst to catch up
                     self.next_ns = now + self.PERIOD_NS
             # wait for a force or for the next publish, whichever comes first: the benchmark
-            # wakes as the rig would, not in a busy loop that takes a core from the paths
+            # wakes as a rig would, not in a busy loop beside the processes it measures
             probe.executor.spin_once(timeout_sec=max(0, self.next_ns - time.monotonic_ns()) * 1e-9)
 
     def settle(self, sign: float, not_before_ns: int) -> bool:
@@ -841,7 +841,8 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                     stream.run(time.monotonic_ns() + 100_000_000)  # warm up at rest, then
                     stream.u = -_LatencyStream.STEP_M  # a step to the first probe's opposite
                     stream.run(time.monotonic_ns() + 100_000_000)
-                    sign, t_prev, t_answer = 1.0, 0, 0
+                    sign = 1.0
+                    t_prev = t_answer = time.monotonic_ns()  # (the warm-up's step: the first probe's due)
                     while len(lat) < probes:
                         due = max(t_prev + _LatencyStream.HOLD_NS, t_answer + _LatencyStream.AFTER_HIT_NS)
                         stream.settle(-sign, due)
