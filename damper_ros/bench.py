@@ -723,10 +723,18 @@ class _LatencyStream:
         last = time.monotonic_ns()
         while True:
             now = time.monotonic_ns()
-            if now >= until_ns or (answer is not None and answer()):
-                return
             self.stalled = self.stalled or now - last > _OWN_STALL_NS
             last = now
+            if answer is not None and answer():
+                return
+            if now >= until_ns:
+                # what arrived while this process was descheduled is taken before giving up
+                # (with its late arrival time), so a stall of our own is not a miss
+                for _ in range(50):
+                    probe.executor.spin_once(timeout_sec=0.0)
+                    if answer is not None and answer():
+                        return
+                return
             if now >= self.next_ns:
                 self._publish(now)
                 self.next_ns += self.PERIOD_NS
@@ -806,7 +814,7 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     reps = 1 if quick else 6
     table = Table("End-to-end latency: publish a displacement sample -> receive the first force that includes it "
                   "(round trip through the node, one machine, monotonic clock)",
-                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes (misses, deferred, void)",
+                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes (misses [with a stall of our own], deferred, void)",
                    "node: re-anchors, dropped steps",
                    "p99 of each repetition [ms]", "p99 above the bare hop [ms] (90 % interval)",
                    "p99 of the probes the benchmark ran through [ms] (probes)"])
@@ -818,7 +826,7 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     probe = _Probe()
     out: dict[str, list[list[float]]] = {label: [] for label, _, _ in cases}
     clean: dict[str, list[float]] = {label: [] for label, _, _ in cases}  # probes without a stall of our own
-    counts = {label: {"misses": 0, "reanchors": 0, "dropped": 0, "deferred": 0, "void": 0}
+    counts = {label: {"misses": 0, "misses_own": 0, "reanchors": 0, "dropped": 0, "deferred": 0, "void": 0}
               for label, _, _ in cases}
     diag: list[dict[str, str]] = []  # key-values of damper_node's statuses
     probe.node.create_subscription(
@@ -857,6 +865,7 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                         t_answer = time.monotonic_ns()
                         if ms is None:
                             count["misses"] += 1
+                            count["misses_own"] += stalled
                             ms = _MISS_NS * 1e-6
                         lat.append(ms)
                         if not stalled:
@@ -886,7 +895,7 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
             d, lo, hi = _p99_above(a, bare)
             above = f"{d:+.3f} ({lo:+.2f}..{hi:+.2f})"
         table.rows.append([label, f"{np.percentile(a, 50):.3f}", f"{np.percentile(a, 99):.3f}", f"{a.max():.2f}",
-                           f"{len(a)} ({n['misses']}, {n['deferred']}, {n['void']})",
+                           f"{len(a)} ({n['misses']} [{n['misses_own']}], {n['deferred']}, {n['void']})",
                            f"{n['reanchors']}, {n['dropped']}" if kind_of[label] != "relay" else "-", _spread(per_rep, "{:.2f}"),
                            above, f"{np.percentile(c, 99):.3f} ({len(c)})" if c else "-"])
     if len(bare):
@@ -904,7 +913,9 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                        "since its answer) and the benchmark's own stream has been regular for 5 ms; 'deferred': "
                        "probes that waited more than 1 ms beyond that; 'void': probes not fired because the "
                        "benchmark's own stream had a gap right before them (fired again).  A probe unanswered "
-                       f"within {_MISS_NS / 1e6:g} ms is a miss and counts as that long.  'node: re-anchors, dropped "
+                       f"within {_MISS_NS / 1e6:g} ms is a miss and counts as that long (in brackets: misses during "
+                       "which the benchmark's own process was descheduled; what arrived meanwhile is taken "
+                       "before a probe is given up).  'node: re-anchors, dropped "
                        "steps': damper_node's own counters (its status after the probes; summed over the "
                        "repetitions): a gap in its input beyond input_timeout, or a lag beyond input_timeout + "
                        "max_substeps dt (the node descheduled that long), is bridged by a translation without a "
