@@ -725,15 +725,7 @@ class _LatencyStream:
             now = time.monotonic_ns()
             self.stalled = self.stalled or now - last > _OWN_STALL_NS
             last = now
-            if answer is not None and answer():
-                return
-            if now >= until_ns:
-                # what arrived while this process was descheduled is taken before giving up
-                # (with its late arrival time), so a stall of our own is not a miss
-                for _ in range(50):
-                    probe.executor.spin_once(timeout_sec=0.0)
-                    if answer is not None and answer():
-                        return
+            if now >= until_ns or (answer is not None and answer()):
                 return
             if now >= self.next_ns:
                 self._publish(now)
@@ -780,7 +772,12 @@ class _LatencyStream:
         self._publish(t_pub)
         self.next_ns = t_pub + self.PERIOD_NS
         arrivals = probe.arrivals
-        self.run(t_pub + _MISS_NS, lambda: any(F * sign > 0.0 for _, F in arrivals))
+        answered = (lambda: any(F * sign > 0.0 for _, F in arrivals))
+        self.run(t_pub + _MISS_NS, answered)
+        for _ in range(50):  # what arrived while this process was descheduled is taken before
+            if answered():  # giving up (with its late arrival time): a stall of ours is no miss
+                break
+            probe.executor.spin_once(timeout_sec=0.0)
         hit = next((t for t, F in arrivals if F * sign > 0.0), None)
         return (None if hit is None else (hit - t_pub) * 1e-6), self.stalled
 
@@ -814,7 +811,8 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     reps = 1 if quick else 6
     table = Table("End-to-end latency: publish a displacement sample -> receive the first force that includes it "
                   "(round trip through the node, one machine, monotonic clock)",
-                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]", "probes (misses [with a stall of our own], deferred, void)",
+                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]",
+                   "probes (misses [with a stall of our own], deferred, void, resyncs)",
                    "node: re-anchors, dropped steps",
                    "p99 of each repetition [ms]", "p99 above the bare hop [ms] (90 % interval)",
                    "p99 of the probes the benchmark ran through [ms] (probes)"])
@@ -826,7 +824,8 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     probe = _Probe()
     out: dict[str, list[list[float]]] = {label: [] for label, _, _ in cases}
     clean: dict[str, list[float]] = {label: [] for label, _, _ in cases}  # probes without a stall of our own
-    counts = {label: {"misses": 0, "misses_own": 0, "reanchors": 0, "dropped": 0, "deferred": 0, "void": 0}
+    counts = {label: {"misses": 0, "misses_own": 0, "reanchors": 0, "dropped": 0, "deferred": 0, "void": 0,
+                      "resyncs": 0}
               for label, _, _ in cases}
     diag: list[dict[str, str]] = []  # key-values of damper_node's statuses
     probe.node.create_subscription(
@@ -851,16 +850,28 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                     stream.run(time.monotonic_ns() + 100_000_000)
                     sign = 1.0
                     t_prev = t_answer = time.monotonic_ns()  # (the warm-up's step: the first probe's due)
+                    failures = 0
                     while len(lat) < probes:
+                        if failures > 50:
+                            raise RuntimeError(f"{label}: the probe cannot settle ({count})")
                         due = max(t_prev + _LatencyStream.HOLD_NS, t_answer + _LatencyStream.AFTER_HIT_NS)
-                        stream.settle(-sign, due)
+                        if not stream.settle(-sign, due):
+                            # the output has not taken the held step's sign in 1 s (a step the
+                            # node bridged by a translation): step back, unmeasured, and go on
+                            count["resyncs"] += 1
+                            failures += 1
+                            stream.u, sign = -stream.u, -sign
+                            t_prev = t_answer = time.monotonic_ns()
+                            continue
                         if time.monotonic_ns() > due + 1_000_000:
                             count["deferred"] += 1
                         try:
                             ms, stalled = stream.fire(sign)
                         except _VoidProbe:
                             count["void"] += 1
+                            failures += 1
                             continue
+                        failures = 0
                         t_prev = stream.t_probe
                         t_answer = time.monotonic_ns()
                         if ms is None:
@@ -895,7 +906,7 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
             d, lo, hi = _p99_above(a, bare)
             above = f"{d:+.3f} ({lo:+.2f}..{hi:+.2f})"
         table.rows.append([label, f"{np.percentile(a, 50):.3f}", f"{np.percentile(a, 99):.3f}", f"{a.max():.2f}",
-                           f"{len(a)} ({n['misses']} [{n['misses_own']}], {n['deferred']}, {n['void']})",
+                           f"{len(a)} ({n['misses']} [{n['misses_own']}], {n['deferred']}, {n['void']}, {n['resyncs']})",
                            f"{n['reanchors']}, {n['dropped']}" if kind_of[label] != "relay" else "-", _spread(per_rep, "{:.2f}"),
                            above, f"{np.percentile(c, 99):.3f} ({len(c)})" if c else "-"])
     if len(bare):
@@ -912,7 +923,9 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
                        f"{_LatencyStream.HOLD_NS / 1e6:g} ms since it and {_LatencyStream.AFTER_HIT_NS / 1e6:g} ms "
                        "since its answer) and the benchmark's own stream has been regular for 5 ms; 'deferred': "
                        "probes that waited more than 1 ms beyond that; 'void': probes not fired because the "
-                       "benchmark's own stream had a gap right before them (fired again).  A probe unanswered "
+                       "benchmark's own stream had a gap right before them (fired again); 'resyncs': the output "
+                       "had not taken the held step's sign within 1 s (the node had bridged that step by a "
+                       "translation), so the held value was stepped back, unmeasured.  A probe unanswered "
                        f"within {_MISS_NS / 1e6:g} ms is a miss and counts as that long (in brackets: misses during "
                        "which the benchmark's own process was descheduled; what arrived meanwhile is taken "
                        "before a probe is given up).  'node: re-anchors, dropped "
