@@ -454,20 +454,23 @@ def test_piecewise_linear_trim_keeps_every_later_query():
     assert len(track) == 2 and track.last == (5_000_000, 0.4)
 
 
-def test_force_follows_the_sign_of_the_last_step_while_held():
+@pytest.mark.parametrize("step_s", [1e-3, 1e-4])
+def test_force_follows_the_sign_of_the_last_step_while_held(step_s):
     """A +-1 mm square wave sampled at 1 kHz (the latency benchmark's input), Table 1.
 
     On the step's segment F_d is thousands of N of the step's sign; while the value is
     then held it keeps a residual of that sign (tens of N, decaying slowly), also after
-    a step that comes as a slow line (a 30 ms gap in the samples).  The benchmark's
-    answer criterion, "the first force of the step's sign", rests on this.
+    a step that comes as a slow line (a 30 ms gap in the samples), and also when the
+    step's segment is a single dt (``step_s`` = 1e-4: samples that arrived close
+    together).  The benchmark's answer criterion, "the first force of the step's
+    sign", rests on this.
     """
     t, u = [0.0], [0.0]
     value = 0.0
     steps = []  # (time of the step's sample, sign)
     for k in range(12):
         sign = 1.0 if k % 2 == 0 else -1.0
-        gap = 0.030 if k == 7 else 0.001  # one step after a gap: a 30 ms line
+        gap = 0.030 if k == 7 else step_s  # one step after a gap: a 30 ms line
         value = 0.001 * sign
         t.append(t[-1] + gap)
         u.append(value)
@@ -478,8 +481,8 @@ def test_force_follows_the_sign_of_the_last_step_while_held():
     run = run_samples(ModelParams(), t, u)
     time_s, F = run["t"], run["F_d"]
     for k, (t_step, sign) in enumerate(steps):
-        t_next = steps[k + 1][0] - (0.030 if k + 1 == 7 else 0.001) if k + 1 < len(steps) else time_s[-1]
-        on_step = (time_s > t_step - 1e-3 + 1e-9) & (time_s <= t_step + 1e-9)
+        t_next = steps[k + 1][0] - (0.030 if k + 1 == 7 else step_s) if k + 1 < len(steps) else time_s[-1]
+        on_step = (time_s > t_step - step_s + 1e-9) & (time_s <= t_step + 1e-9)
         held = (time_s > t_step + 1e-9) & (time_s <= t_next + 1e-9)
         if k != 7:
             assert np.max(F[on_step] * sign) > 1000.0  # the step's segment
