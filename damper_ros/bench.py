@@ -698,6 +698,7 @@ class _LatencyStream:
     """
 
     PERIOD_NS = 1_000_000  # the stream: 1 kHz
+    GAP_NS = 2 * PERIOD_NS  # a longer interval between two publishes is a gap in the stream
     HOLD_NS = 5_000_000  # a step every 5 ms (F_d settles to its residual within a tick)
     AFTER_HIT_NS = 3_000_000
     STEP_M = 0.001  # +-1 mm
@@ -713,7 +714,7 @@ class _LatencyStream:
 
     def _publish(self, now: int) -> None:
         self.probe.pub.publish(self.probe.Float64(data=self.u))
-        if now - self.last_pub_ns > 2 * self.PERIOD_NS:
+        if now - self.last_pub_ns > self.GAP_NS:
             self.regular_since_ns = now
         self.last_pub_ns = now
 
@@ -746,7 +747,7 @@ class _LatencyStream:
         def settled() -> bool:
             now = time.monotonic_ns()
             return (now >= not_before_ns and now - self.regular_since_ns >= 5 * self.PERIOD_NS
-                    and now - self.last_pub_ns < 2 * self.PERIOD_NS
+                    and now - self.last_pub_ns < self.GAP_NS
                     and bool(arrivals) and arrivals[-1][1] * sign > 0.0)
 
         deadline = time.monotonic_ns() + 1_000_000_000
@@ -763,7 +764,7 @@ class _LatencyStream:
         """
         probe = self.probe
         t_pub = time.monotonic_ns()
-        if t_pub - self.last_pub_ns > 2 * self.PERIOD_NS:
+        if t_pub - self.last_pub_ns > self.GAP_NS:
             raise _VoidProbe
         probe.arrivals.clear()
         self.stalled = False
