@@ -30,14 +30,14 @@ class OptionalBuildExt(build_ext):
 setup(
     name=package_name,
     version='0.1.0',
-    packages=find_packages(exclude=['test']),
+    packages=find_packages(exclude=['test', 'test.*', 'benchmarks', 'benchmarks.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
-    # the model's hot loops, compiled; same numbers as the Python (damper_ros/_kernel.c)
-    ext_modules=[Extension(f'{package_name}._kernel', [f'{package_name}/_kernel.c'],
+    # the model's hot loops, compiled; same numbers as the Python (damper_ros/core/_kernel.c)
+    ext_modules=[Extension(f'{package_name}.core._kernel', [f'{package_name}/core/_kernel.c'],
                            extra_compile_args=['-O2', '-ffp-contract=off'])],
     cmdclass={'build_ext': OptionalBuildExt},
     install_requires=['setuptools'],
@@ -49,11 +49,10 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'damper_node = damper_ros.node:main',
-            'damper_rig = damper_ros.rig:main',
-            'damper_demo = damper_ros.demo:main',
-            'damper_sim = damper_ros.sim:main',
-            'damper_bench = damper_ros.bench:main',
+            'damper_node = damper_ros.ros.node:main',
+            'damper_rig = damper_ros.ros.rig:main',
+            'damper_demo = damper_ros.tools.demo:main',
+            'damper_sim = damper_ros.tools.sim:main',
         ],
     },
 )

@@ -1,7 +1,8 @@
 """damper_ros: the sub-piston oil damper of Watanabe & Yoshikawa (2024) as a ROS 2 force source.
 
-The numerical core (:mod:`damper_ros.params`, :mod:`damper_ros.model`,
-:mod:`damper_ros.simulate`) imports no ROS; :mod:`damper_ros.node` is the rclpy adapter.
+* :mod:`damper_ros.core`: the numerical core and the stream policy, without ROS.
+* :mod:`damper_ros.ros`: the rclpy node, the stand-in rig and the DDS participant set-up.
+* :mod:`damper_ros.tools`: the ``damper_sim`` and ``damper_demo`` command lines.
 """
 
-__version__ = "0.1.0"
+__version__ = '0.1.0'

@@ -10,7 +10,7 @@ import os
 import pytest
 from hypothesis import settings
 
-from damper_ros.isolation import claim_domain, release_domain
+from benchmarks.isolation import claim_domain, release_domain
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 

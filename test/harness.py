@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-from damper_ros.node import DamperNode
+from damper_ros.ros.node import DamperNode
 
 T0_NS = 1_000_000_000_000  # sim-time origin, 1000 s
 

@@ -7,11 +7,11 @@ import sys
 import numpy as np
 import pytest
 
-from damper_ros.batch import BatchDamper
-from damper_ros.cases import CASES
-from damper_ros.model import Damper
-from damper_ros.params import ModelParams
-from damper_ros.simulate import run_function, run_grid
+from damper_ros.core.batch import BatchDamper
+from damper_ros.core.cases import CASES
+from damper_ros.core.model import Damper
+from damper_ros.core.params import ModelParams
+from damper_ros.core.simulate import run_function, run_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -69,14 +69,14 @@ def test_grid_rows_equal_scalar_runs():
 
 def test_damper_sim_grid_command(tmp_path):
     out = tmp_path / "grid.csv"
-    r = subprocess.run([sys.executable, "-m", "damper_ros.sim", "--case", "3", "--grid", "r_u=1e-4,1e-3",
+    r = subprocess.run([sys.executable, "-m", "damper_ros.tools.sim", "--case", "3", "--grid", "r_u=1e-4,1e-3",
                         "--grid", "rho=0.835,835.0", "--out", str(out)], capture_output=True, text=True,
                        cwd=ROOT, timeout=120)
     assert r.returncode == 0, r.stderr
     rows = np.loadtxt(out, delimiter=",", skiprows=1)
     assert rows.shape == (4, 2 + 10)
     assert open(out).readline().startswith("r_u,rho,F_min,F_max")
-    bad = subprocess.run([sys.executable, "-m", "damper_ros.sim", "--case", "3", "--grid", "r_u=1e-4,-1.0"],
+    bad = subprocess.run([sys.executable, "-m", "damper_ros.tools.sim", "--case", "3", "--grid", "r_u=1e-4,-1.0"],
                          capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert bad.returncode == 2 and "'r_u' = -1.0 is out of range" in bad.stderr
 
@@ -84,7 +84,7 @@ def test_damper_sim_grid_command(tmp_path):
 def test_benchmark_smoke(tmp_path):
     """The benchmark command runs (tiny sizes, model section); it asserts no speed."""
     out = tmp_path / "BENCH.md"
-    r = subprocess.run([sys.executable, "-m", "damper_ros.bench", "--quick", "--only", "model", "--out", str(out)],
+    r = subprocess.run([sys.executable, "-m", "benchmarks.bench", "--quick", "--only", "model", "--out", str(out)],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
     text = out.read_text()

@@ -168,7 +168,7 @@ def test_duplicates_bursts_and_20k_per_second(setup):
 def test_publisher_dies_comes_back_and_two_publishers(setup):
     proc, w = setup()
     env = dict(os.environ)
-    rig_cmd = [sys.executable, "-m", "damper_ros.rig", "--case", "3", "--rate", "1000", "--duration", "30",
+    rig_cmd = [sys.executable, "-m", "damper_ros.ros.rig", "--case", "3", "--rate", "1000", "--duration", "30",
                "--settle", "0.0"]
     rig = subprocess.Popen(rig_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -14,13 +14,13 @@ import random
 import numpy as np
 import pytest
 
-from damper_ros import model
-from damper_ros.cases import CASES
-from damper_ros.model import Damper, PiecewiseLinearInput
-from damper_ros.params import ModelParams
+from damper_ros.core import model
+from damper_ros.core.cases import CASES
+from damper_ros.core.model import Damper, PiecewiseLinearInput
+from damper_ros.core.params import ModelParams
 
-kernel = pytest.importorskip("damper_ros._kernel") if os.environ.get("DAMPER_ROS_REQUIRE_KERNEL") != "1" else \
-    __import__("damper_ros._kernel", fromlist=["loop"])
+kernel = pytest.importorskip("damper_ros.core._kernel") if os.environ.get("DAMPER_ROS_REQUIRE_KERNEL") != "1" else \
+    __import__("damper_ros.core._kernel", fromlist=["loop"])
 
 
 def test_the_kernel_is_in_use_when_built():

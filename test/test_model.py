@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from damper_ros.cases import CASES
-from damper_ros.model import (PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput, coefficients,
+from damper_ros.core.cases import CASES
+from damper_ros.core.model import (PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput, coefficients,
                               integrate_subpiston, midpoint_step, phi)
-from damper_ros.params import ModelParams
-from damper_ros.simulate import run_function, run_samples
+from damper_ros.core.params import ModelParams
+from damper_ros.core.simulate import run_function, run_samples
 
 TABLE1 = ModelParams()
 A = 0.0465**2 * math.pi / 4  # Table 1, m^2

@@ -9,9 +9,9 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from damper_ros.cases import CASES
-from damper_ros.params import ModelParams
-from damper_ros.simulate import run_samples
+from damper_ros.core.cases import CASES
+from damper_ros.core.params import ModelParams
+from damper_ros.core.simulate import run_samples
 
 from harness import T0_NS, Harness
 

@@ -20,7 +20,7 @@ def node_command(*ros_args):
     """The console script next to this Python (the venv path), else ``python -m``."""
     script = os.path.join(os.path.dirname(sys.executable), "damper_node")
     exe = [script] if os.path.exists(script) else (
-        [shutil.which("damper_node")] if shutil.which("damper_node") else [sys.executable, "-m", "damper_ros.node"])
+        [shutil.which("damper_node")] if shutil.which("damper_node") else [sys.executable, "-m", "damper_ros.ros.node"])
     return exe + ["--ros-args", *ros_args]
 
 

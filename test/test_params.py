@@ -7,7 +7,7 @@ import re
 import pytest
 import yaml
 
-from damper_ros.params import (MODEL_SPECS, NODE_NAME, SPECS, ModelParams, NodeSettings, ParameterFileError,
+from damper_ros.core.params import (MODEL_SPECS, NODE_NAME, SPECS, ModelParams, NodeSettings, ParameterFileError,
                                load_parameter_file, markdown_table, validate_settings, yaml_text)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -28,9 +28,9 @@ def test_config_file_holds_every_parameter_at_its_default():
 def test_config_file_and_docs_are_generated_from_the_registry():
     with open(CONFIG, encoding="utf-8") as fh:
         text = fh.read()
-    assert text.endswith(yaml_text()), "regenerate: python -m damper_ros.params --yaml"
+    assert text.endswith(yaml_text()), "regenerate: python -m damper_ros.core.params --yaml"
     with open(os.path.join(ROOT, "docs", "PARAMETERS.md"), encoding="utf-8") as fh:
-        assert markdown_table() in fh.read(), "regenerate: python -m damper_ros.params"
+        assert markdown_table() in fh.read(), "regenerate: python -m damper_ros.core.params"
 
 
 def test_table1_values():

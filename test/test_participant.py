@@ -11,7 +11,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from damper_ros import participant as P
+from damper_ros.ros import participant as P
 
 
 def test_ports_follow_the_rtps_port_mapping():

@@ -5,8 +5,8 @@ import math
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from damper_ros.model import Damper
-from damper_ros.params import MODEL_SPECS, ModelParams
+from damper_ros.core.model import Damper
+from damper_ros.core.params import MODEL_SPECS, ModelParams
 
 pos = lambda lo, hi: st.floats(lo, hi, allow_nan=False, allow_infinity=False)  # noqa: E731
 

@@ -7,13 +7,13 @@ import sys
 import numpy as np
 import pytest
 
-from damper_ros.simulate import COLUMNS
+from damper_ros.core.simulate import COLUMNS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def sim(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "damper_ros.sim", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "damper_ros.tools.sim", *args], capture_output=True, text=True,
                           cwd=cwd or ROOT, timeout=120)
 
 

@@ -1,4 +1,4 @@
-"""Peers for the node benchmarks (``python -m damper_ros.bench_nodes bare|relay``).
+"""Peers for the node benchmarks (``python -m benchmarks.peers bare|relay``).
 
 ``bare``: the plumbing of damper_node without the model: the same executor loop,
 a timer at ``--rate``, the ``displacement`` subscription (same QoS) and the three output
@@ -21,8 +21,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
 
-from .node import _spin, _StopRequest
-from .params import NodeSettings
+from damper_ros.ros.node import _spin, _StopRequest
+from damper_ros.core.params import NodeSettings
 
 # damper_node's default input QoS (reliable, its default input_depth): the same subscription
 _INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=NodeSettings().input_depth,
@@ -67,7 +67,7 @@ def _no_model(d, track, model_ns, n, dt_ns):
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m damper_ros.bench_nodes")
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.peers")
     ap.add_argument("kind", choices=("bare", "relay", "no-model"))
     ap.add_argument("--executor", default="events", choices=("events", "single_threaded"))
     ap.add_argument("--rate", type=float, default=1000.0)
@@ -77,7 +77,7 @@ def main(args: Optional[list[str]] = None) -> int:
         # damper_node itself with the model's stepping replaced by a no-op: what the node
         # costs apart from the model (input checks, tick logic, F_d from the held state,
         # publishing, diagnostics).  A benchmark peer only; it publishes meaningless forces.
-        from . import node as damper_node  # noqa: PLC0415
+        from damper_ros.ros import node as damper_node  # noqa: PLC0415
 
         damper_node.advance_along = _no_model
         return damper_node.main(["damper_node", *rest])

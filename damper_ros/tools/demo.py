@@ -30,9 +30,9 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from .cases import CASES
-from .params import ModelParams, default_parameter_file, load_parameter_file
-from .simulate import run_function
+from ..core.cases import CASES
+from ..core.params import ModelParams, default_parameter_file, load_parameter_file
+from ..core.simulate import run_function
 
 __all__ = ["main"]
 
@@ -127,7 +127,7 @@ def main(args: Optional[list[str]] = None) -> int:
     duration = CASES[opts.case].T if opts.duration is None else opts.duration
 
     py = sys.executable
-    node_proc = subprocess.Popen([py, "-m", "damper_ros.node", "--ros-args", "--params-file", params_file])
+    node_proc = subprocess.Popen([py, "-m", "damper_ros.ros.node", "--ros-args", "--params-file", params_file])
     rclpy.init()
     listener = Listener()
     executor = EventsExecutor()  # four 1 kHz subscriptions: the cheaper executor
@@ -145,7 +145,7 @@ def main(args: Optional[list[str]] = None) -> int:
                 print("damper_demo: damper_node did not come up within 20 s", file=sys.stderr)
                 return 1
             executor.spin_once(timeout_sec=0.1)
-        rig_proc = subprocess.Popen([py, "-m", "damper_ros.rig", "--case", str(opts.case),
+        rig_proc = subprocess.Popen([py, "-m", "damper_ros.ros.rig", "--case", str(opts.case),
                                      "--rate", repr(opts.rate), "--duration", repr(duration),
                                      "--wait-for", "damper_node,damper_demo_listener"])
         print(f"damper_demo: Case {opts.case} for {duration:g} s; watch with "

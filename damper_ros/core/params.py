@@ -3,7 +3,7 @@
 Each parameter is declared exactly once, here, with its type, unit, default,
 allowed range and description.  The YAML loader (:func:`load_parameter_file`),
 the validator (:func:`validate`), the node's ``declare_parameter`` calls and the
-parameter table in the docs (``python -m damper_ros.params --markdown``) are all
+parameter table in the docs (``python -m damper_ros.core.params --markdown``) are all
 generated from :data:`SPECS`.
 
 Defaults are Table 1 of Watanabe & Yoshikawa (2024) as printed (see
@@ -351,8 +351,8 @@ class ParameterFileError(ValueError):
 
 def default_parameter_file() -> str:
     """Path of the package's ``config/damper.yaml`` (source tree, or the installed share dir)."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    candidates = [os.path.join(os.path.dirname(here), "config", "damper.yaml")]
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # damper_ros/
+    candidates = [os.path.join(os.path.dirname(package), "config", "damper.yaml")]
     try:  # installed in a ROS workspace
         from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
 

@@ -1,5 +1,5 @@
 /*
- * damper_ros._kernel: the stepping loop of Damper.advance, the main-piston coefficients and
+ * damper_ros.core._kernel: the stepping loop of Damper.advance, the main-piston coefficients and
  * the input line's half- and end-step values, compiled.  The same operations in the same order
  * as the Python reference (damper_ros/model.py: _loop_py, _main_coefficients_py,
  * _half_end_py), so the results
@@ -297,7 +297,7 @@ static PyMethodDef methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "damper_ros._kernel",
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "damper_ros.core._kernel",
                                     "The model's hot loops, compiled (same numbers as the Python).", -1,
                                     methods, NULL, NULL, NULL, NULL};
 

@@ -195,7 +195,7 @@ def phi(ch: ChannelGeometry, t: float) -> float:
 
 
 def _main_coefficients(c: "DamperCoefficients", rel_u: float, rel_l: float) -> tuple[float, float, float, bool]:
-    """See :func:`_main_coefficients_py`; compiled as ``damper_ros._kernel.main_coefficients``."""
+    """See :func:`_main_coefficients_py`; compiled as ``damper_ros.core._kernel.main_coefficients``."""
     if _main_coefficients_c is not None:
         return _main_coefficients_c(c.kern_mc, rel_u, rel_l)
     return _main_coefficients_py(c, rel_u, rel_l)
@@ -590,7 +590,7 @@ class Damper:
         step (the node publishes once per tick).
 
         This is the hot path, so both sub-pistons and the force are written out in
-        one loop (:func:`_loop_py`, compiled as ``damper_ros._kernel.loop``).  The formulas are those of
+        one loop (:func:`_loop_py`, compiled as ``damper_ros.core._kernel.loop``).  The formulas are those of
         :func:`midpoint_step` (Theorem 1), the ledger (3.5), :meth:`_project` (4.1)
         and :func:`_main_coefficients` (2.9)-(2.12); tests check the loop against
         them and against the paper's printed formulas.
@@ -708,7 +708,7 @@ class PiecewiseLinearInput:
         every query time is exact however large ``t_ns`` is (wall-clock ns since 1970
         exceed the 2^53 that a float holds exactly), and the fraction within a segment
         is one correctly rounded division of two integers.  Compiled as
-        ``damper_ros._kernel.half_end`` (the same numbers).
+        ``damper_ros.core._kernel.half_end`` (the same numbers).
         """
         return _half_end(self._t, self._u, t_ns, dt_ns, n)
 

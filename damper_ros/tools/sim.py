@@ -4,7 +4,7 @@ Examples::
 
     damper_sim --case 2 --out case2.csv --plot case2.png
     damper_sim --input rig.csv --params config/damper.yaml --out out.csv
-    python -m damper_ros.sim --case 3 --set r_u=0.001 --set r_l=0.001
+    python -m damper_ros.tools.sim --case 3 --set r_u=0.001 --set r_l=0.001
 
 Exit status 0 on success, 2 on bad input (one line on stderr naming the file,
 row or parameter; no traceback and no partial output file).
@@ -24,9 +24,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .cases import CASES
-from .params import SPECS, ModelParams, ParameterFileError, default_parameter_file, load_parameter_file
-from .simulate import COLUMNS, Run, run_function, run_samples, summarize
+from ..core.cases import CASES
+from ..core.params import SPECS, ModelParams, ParameterFileError, default_parameter_file, load_parameter_file
+from ..core.simulate import COLUMNS, Run, run_function, run_samples, summarize
 
 __all__ = ["main", "read_input_csv", "write_csv"]
 
@@ -251,7 +251,7 @@ def _parse_grid(items: Sequence[str]) -> dict[str, list]:
 def _run_grid_cli(args, values: dict, path: str, case, label: str) -> int:
     import itertools  # noqa: PLC0415
 
-    from .simulate import GRID_COLUMNS, run_grid  # noqa: PLC0415
+    from ..core.simulate import GRID_COLUMNS, run_grid  # noqa: PLC0415
 
     grid = _parse_grid(args.grid)
     if args.every < 1:

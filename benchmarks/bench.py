@@ -31,12 +31,13 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import model as model_module, participant
-from .batch import BatchDamper
-from .cases import CASES
+from damper_ros.core import model as model_module
+from damper_ros.ros import participant
+from damper_ros.core.batch import BatchDamper
+from damper_ros.core.cases import CASES
 from .isolation import claim_domain, release_domain
-from .model import Damper, coefficients, integrate_subpiston, midpoint_step, phi
-from .params import ModelParams, NodeSettings
+from damper_ros.core.model import Damper, coefficients, integrate_subpiston, midpoint_step, phi
+from damper_ros.core.params import ModelParams, NodeSettings
 
 __all__ = ["main"]
 
@@ -511,16 +512,16 @@ class _Probe:
 
 def _target(kind: str, executor: str, extra: tuple[str, ...] = ()) -> list[str]:
     if kind == "damper":
-        return ["damper_ros.node", "--ros-args", "-p", f"executor:={executor}", *extra]
+        return ["damper_ros.ros.node", "--ros-args", "-p", f"executor:={executor}", *extra]
     if kind == "damper_e10":
-        return ["damper_ros.node", "--ros-args", "-p", f"executor:={executor}", "-p", "energy_every:=10", *extra]
+        return ["damper_ros.ros.node", "--ros-args", "-p", f"executor:={executor}", "-p", "energy_every:=10", *extra]
     if kind == "nomodel":
-        return ["damper_ros.bench_nodes", "no-model", "--ros-args", "-p", f"executor:={executor}", *extra]
+        return ["benchmarks.peers", "no-model", "--ros-args", "-p", f"executor:={executor}", *extra]
     if kind == "bare3":
-        return ["damper_ros.bench_nodes", "bare", "--executor", executor]
+        return ["benchmarks.peers", "bare", "--executor", executor]
     if kind == "bare1":
-        return ["damper_ros.bench_nodes", "bare", "--executor", executor, "--publishers", "1"]
-    return ["damper_ros.bench_nodes", "relay", "--executor", executor]
+        return ["benchmarks.peers", "bare", "--executor", executor, "--publishers", "1"]
+    return ["benchmarks.peers", "relay", "--executor", executor]
 
 
 def bench_node_cpu(quick: bool, env: dict) -> Table:
@@ -544,7 +545,7 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
                     if kind in ("damper_e10", "nomodel", "bare1") and (executor != "events" or rep >= reps_aux):
                         continue
                     proc = _start(_target(kind, executor), env)
-                    rig = _start(["damper_ros.rig", "--case", "2", "--rate", "1000", "--duration", str(window + 4),
+                    rig = _start(["damper_ros.ros.rig", "--case", "2", "--rate", "1000", "--duration", str(window + 4),
                                   "--wait-for", ""], env)
                     try:
                         if not probe.wait_for(lambda: len(probe.arrivals) > 200, 20.0):
@@ -582,7 +583,7 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
         f"{reps} interleaved repetitions of damper_node and the bare plumbing ({reps_aux} of the other rows, "
         "interleaved with the first of them); 'above the bare plumbing' is the median (min..max) of the paired "
         "differences, damper_node minus the bare plumbing run next to it.",
-        "the no-model peer (`python -m damper_ros.bench_nodes no-model`) splits damper_node's figure into the "
+        "the no-model peer (`python -m benchmarks.peers no-model`) splits damper_node's figure into the "
         "model's stepping (damper_node minus it) and the node's own input checks, tick logic and publishing "
         "(it minus the bare plumbing).",
         "the bare plumbing's subscription has damper_node's default QoS (reliable, depth "
@@ -599,8 +600,8 @@ def bench_node_callbacks(quick: bool) -> Table:
     from rclpy.time import Time  # noqa: PLC0415
     from std_msgs.msg import Float64  # noqa: PLC0415
 
-    from .bench_nodes import BareNode  # noqa: PLC0415
-    from .node import DamperNode  # noqa: PLC0415
+    from .peers import BareNode  # noqa: PLC0415
+    from damper_ros.ros.node import DamperNode  # noqa: PLC0415
 
     n, reps = (2000, 3) if quick else (10_000, 5)
     case = CASES[2]
@@ -974,7 +975,7 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
     try:
         for rate in rates:
             proc = _start(_target("damper", "events", ("-p", "diagnostics_period:=0.25")), env)
-            rig = _start(["damper_ros.rig", "--case", "2", "--rate", str(rate), "--duration", str(duration)], env)
+            rig = _start(["damper_ros.ros.rig", "--case", "2", "--rate", str(rate), "--duration", str(duration)], env)
             try:
                 rig.wait(duration + 30)
                 text = rig.stderr.read() if rig.stderr else ""
@@ -1051,7 +1052,7 @@ def bench_faults(quick: bool, env: dict) -> Table:
         for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
             times, codes = [], []
             for _ in range(reps):
-                proc = subprocess.Popen([sys.executable, "-m", "damper_ros.node"], env=env,
+                proc = subprocess.Popen([sys.executable, "-m", "damper_ros.ros.node"], env=env,
                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
                 probe.wait_for(lambda: probe.node.count_publishers("force") > 0, 20.0)
                 probe.spin_for(0.5)
@@ -1132,7 +1133,7 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
 
     probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     proc = _start(_target("damper", "events"), env)
-    rig = _start(["damper_ros.rig", "--case", "2", "--rate", str(input_rate), "--duration", str(seconds)], env)
+    rig = _start(["damper_ros.ros.rig", "--case", "2", "--rate", str(input_rate), "--duration", str(seconds)], env)
     rss: list[tuple[float, int]] = []
     t0 = time.monotonic()
     ok = True
@@ -1221,10 +1222,6 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
     head += ["- ratios are measured side by side in this run; absolute figures on this shared machine are "
              "only indicative.", ""]
     text = "\n".join(head) + "\n" + "\n".join(t.markdown() for t in tables)
-    extra = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "OPTIMISATION.md")
-    if os.path.exists(extra):
-        with open(extra, encoding="utf-8") as fh:
-            text += "\n" + fh.read()
     if out:
         with open(out, "w", encoding="utf-8") as fh:
             fh.write(text)

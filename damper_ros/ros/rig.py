@@ -24,7 +24,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
-from .cases import CASES
+from ..core.cases import CASES
 
 __all__ = ["RigNode", "main"]
 

@@ -33,9 +33,9 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from . import participant
-from .model import PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput
-from .params import NODE_NAME, SPECS, ModelParams, NodeSettings, Spec, validate_settings
-from .simulate import advance_along
+from ..core.model import PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput
+from ..core.params import NODE_NAME, SPECS, ModelParams, NodeSettings, Spec, validate_settings
+from ..core.simulate import advance_along
 
 __all__ = ["DamperNode", "ParameterStartupError", "main"]
 

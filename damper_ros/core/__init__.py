@@ -1,0 +1,1 @@
+"""The numerical core: parameters, the model, input lines, the live stepper, offline runs; no rclpy."""

@@ -1,0 +1,1 @@
+"""Command-line tools: the offline simulator and the live demo."""

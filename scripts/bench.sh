@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Run the benchmarks (benchmarks/bench.py, not installed with the package); sets up .venv first.
+#   bash scripts/bench.sh               # every section; writes BENCHMARKS.md (about 12 minutes)
+#   bash scripts/bench.sh --quick       # small sizes, under a minute
+#   bash scripts/bench.sh --soak 600    # the soak of RELIABILITY.md
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+source "$root/scripts/venv.sh"
+cd "$root"
+export PYTHONPATH="$root${PYTHONPATH:+:$PYTHONPATH}"  # the benchmarks package and its peers
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+exec python -m benchmarks.bench "$@"
