@@ -31,13 +31,14 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from damper_ros.core import model as model_module
+from damper_ros.core.backend import compiled_available
 from damper_ros.ros import participant
 from damper_ros.core.batch import BatchDamper
 from damper_ros.core.cases import CASES
 from .isolation import claim_domain, release_domain
 from damper_ros.core.model import Damper, coefficients, integrate_subpiston, midpoint_step, phi
 from damper_ros.core.params import ModelParams, NodeSettings
+from damper_ros.core.stream import LiveStepper
 
 __all__ = ["main"]
 
@@ -139,15 +140,14 @@ def bench_model(quick: bool) -> Table:
     ue = [case.u_m((n + 1) * dt) for n in range(N)]
     ve = [case.v_m((n + 1) * dt) for n in range(N)]
 
-    def fused() -> float:
-        d = Damper(p)
-        F: list = []
+    def fused(backend: Optional[str] = None) -> float:
+        d = Damper(p, backend=backend)
         t = time.perf_counter()
-        d.advance(uh, ue, ve, F)
+        d.advance_with_forces(uh, ue, ve)
         return N / (time.perf_counter() - t)
 
-    def fused_tick() -> float:  # the node's use: 10 steps per call, F_d once per call
-        d = Damper(p)
+    def fused_tick(backend: Optional[str] = None) -> float:  # the node's use: F_d once per 10 steps
+        d = Damper(p, backend=backend)
         t = time.perf_counter()
         for k in range(0, N, 10):
             d.advance(uh[k:k + 10], ue[k:k + 10])
@@ -174,19 +174,15 @@ def bench_model(quick: bool) -> Table:
 
     # the fast path and the plain one compute the same numbers
     d = Damper(p)
-    F_fast: list = []
-    d.advance(uh[:2000], ue[:2000], ve[:2000], F_fast)
+    _, F_fast = d.advance_with_forces(uh[:2000], ue[:2000], ve[:2000])
     s = [0.0, 0.0, 0.0, 0.0]
     F_plain = [plain_step(p, c, s, uh[i], ue[i], ve[i]) for i in range(2000)]
     agree = max(abs(a - b) for a, b in zip(F_fast, F_plain)) / max(map(abs, F_plain))
 
-    def python(fn: Callable[[], float]) -> Callable[[], float]:
-        def run() -> float:
-            with model_module.python_loops():
-                return fn()
-        return run
+    def python(fn: Callable[..., float]) -> Callable[[], float]:
+        return lambda: fn("python")
 
-    kernel = "C kernel" if model_module.COMPILED else "C kernel NOT BUILT: Python loops"
+    kernel = "C kernel" if compiled_available() else "C kernel NOT BUILT: Python loops"
     rows = {}
     for name, fn in ((f"Damper.advance, F_d every step ({kernel})", fused),
                      (f"Damper.advance, 10 steps + F_d per tick ({kernel})", fused_tick),
@@ -203,7 +199,7 @@ def bench_model(quick: bool) -> Table:
         table.rows.append([name, _spread(vals), f"{med / base:.2f}", f"{1e4 / med * 100:.2f} %"])
     table.notes.append(f"{reps} repetitions of {N} steps ({n_plain} for the plain step); "
                        f"F_d of the fast path and of the plain step agree to {agree:.1e} (relative).")
-    table.notes.append("the C kernel (damper_ros/_kernel.c, built with the package) runs the same operations in the "
+    table.notes.append("the C kernel (damper_ros/core/_kernel.c, built with the package) runs the same operations in the "
                        "same order as the Python loops, and gives the same doubles (test/test_kernel.py); the "
                        "Python loops are what runs where no C compiler was at hand.")
     table.notes.append("targets: >= 5e5 full steps/s; real time at dt = 1e-4 at most 2 % of a core.")
@@ -295,7 +291,7 @@ def bench_ivp(quick: bool) -> Table:
         "Radau, BDF and LSODA get the analytic Jacobian; RK45 is explicit and the equation is stiff "
         "(dt C/M ~ 300 at dt = 1e-4), so it is run over a short span and its time scaled up.",
         "V: the midpoint rule is A- but not L-stable; from Case 3's initial values (off the slow solution) "
-        "its V carries a decaying step-to-step ripple (MODEL-NOTES), which is where the stiff adaptive "
+        "its V carries a decaying step-to-step ripple (docs/MODEL.md), which is where the stiff adaptive "
         "solvers (Radau, BDF, LSODA) are more accurate in V for the same U accuracy.",
         "target: the midpoint scheme at least 5 times faster than the fastest solve_ivp method.",
     ]
@@ -374,9 +370,8 @@ def bench_batch(quick: bool) -> Table:
     scalar = []
     for _ in range(reps):
         d = Damper(p)
-        F: list = []
         t = time.perf_counter()
-        d.advance(uh, ue, ve, F)
+        d.advance_with_forces(uh, ue, ve)
         scalar.append(n / (time.perf_counter() - t))
     scalar_med = statistics.median(scalar)
     # two windows of Case 2: the start, where no gap is at a bound (the projection's
@@ -429,9 +424,9 @@ def bench_batch(quick: bool) -> Table:
     for k in range(2000):
         Fb = b.step(amp * case.u_m((k + 0.5) * dt), amp * case.u_m((k + 1) * dt), amp * case.v_m((k + 1) * dt))
         for j, dj in enumerate(ds):
-            Fs: list = []
-            dj.advance([amp[j] * case.u_m((k + 0.5) * dt)], [amp[j] * case.u_m((k + 1) * dt)],
-                       [amp[j] * case.v_m((k + 1) * dt)], Fs)
+            _, Fs = dj.advance_with_forces([amp[j] * case.u_m((k + 0.5) * dt)],
+                                           [amp[j] * case.u_m((k + 1) * dt)],
+                                           [amp[j] * case.v_m((k + 1) * dt)])
             worst = max(worst, abs(Fb[j] - Fs[0]) / max(abs(Fs[0]), 1.0))
     table.notes += [f"{reps} repetitions of {steps} steps; scalar Damper.advance in the same run: "
                     f"{_spread(scalar)} steps/s.",
@@ -613,6 +608,8 @@ def bench_node_callbacks(quick: bool) -> Table:
     try:
         sim = [Parameter("use_sim_time", value=True)]
         node = DamperNode(context=ctx, parameter_overrides=sim)
+        node_py = DamperNode("damper_node_py", context=ctx, parameter_overrides=sim)
+        node_py.stepper = LiveStepper(node_py.stepper.params, node_py.stepper.settings, backend="python")
         bare = BareNode(1000.0, "events", context=ctx, parameter_overrides=sim)
         clock = node.get_clock()
         clock._set_ros_time_is_active(True)  # the sim-time override, set here instead of by /clock
@@ -638,27 +635,27 @@ def bench_node_callbacks(quick: bool) -> Table:
             return (time.perf_counter() - t0) / n * 1e6
 
         def python_loops() -> float:
-            with model_module.python_loops():
-                return run(node._on_displacement, node._on_tick)
+            return run(node_py._on_displacement, node_py._on_tick)
 
-        kernel = "C kernel" if model_module.COMPILED else "C kernel NOT BUILT: Python loops"
+        kernel = "C kernel" if compiled_available() else "C kernel NOT BUILT: Python loops"
         own = f"damper_node: _on_displacement + _on_tick ({kernel})"
         rows = {own: [], "damper_node: _on_displacement + _on_tick (its Python loops)": [],
                 "bare plumbing: _on_sample + _on_tick": [],
-                "clock read: node._now_ns() with sim time (rcl handle)": [], "clock read: Clock.now().nanoseconds": [],
-                "clock read: node._now_ns() without sim time (time.time_ns())": []}
+                "clock read: node.now_ns() with sim time (rcl handle)": [], "clock read: Clock.now().nanoseconds": [],
+                "clock read: node.now_ns() without sim time (time.time_ns())": []}
         for _ in range(reps):  # interleaved
             rows[own].append(run(node._on_displacement, node._on_tick))
             rows["damper_node: _on_displacement + _on_tick (its Python loops)"].append(python_loops())
             rows["bare plumbing: _on_sample + _on_tick"].append(run(bare._on_sample, bare._on_tick))
-            rows["clock read: node._now_ns() with sim time (rcl handle)"].append(per_call(node._now_ns))
+            rows["clock read: node.now_ns() with sim time (rcl handle)"].append(per_call(node.now_ns))
             rows["clock read: Clock.now().nanoseconds"].append(per_call(lambda: clock.now().nanoseconds))
-            rows["clock read: node._now_ns() without sim time (time.time_ns())"].append(per_call(time.time_ns))
-        assert node.stats["steps"] >= 10 * (n - 1)  # it did step: 10 steps per tick
+            rows["clock read: node.now_ns() without sim time (time.time_ns())"].append(per_call(time.time_ns))
+        assert node.stepper.counters.steps >= 10 * (n - 1)  # it did step: 10 steps per tick
         for label, vals in rows.items():
             per_khz = [v / 10.0 for v in vals] if not label.startswith("clock") else None
             table.rows.append([label, _spread(vals), _spread(per_khz, "{:.2f}") if per_khz else "-"])
         node.destroy_node()
+        node_py.destroy_node()
         bare.destroy_node()
     finally:
         ctx.try_shutdown()

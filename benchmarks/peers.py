@@ -21,7 +21,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
 
-from damper_ros.ros.node import _spin, _StopRequest
+from damper_ros.ros.spin import spin, StopRequest
 from damper_ros.core.params import NodeSettings
 
 # damper_node's default input QoS (reliable, its default input_depth): the same subscription
@@ -34,7 +34,6 @@ class BareNode(Node):
 
     def __init__(self, rate: float, executor: str, publishers: int = 3, **node_kwargs) -> None:
         super().__init__("damper_bare", **node_kwargs)
-        self.settings = argparse.Namespace(executor=executor)
         self.latest = 0.0
         self.sub = self.create_subscription(Float64, "displacement", self._on_sample, _INPUT_QOS)
         names = ("force", "energy/upper", "energy/lower")[:publishers]
@@ -56,13 +55,12 @@ class RelayNode(Node):
 
     def __init__(self, executor: str) -> None:
         super().__init__("damper_relay")
-        self.settings = argparse.Namespace(executor=executor)
         self.pub = self.create_publisher(Float64, "force", 10)
         self.sub = self.create_subscription(Float64, "displacement", self.pub.publish, _INPUT_QOS)
 
 
 def _no_model(d, track, model_ns, n, dt_ns):
-    """Stands in for ``simulate.advance_along`` in the ``no-model`` peer: no step at all."""
+    """Stands in for ``stream.advance_along`` in the ``no-model`` peer: no step at all."""
     return None, 0.0
 
 
@@ -77,17 +75,18 @@ def main(args: Optional[list[str]] = None) -> int:
         # damper_node itself with the model's stepping replaced by a no-op: what the node
         # costs apart from the model (input checks, tick logic, F_d from the held state,
         # publishing, diagnostics).  A benchmark peer only; it publishes meaningless forces.
+        from damper_ros.core import stream  # noqa: PLC0415
         from damper_ros.ros import node as damper_node  # noqa: PLC0415
 
-        damper_node.advance_along = _no_model
+        stream.advance_along = _no_model
         return damper_node.main(["damper_node", *rest])
-    stop = _StopRequest()
+    stop = StopRequest()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
         node = (BareNode(opts.rate, opts.executor, opts.publishers) if opts.kind == "bare"
                 else RelayNode(opts.executor))
-        _spin(node, stop)
+        spin(node, stop, opts.executor)
     finally:
         if node is not None:
             node.destroy_node()

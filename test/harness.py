@@ -85,19 +85,19 @@ class Harness:
     # -- driving -------------------------------------------------------------
     def set_clock(self, t_ns: int, expect_tick: bool = True) -> None:
         """Publish /clock = t_ns and spin until the node's clock (and, if expected, its timer) got there."""
-        ticks = self.node.stats["ticks"]
+        ticks = self.node.stepper.counters.ticks
         msg = Clock(clock=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
         self.pub_clock.publish(msg)
         self.sim_ns = t_ns
         self.spin_until(lambda: self.node.get_clock().now().nanoseconds == t_ns, 5.0, f"clock {t_ns}")
         if expect_tick:
-            self.spin_until(lambda: self.node.stats["ticks"] > ticks, 5.0, f"tick at {t_ns}")
+            self.spin_until(lambda: self.node.stepper.counters.ticks > ticks, 5.0, f"tick at {t_ns}")
 
     def send(self, u: float, expect: str = "accepted") -> None:
         """Publish one sample and spin until the node has counted it (accepted or a rejection)."""
-        before = self.node.stats["received"]
+        before = self.node.stepper.counters.received
         self.pub_u.publish(Float64(data=u))
-        self.spin_until(lambda: self.node.stats["received"] > before, 5.0, f"sample {u!r}")
+        self.spin_until(lambda: self.node.stepper.counters.received > before, 5.0, f"sample {u!r}")
 
     def wait_outputs(self, count: int, timeout: float = 5.0) -> None:
         self.spin_until(lambda: min(len(self.force), len(self.e_u), len(self.e_l)) >= count, timeout,
@@ -108,14 +108,14 @@ class Harness:
         for k, u in enumerate(samples):
             self.send(u)
             self.set_clock(start_ns + (k + 1) * period_ns)
-            self.wait_outputs(self.node.stats["published"])
+            self.wait_outputs(self.node.stepper.counters.published)
 
     def lockstep_input(self, samples, period_ns: int = 1_000_000, start_ns: int = T0_NS) -> None:
         """``step_on: input``: /clock moves to start + k period, then sample k is sent and answered."""
         for k, u in enumerate(samples):
             self.set_clock(start_ns + k * period_ns, expect_tick=False)
             self.send(u)
-            self.wait_outputs(self.node.stats["published"])
+            self.wait_outputs(self.node.stepper.counters.published)
 
     def all_outputs_finite(self) -> bool:
         return all(math.isfinite(x) for x in self.force + self.e_u + self.e_l)

@@ -33,8 +33,7 @@ def test_batch_equals_scalar_per_damper():
         F_b.append(b.step(uh, ue, v).copy())
         row = []
         for j, d in enumerate(ds):
-            f = []
-            d.advance([uh[j]], [ue[j]], [v[j]], f)
+            _, f = d.advance_with_forces([uh[j]], [ue[j]], [v[j]])
             row.append(f[0])
         F_s.append(row)
     F_b, F_s = np.array(F_b), np.array(F_s)

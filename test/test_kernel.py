@@ -1,6 +1,7 @@
-"""The compiled kernel (damper_ros/_kernel.c) against its Python reference: the same doubles.
+"""The compiled kernel (damper_ros/core/_kernel.c) against its Python reference: the same doubles.
 
-The Python loops (``model._loop_py``, ``model._half_end_py``) are the reference that the rest
+The Python backend (``model.python_loop``, ``model.python_main_coefficients``,
+``inputs.python_half_end``) is the reference that the rest
 of the suite checks against the paper (Theorem 1, the energy law, the projection, F_d); here the
 compiled loops must give bit-for-bit the same numbers on the paths that matter: free steps,
 projections at each bound, the hydraulic lock, both flow directions, and input lines with
@@ -16,17 +17,25 @@ import pytest
 
 from damper_ros.core import model
 from damper_ros.core.cases import CASES
-from damper_ros.core.model import Damper, PiecewiseLinearInput
+from damper_ros.core.inputs import PiecewiseLinearInput, python_half_end
+from damper_ros.core.model import Damper, LoopResult
 from damper_ros.core.params import ModelParams
 
 kernel = pytest.importorskip("damper_ros.core._kernel") if os.environ.get("DAMPER_ROS_REQUIRE_KERNEL") != "1" else \
     __import__("damper_ros.core._kernel", fromlist=["loop"])
 
 
-def test_the_kernel_is_in_use_when_built():
-    assert model.COMPILED == (os.environ.get("DAMPER_ROS_PURE_PYTHON") != "1")
-    if model.COMPILED:
-        assert model._loop is kernel.loop and model._half_end is kernel.half_end
+def test_the_kernel_is_the_default_backend_and_each_instance_chooses():
+    default = "python" if os.environ.get("DAMPER_ROS_BACKEND") == "python" else "c"
+    assert Damper(ModelParams()).backend.name == default
+    assert Damper(ModelParams(), backend="python").backend.name == "python"
+    assert Damper(ModelParams(), backend="c").backend.half_end is kernel.half_end
+    with pytest.raises(ValueError, match="expected one of c, python"):
+        Damper(ModelParams(), backend="fortran")
+
+
+def _c_loop(*args):
+    return LoopResult._make(kernel.loop(*args))
 
 
 def _run(loop, params, u_half, u_end, v_end=None, with_force=True, chunk=10, locked_start=False):
@@ -40,11 +49,11 @@ def _run(loop, params, u_half, u_end, v_end=None, with_force=True, chunk=10, loc
     trail = []
     for k in range(0, len(u_end), chunk):
         lu, ll = d.ledger_u, d.ledger_l
-        out = loop(c.kern_u, c.kern_l, c.kern_main if with_force else None, c.dt,
+        out = loop(c.kern_u, c.kern_l, c.main_flat, c.dt,
                    (d.U_u, d.V_u, d.U_l, d.V_l, lu.D, lu.W, lu.P, ll.D, ll.W, ll.P, d.n, d.u_m),
                    u_half[k:k + chunk], u_end[k:k + chunk], None if v_end is None else v_end[k:k + chunk], forces)
         (d.U_u, d.V_u, d.U_l, d.V_l, lu.D, lu.W, lu.P, ll.D, ll.W, ll.P, d.n, d.u_m) = out[:12]
-        trail.append(out)
+        trail.append(tuple(out))
     return trail, forces
 
 
@@ -59,8 +68,8 @@ def _inputs(case, steps, dt):
 def test_loop_is_bit_for_bit_the_python_loop_on_the_papers_cases(case, with_force):
     p = ModelParams()
     uh, ue, ve = _inputs(CASES[case], 12_000, p.dt)  # 1.2 s: every case meets a bound by then
-    ref, f_ref = _run(model._loop_py, p, uh, ue, ve, with_force)
-    got, f_got = _run(kernel.loop, p, uh, ue, ve, with_force)
+    ref, f_ref = _run(model.python_loop, p, uh, ue, ve, with_force)
+    got, f_got = _run(_c_loop, p, uh, ue, ve, with_force)
     assert got == ref  # every state, ledger sum, projection code and count, after every chunk
     assert f_got == f_ref
     assert sum(r[14] + r[15] + r[16] + r[17] for r in ref) > 0  # the projection was exercised
@@ -78,8 +87,8 @@ def test_loop_is_bit_for_bit_on_hostile_input_with_locks_and_both_directions():
         ue.append(max(-0.2, min(0.2, u)))
     uh = [0.5 * (a + b) for a, b in zip([0.0] + ue[:-1], ue)]
     ve = [rng.uniform(-3.0, 3.0) for _ in range(n)]
-    ref, f_ref = _run(model._loop_py, p, uh, ue, ve, True, chunk=37, locked_start=True)
-    got, f_got = _run(kernel.loop, p, uh, ue, ve, True, chunk=37, locked_start=True)
+    ref, f_ref = _run(model.python_loop, p, uh, ue, ve, True, chunk=37, locked_start=True)
+    got, f_got = _run(_c_loop, p, uh, ue, ve, True, chunk=37, locked_start=True)
     assert got == ref and f_got == f_ref
     assert sum(r[18] for r in ref) > 0, "the lock was not exercised"
     hits = [sum(r[i] for r in ref) for i in (14, 15, 16, 17)]  # per bound: upper lo/hi, lower lo/hi
@@ -90,13 +99,15 @@ def test_loop_takes_the_shortest_input_and_refuses_bad_arguments():
     d = Damper(ModelParams())
     c = d.coef
     state = (0.0,) * 10 + (0, 0.0)
-    a = kernel.loop(c.kern_u, c.kern_l, c.kern_main, c.dt, state, [1e-3] * 5, [1e-3] * 3, [0.1] * 4, [])
-    b = model._loop_py(c.kern_u, c.kern_l, c.kern_main, c.dt, state, [1e-3] * 5, [1e-3] * 3, [0.1] * 4, [])
-    assert a == b and a[10] == 3
+    a = kernel.loop(c.kern_u, c.kern_l, c.main_flat, c.dt, state, [1e-3] * 5, [1e-3] * 3, [0.1] * 4, [])
+    b = model.python_loop(c.kern_u, c.kern_l, c.main_flat, c.dt, state, [1e-3] * 5, [1e-3] * 3, [0.1] * 4, [])
+    assert a == tuple(b) and a[10] == 3
     with pytest.raises(TypeError):
-        kernel.loop(c.kern_u[:5], c.kern_l, None, c.dt, state, [0.0], [0.0], None, None)
+        kernel.loop(c.kern_u[:5], c.kern_l, c.main_flat, c.dt, state, [0.0], [0.0], None, None)
     with pytest.raises(TypeError):
-        kernel.loop(c.kern_u, c.kern_l, None, c.dt, state, ["x"], [0.0], None, None)
+        kernel.loop(c.kern_u, c.kern_l, c.main_flat[:20], c.dt, state, [0.0], [0.0], None, None)
+    with pytest.raises(TypeError):
+        kernel.loop(c.kern_u, c.kern_l, c.main_flat, c.dt, state, ["x"], [0.0], None, None)
 
 
 @pytest.mark.parametrize("origin", [0, 10**12, 1_797_000_000_000_000_000])  # 0, sim time, wall clock
@@ -109,7 +120,7 @@ def test_half_end_is_bit_for_bit_the_python_reference(origin):
         dt_ns = rng.choice([100_000, 33_333, 1, 7])
         t = origin + rng.randint(-1_000_000, 5_000_000)
         n = rng.randint(0, 40)
-        assert kernel.half_end(ts, us, t, dt_ns, n) == model._half_end_py(ts, us, t, dt_ns, n)
+        assert kernel.half_end(ts, us, t, dt_ns, n) == python_half_end(ts, us, t, dt_ns, n)
 
 
 def test_half_end_is_exact_at_wall_clock_times():
@@ -133,7 +144,7 @@ def test_main_coefficients_are_bit_for_bit_the_python_reference(params):
     points += [(rng.uniform(lo_u, hi_u), rng.uniform(lo_l, hi_l)) for _ in range(2000)]
     locked = 0
     for rel_u, rel_l in points:
-        got = kernel.main_coefficients(c.kern_mc, rel_u, rel_l)
-        assert got == model._main_coefficients_py(c, rel_u, rel_l)
+        got = kernel.main_coefficients(c.main_flat, rel_u, rel_l)
+        assert got == model.python_main_coefficients(c.main_flat, rel_u, rel_l)
         locked += got[3]
     assert locked >= 1  # both gaps closed: the lock

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from damper_ros.core.cases import CASES
-from damper_ros.core.model import (PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput, coefficients,
+from damper_ros.core.inputs import PiecewiseLinearInput
+from damper_ros.core.model import (PROJ_CLOSED, PROJ_OPEN, Damper, coefficients,
                               integrate_subpiston, midpoint_step, phi)
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_function, run_samples
@@ -182,7 +183,7 @@ def test_hydraulic_lock_is_capped_and_reported():
     assert math.isfinite(d.force(1.0)) and math.isfinite(d.force(-1.0))
     assert d.force(0.01) == pytest.approx(p.C_m_max * 0.01, rel=1e-9)
     # just above the lock threshold the coefficient is continuous with the cap
-    t_lock = (c.S_lock / (p.n_u * phi(c.ch_u, 1e-4) / 1e-12 + p.n_l * phi(c.ch_l, 1e-4) / 1e-12)) ** (1 / 3)
+    t_lock = (c.main.S_lock / (p.n_u * phi(c.ch_u, 1e-4) / 1e-12 + p.n_l * phi(c.ch_l, 1e-4) / 1e-12)) ** (1 / 3)
     for side_gap in (0.999 * t_lock, 1.001 * t_lock):
         d.U_u = d.u_m + (side_gap - p.t_u0) / c.ch_u.slope
         d.U_l = d.u_m + (side_gap - p.t_l0) / c.ch_l.slope
@@ -403,8 +404,7 @@ def test_fused_loop_matches_the_reference_formulas_step_by_step():
     ue = [c.u_m((n + 1) * dt) for n in range(N)]
     ve = [c.v_m((n + 1) * dt) for n in range(N)]
     d = Damper(p)
-    forces = []
-    d.advance(uh, ue, ve, forces)
+    _, forces = d.advance_with_forces(uh, ue, ve)
     # reference: one sub-piston at a time, plain formulas
     U = {"u": 0.0, "l": 0.0}
     V = {"u": 0.0, "l": 0.0}

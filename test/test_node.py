@@ -45,7 +45,7 @@ def test_sim_time_stream_equals_offline_simulator(harness):
     """Lockstep /clock and displacement: the published stream equals damper_sim fed the same samples."""
     h = harness()
     h.set_clock(T0_NS, expect_tick=True)  # nothing published before the first sample
-    assert h.force == [] and h.node.stats["published"] == 0
+    assert h.force == [] and h.node.stepper.counters.published == 0
     samples = case_samples(2, 400)  # 0.4 s of Case 2: both projections start inside it
     h.lockstep(samples)
     ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
@@ -58,7 +58,7 @@ def test_sim_time_stream_equals_offline_simulator(harness):
     np.testing.assert_allclose(h.e_l, E_l_ref, rtol=1e-9, atol=1e-12)
     # the run is not trivial: both gaps met a bound, the force is large
     assert ref["proj_u"].any() and ref["proj_l"].any() and scale > 100.0
-    assert h.node.stats["steps"] == 10 * (len(samples) - 1)
+    assert h.node.stepper.counters.steps == 10 * (len(samples) - 1)
 
 
 def test_energy_every_decimates_the_energy_topics_only(harness):
@@ -83,39 +83,9 @@ def test_input_mode_stream_equals_offline_simulator(harness):
     samples = case_samples(2, 300)
     h.lockstep_input(samples)
     ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
-    assert len(h.force) == len(samples) == h.node.stats["published"]
+    assert len(h.force) == len(samples) == h.node.stepper.counters.published
     np.testing.assert_allclose(h.force, ref["F_d"][::10], rtol=1e-9, atol=1e-9 * np.max(np.abs(ref["F_d"])))
     np.testing.assert_allclose(h.e_l, ref["E_l"][::10], rtol=1e-9, atol=1e-12)
-
-
-def test_input_mode_sparse_samples_never_lag(harness):
-    """step_on: input, samples 10.05 ms apart (100.5 steps, max_substeps 100): each output is at
-    its sample's time; the half step beyond the cap is dropped, never carried (no tick would
-    take it, and the lag would grow with every sample)."""
-    h = harness(overrides={"step_on": "input"})
-    period = 10_050_000
-    samples = [0.001 * (1 if k % 2 else -1) for k in range(40)]
-    h.lockstep_input(samples, period_ns=period)
-    assert h.node._model_ns > T0_NS + 39 * period - h.node._dt_ns  # caught up with the last sample
-    assert h.node.stats["dropped_steps"] > 0 and h.node.stats["overruns"] > 0
-    # every step of the square wave shows in the force of its own sign, at its own sample
-    assert all(F * u > 0 for F, u in zip(h.force[1:], samples[1:])), list(zip(h.force, samples))
-
-
-def test_input_mode_resumes_after_stale_gap_without_impulse(harness):
-    h = harness(overrides={"step_on": "input", "input_timeout": 0.05})
-    samples = case_samples(3, 100)
-    h.lockstep_input(samples)
-    t = T0_NS + 100 * 1_000_000
-    h.set_clock(t + 200_000_000, expect_tick=False)  # 0.2 s without samples
-    assert h.node.diagnostics().level == WARN and "stale" in h.node.diagnostics().message
-    F_rest = h.node.damper.force(0.0)  # the state's force with the input at rest
-    h.lockstep_input([samples[-1] + 0.05, samples[-1] + 0.05], start_ns=t + 201_000_000)
-    assert h.node.stats["reanchors"] == 1
-    # translated, not kicked: the resumed sample gives the rest force of the kept state
-    # (a 0.05 m jump taken as motion over 1 ms would be 50 m/s: tens of kN)
-    assert h.force[-2] == pytest.approx(F_rest, rel=1e-12, abs=1e-9)
-    assert abs(h.force[-1] - F_rest) < 1.0
 
 
 def test_namespace_and_remapping(harness):
@@ -147,11 +117,11 @@ def test_reset_service_restores_initial_state(harness):
     h.set_clock(T0_NS)
     h.lockstep(case_samples(2, 120))
     n = h.node
-    assert n.damper.n > 0 and n.damper.proj_counts[("u", -1)] > 0
+    assert n.stepper.damper.n > 0 and n.stepper.damper.proj_counts[("u", -1)] > 0
     client = h.driver.create_client(Trigger, "/damper_node/reset")
     reply = _call(h, client, Trigger.Request())
     assert reply.success and "initial values" in reply.message and "u_m = " in reply.message
-    d = n.damper
+    d = n.stepper.damper
     assert d.n == 0 and d.V_u == 0.0 and d.V_l == 0.0
     assert d.U_u == pytest.approx(d.u_m) and d.U_l == pytest.approx(d.u_m)
     assert sum(d.proj_counts.values()) == 0 and d.ledger_u.residual == 0.0
@@ -178,12 +148,12 @@ def test_runtime_parameter_refusal_keeps_old_values(harness, name, value, needle
     h.set_clock(T0_NS)
     h.lockstep(case_samples(3, 20))
     before = h.node.get_parameter(name).value
-    coef = h.node.damper.coef
+    coef = h.node.stepper.damper.coef
     results = _set_params(h, {name: value})
     assert not results[0].successful and needle in results[0].reason, results[0].reason
     assert h.node.get_parameter(name).value == before
     h.lockstep(case_samples(3, 25)[20:], start_ns=T0_NS + 20 * 1_000_000)
-    assert h.node.damper.coef is coef and h.all_outputs_finite()
+    assert h.node.stepper.damper.coef is coef and h.all_outputs_finite()
 
 
 def test_runtime_parameter_change_applies_from_next_tick(harness):
@@ -192,107 +162,9 @@ def test_runtime_parameter_change_applies_from_next_tick(harness):
     h.lockstep(case_samples(3, 10))
     results = _set_params(h, {"K_u": 30000.0, "rho": 835.0})
     assert all(r.successful for r in results)
-    assert h.node.damper.coef.upper.K == 25240.0  # not yet: the next tick applies it
+    assert h.node.stepper.damper.coef.upper.K == 25240.0  # not yet: the next tick applies it
     h.lockstep(case_samples(3, 11)[10:], start_ns=T0_NS + 10 * 1_000_000)
-    assert h.node.damper.coef.upper.K == 30000.0 and h.node.params.rho == 835.0
-
-
-def test_stale_input_holds_and_resumes_without_impulse(harness):
-    h = harness(overrides={"input_timeout": 0.05})
-    h.set_clock(T0_NS)
-    samples = case_samples(3, 200)
-    h.lockstep(samples)
-    t = T0_NS + 200 * 1_000_000
-    F_before = h.force[-1]
-    # no samples for 0.2 s of sim time: ticks go on with u_m held
-    for k in range(1, 201):
-        h.set_clock(t + k * 1_000_000)
-    h.wait_outputs(h.node.stats["published"])
-    assert h.node._stale and h.node.diagnostics().level == WARN
-    assert "stale" in h.node.diagnostics().message
-    held_forces = h.force[-150:]
-    assert all(abs(F) <= abs(F_before) + 1.0 for F in held_forces)  # the damper relaxes, no push
-    # resume 0.05 m away from the held value: the model is translated, no velocity impulse
-    t += 200 * 1_000_000
-    u_resume = samples[-1] + 0.05
-    h.lockstep([u_resume, u_resume], start_ns=t)
-    assert h.node.stats["reanchors"] == 1 and not h.node._stale
-    jump = max(abs(F - held_forces[-1]) for F in h.force[-2:])
-    assert jump < 1.0, jump  # a 0.05 m step over 1 ms would give ~50 m/s -> a huge force
-    assert h.node.diagnostics().level == OK, h.node.diagnostics().message
-
-
-def test_stalled_source_then_burst_is_its_mean_slope_not_a_spike(harness):
-    """A source that stalls 20 ms and then bursts its backlog (as a descheduled process does).
-
-    The node waits for the input instead of holding u_m, so the stall becomes one
-    segment of the true mean slope: the stream equals the offline simulator fed the
-    samples the node kept (its knots), and no force exceeds what the physics gives.
-    """
-    h = harness()
-    h.set_clock(T0_NS)
-    samples = case_samples(2, 200)
-    h.lockstep(samples[:100])
-    for k in range(101, 121):  # 20 ticks without a sample
-        h.set_clock(T0_NS + k * 1_000_000)
-    assert h.node.diagnostics().level == WARN and "behind the clock" in h.node.diagnostics().message
-    for u in samples[100:121]:  # the backlog, all at once
-        h.send(u)
-    h.set_clock(T0_NS + 121 * 1_000_000)
-    h.lockstep(samples[121:], start_ns=T0_NS + 121 * 1_000_000)
-    # the knots: sample k at tick k + 1, except the stalled ones; the burst's last at tick 121
-    kept = list(range(100)) + list(range(120, 200))
-    ref = run_samples(ModelParams(), [k * 1e-3 for k in kept], [samples[k] for k in kept])
-    assert h.node.stats["steps"] == 10 * 199 and h.node.stats["dropped_steps"] == 0
-    assert h.node.stats["overruns"] == 2  # 210 steps caught up as 100 + 100 + 10 over three ticks
-    F_ref = ref["F_d"][::10]
-    np.testing.assert_allclose(h.force[:100], F_ref[:100], rtol=1e-9, atol=1e-6)
-    np.testing.assert_allclose(h.force[-70:], F_ref[-70:], rtol=1e-9, atol=1e-6)
-    # and the physics bound: nothing above the force of the undisturbed stream
-    true = run_samples(ModelParams(), [k * 1e-3 for k in range(200)], samples)
-    assert max(abs(F) for F in h.force) <= 1.05 * float(np.max(np.abs(true["F_d"])))
-    assert h.node.diagnostics().level == OK, h.node.diagnostics().message
-
-
-def test_node_far_behind_drops_the_backlog_by_a_translation(harness):
-    """The first tick in 300 ms (a node descheduled that long, seen as a clock jump): more
-    than input_timeout + max_substeps dt behind, so the tick takes max_substeps steps and
-    the rest is dropped, counted and reported, by translating the model (no force jump)."""
-    h = harness()
-    h.set_clock(T0_NS)
-    samples = case_samples(2, 500)
-    h.lockstep(samples[:100])
-    F_before = h.force[-1]
-    h.set_clock(T0_NS + 400 * 1_000_000)  # 3000 steps due; 1100 may be carried; 100 per tick
-    h.wait_outputs(h.node.stats["published"])
-    assert h.node.stats["dropped_steps"] == 2900 and h.node.stats["overruns"] == 1
-    assert h.node._model_ns == T0_NS + 400 * 1_000_000
-    assert abs(h.force[-1]) <= abs(F_before)  # held input: the damper relaxes, the skip adds nothing
-    d = h.node.diagnostics()
-    assert d.level == WARN and "2900 model steps dropped" in d.message, d.message
-    h.lockstep(samples[400:], start_ns=T0_NS + 400 * 1_000_000)
-    assert h.node.stats["reanchors"] == 1 and h.all_outputs_finite()
-    led = h.node.damper.ledger_u
-    assert abs(led.residual - led.P) <= 1e-9 * max(1.0, abs(led.E))  # the ledger is still consistent
-
-
-def test_bad_samples_are_rejected_and_never_published(harness):
-    h = harness(overrides={"max_displacement": 0.5, "max_velocity": 5.0})
-    h.set_clock(T0_NS)
-    h.lockstep(case_samples(3, 30))
-    state = (h.node.damper.U_u, h.node.damper.V_u, h.node.damper.n)
-    stats = dict(h.node.stats)
-    for bad in (math.nan, math.inf, -math.inf, 0.6, -3.0, 1e300, 0.3):  # 0.3 m in 1 ms: 300 m/s
-        h.send(bad)
-    s = h.node.stats
-    assert s["rejected_nonfinite"] - stats["rejected_nonfinite"] == 3
-    assert s["rejected_displacement"] - stats["rejected_displacement"] == 3
-    assert s["rejected_velocity"] - stats["rejected_velocity"] == 1
-    assert (h.node.damper.U_u, h.node.damper.V_u, h.node.damper.n) == state  # untouched
-    diag = h.node.diagnostics()
-    assert diag.level == WARN and "7 samples rejected" in diag.message
-    h.lockstep(case_samples(3, 40)[30:], start_ns=T0_NS + 30 * 1_000_000)
-    assert h.all_outputs_finite() and max(map(abs, h.force)) < 1e4
+    assert h.node.stepper.damper.coef.upper.K == 30000.0 and h.node.stepper.params.rho == 835.0
 
 
 def test_diagnostics_content(harness):
@@ -342,26 +214,14 @@ def test_node_time_is_ros_time_with_and_without_sim_time(harness):
     n = h.node
     for _ in range(3):
         before = n.get_clock().now().nanoseconds
-        mine = n._now_ns()
+        mine = n.now_ns()
         after = n.get_clock().now().nanoseconds
         assert before <= mine <= after  # the same clock as rclpy's ROS time (the system clock)
     assert n.set_parameters([Parameter("use_sim_time", value=True)])[0].successful
     h.spin_until(lambda: h.pub_clock.get_subscription_count() >= 1, 10.0, "/clock discovery")
     h.set_clock(T0_NS, expect_tick=False)
-    assert n._now_ns() == T0_NS
+    assert n.now_ns() == T0_NS
     assert n.set_parameters([Parameter("use_sim_time", value=False)])[0].successful
-    assert abs(n._now_ns() - n.get_clock().now().nanoseconds) < 1_000_000_000
+    assert abs(n.now_ns() - n.get_clock().now().nanoseconds) < 1_000_000_000
 
 
-def test_clock_going_backwards_reanchors(harness):
-    """A bag loop or a simulator restart: /clock jumps back; the model re-anchors, counted, no bad value."""
-    h = harness()
-    h.set_clock(T0_NS)
-    h.lockstep(case_samples(3, 50))
-    back = T0_NS - 5_000_000_000
-    h.send(0.01)
-    h.set_clock(back, expect_tick=False)
-    h.lockstep([0.01, 0.0101, 0.0102], start_ns=back)
-    assert h.node.stats["clock_jumps"] >= 1
-    assert h.node.damper.n < 50  # restarted from the anchor, not carried on from the old timeline
-    assert h.all_outputs_finite() and max(map(abs, h.force)) < 1e4

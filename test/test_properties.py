@@ -133,8 +133,7 @@ def test_hostile_inputs_keep_the_model_finite_in_domain_and_the_ledger_consisten
     uh = [0.5 * (a + b) for a, b in zip(u, u[1:])]
     ue = u[1:]
     ve = [(b - a) / dt for a, b in zip(u, u[1:])]  # up to 4e4 m/s on a 2 m step at dt = 1e-4
-    forces = []
-    d.advance(uh, ue, ve, forces)
+    _, forces = d.advance_with_forces(uh, ue, ve)
     assert all(map(math.isfinite, forces))
     state = (d.U_u, d.V_u, d.U_l, d.V_l, d.C_m, d.Ct_m_pos, d.Ct_m_neg, d.ledger_u.E, d.ledger_l.E)
     assert all(map(math.isfinite, state)), state

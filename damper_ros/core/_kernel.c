@@ -1,21 +1,57 @@
 /*
- * damper_ros.core._kernel: the stepping loop of Damper.advance, the main-piston coefficients and
- * the input line's half- and end-step values, compiled.  The same operations in the same order
- * as the Python reference (damper_ros/model.py: _loop_py, _main_coefficients_py,
- * _half_end_py), so the results
- * are the same doubles: IEEE double arithmetic, no contraction into fused multiply-adds
- * (built with -ffp-contract=off), sqrt and log1p from the C library as Python's math uses.
- * test/test_kernel.py checks the two against each other.
+ * Copyright 2026 damper_ros maintainers
  *
- * Equations: Theorem 1 of (3.4) in the cancellation-free form, the ledger (3.5), the
- * projection (4.1) on the whole gap domain, F_d (2.9)-(2.12) with direction-dependent exits
- * (Watanabe & Yoshikawa 2024).  Units as in model.py: m, m/s, N, J, s.
+ * Licensed under the Apache License, Version 2.0 (the "License");
+ * you may not use this file except in compliance with the License.
+ * You may obtain a copy of the License at
+ *
+ *     http://www.apache.org/licenses/LICENSE-2.0
+ *
+ * Unless required by applicable law or agreed to in writing, software
+ * distributed under the License is distributed on an "AS IS" BASIS,
+ * WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+ * See the License for the specific language governing permissions and
+ * limitations under the License.
+ */
+
+/*
+ * damper_ros.core._kernel: the stepping loop of Damper.advance, the main-piston terms and
+ * the input line's half- and end-step values, compiled.  Each function does the operations
+ * of its Python reference in damper_ros/core/model.py in the same order (theorem1_step,
+ * project, main_terms, damper_force, python_loop, python_half_end), so the results are the
+ * same doubles: IEEE arithmetic, no fused multiply-adds (built with -ffp-contract=off),
+ * sqrt and log1p from the C library as Python's math uses.  test/test_kernel.py checks it.
+ *
+ * The structures below are the layouts of the NamedTuples SubPistonKernel (11 numbers),
+ * MainKernel (21) and LoopState (12) of model.py, field by field.
+ *
+ * Equations: Theorem 1 of (3.4), cancellation-free; the ledger (3.5); the projection (4.1)
+ * on the whole gap domain; F_d (2.9)-(2.12) with direction-dependent exits (Watanabe &
+ * Yoshikawa 2024).  Units: m, m/s, N, J, s.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
 
 #define PROJ_NONE 0L
+
+typedef struct {  /* SubPistonKernel */
+    double K, two_M_dt, a, a2, c4, C, Ct, rel_lo, rel_hi, code_lo, code_hi;
+} SubKernel;
+
+typedef struct {  /* one channel of MainKernel */
+    double t0, slope, t_max, g, c1, c2, n, e_pos, e_neg;
+} Channel;
+
+typedef struct {  /* MainKernel */
+    Channel u, l;
+    double S_lock, A2, k_dyn;
+} MainKernel;
+
+typedef struct {  /* one sub-piston's part of LoopState, and its counters */
+    double U, V, D, W, P;
+    long code, n_lo, n_hi;
+} Sub;
 
 static int unpack(PyObject *tuple, Py_ssize_t n, double *out, const char *what)
 {
@@ -31,19 +67,84 @@ static int unpack(PyObject *tuple, Py_ssize_t n, double *out, const char *what)
     return 0;
 }
 
-/* loop(kern_u, kern_l, kern_main | None, dt, state, u_half, u_end, v_end | None, forces | None) */
+/* theorem1_step, the ledger terms and project of model.py: one sub-piston, one step */
+static inline void sub_step(const SubKernel *k, Sub *s, double uh, double ue, double dt)
+{
+    const double f = k->K * uh;                                    /* f_{n+1/2} = K u_m, N */
+    const double b = k->K * s->U - k->two_M_dt * s->V - f;         /* N */
+    const double Vb = -2.0 * b / (k->a + sqrt(k->a2 + k->c4 * fabs(b)));  /* (3.4), m/s */
+    const double U1 = s->U + Vb * dt;
+    s->V = 2.0 * Vb - s->V;
+    s->D += (k->C + k->Ct * fabs(Vb)) * Vb * Vb * dt;              /* (3.5), J */
+    s->W += Vb * f * dt;                                           /* (3.5), J */
+    const double rel = U1 - ue;
+    if (rel < k->rel_lo) {                                         /* (4.1), whole gap domain */
+        s->U = ue + k->rel_lo;
+        s->P += 0.5 * k->K * (s->U * s->U - U1 * U1);              /* J, added by the projection */
+        s->code = (long)k->code_lo;
+        s->n_lo += 1;
+    } else if (rel > k->rel_hi) {
+        s->U = ue + k->rel_hi;
+        s->P += 0.5 * k->K * (s->U * s->U - U1 * U1);
+        s->code = (long)k->code_hi;
+        s->n_hi += 1;
+    } else {
+        s->U = U1;
+        s->code = PROJ_NONE;
+    }
+}
+
+/* gap (2.12) clamped against rounding, phi / t^3 and phi (2.5) of one channel */
+static inline double channel_phi(const Channel *c, double rel, double *t, double *g)
+{
+    double y = c->t0 + c->slope * rel;
+    y = y < 0.0 ? 0.0 : (y > c->t_max ? c->t_max : y);
+    *t = y;
+    *g = c->g / log1p(c->c1 / (c->c2 - y));                        /* phi / t^3, 1/(Pa s) */
+    return *g * y * y * y;                                         /* m^3/(Pa s) */
+}
+
+/* main_terms of model.py: S (held at S_lock when locked) and C~_m for the direction of v_m */
+static inline int main_terms(const MainKernel *m, double rel_u, double rel_l, int pos, double *S_out,
+                             double *Ct_out)
+{
+    double tu, gu, tl, gl;
+    const double ph_u = channel_phi(&m->u, rel_u, &tu, &gu);
+    const double ph_l = channel_phi(&m->l, rel_l, &tl, &gl);
+    double S = m->u.n * ph_u + m->l.n * ph_l;                      /* (2.10) */
+    const int locked = S <= m->S_lock;
+    if (locked)
+        S = m->S_lock;                                             /* C_m held at C_m_max */
+    /* (2.11): phi / a with a = pi t (2 R - t), pi folded into k_dyn; R_0 for v_m >= 0 */
+    const double qu = gu * tu * tu / ((pos ? m->u.e_pos : m->u.e_neg) - tu);
+    const double ql = gl * tl * tl / ((pos ? m->l.e_pos : m->l.e_neg) - tl);
+    *Ct_out = m->k_dyn * (m->u.n * qu * qu * ph_u + m->l.n * ql * ql * ph_l) / (S * S * S);
+    *S_out = S;
+    return locked;
+}
+
+/* damper_force of model.py, (2.9), N */
+static inline double damper_force(double C_m, double Ct_m, double v, const SubKernel *ku, double Vu,
+                                  const SubKernel *kl, double Vl)
+{
+    return (C_m + Ct_m * fabs(v)) * v + (ku->C + ku->Ct * fabs(Vu)) * Vu + (kl->C + kl->Ct * fabs(Vl)) * Vl;
+}
+
+/* loop(kern_u, kern_l, main, dt, state, u_half, u_end, v_end | None, forces | None) */
 static PyObject *loop(PyObject *self, PyObject *args)
 {
     PyObject *kern_u, *kern_l, *kern_main, *state, *uh_in, *ue_in, *v_in, *forces;
-    double dt;
-    double ku[11], kl[11], km[21], st[12];
+    double dt, st[12];
+    SubKernel ku, kl;
+    MainKernel km;
     (void)self;
-    if (!PyArg_ParseTuple(args, "O!O!OdO!OOOO", &PyTuple_Type, &kern_u, &PyTuple_Type, &kern_l, &kern_main,
-                          &dt, &PyTuple_Type, &state, &uh_in, &ue_in, &v_in, &forces))
+    if (!PyArg_ParseTuple(args, "O!O!O!dO!OOOO", &PyTuple_Type, &kern_u, &PyTuple_Type, &kern_l,
+                          &PyTuple_Type, &kern_main, &dt, &PyTuple_Type, &state, &uh_in, &ue_in, &v_in,
+                          &forces))
         return NULL;
-    const int with_force = kern_main != Py_None;
-    if (unpack(kern_u, 11, ku, "kern_u") || unpack(kern_l, 11, kl, "kern_l") ||
-        (with_force && unpack(kern_main, 21, km, "kern_main")))
+    const int with_force = forces != Py_None;
+    if (unpack(kern_u, 11, (double *)&ku, "kern_u") || unpack(kern_l, 11, (double *)&kl, "kern_l") ||
+        unpack(kern_main, 21, (double *)&km, "main"))
         return NULL;
     if (!PyTuple_Check(state) || PyTuple_GET_SIZE(state) != 12) {
         PyErr_SetString(PyExc_TypeError, "state: a tuple of 12 items expected");
@@ -63,17 +164,10 @@ static PyObject *loop(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_TypeError, "forces: a list expected");
         return NULL;
     }
-    /* the clamp codes are small integers: exact as doubles */
-    const double Ku = ku[0], tMu = ku[1], au = ku[2], a2u = ku[3], c4u = ku[4], Cu = ku[5], Ctu = ku[6],
-                 lou = ku[7], hiu = ku[8];
-    const long clu = (long)ku[9], chu = (long)ku[10];
-    const double Kl = kl[0], tMl = kl[1], al = kl[2], a2l = kl[3], c4l = kl[4], Cl = kl[5], Ctl = kl[6],
-                 lol = kl[7], hil = kl[8];
-    const long cll = (long)kl[9], chl = (long)kl[10];
-    const double hKu = 0.5 * Ku, hKl = 0.5 * Kl;
-    double Uu = st[0], Vu = st[1], Ul = st[2], Vl = st[3], Du = st[4], Wu = st[5], Pu = st[6], Dl = st[7],
-           Wl = st[8], Pl = st[9], ue = st[11];
-    long n_ulo = 0, n_uhi = 0, n_llo = 0, n_lhi = 0, n_lock = 0, pu = PROJ_NONE, pl = PROJ_NONE;
+    Sub su = {st[0], st[1], st[4], st[5], st[6], PROJ_NONE, 0, 0};
+    Sub sl = {st[2], st[3], st[7], st[8], st[9], PROJ_NONE, 0, 0};
+    double ue = st[11];
+    long n_lock = 0;
 
     PyObject *uh_f = PySequence_Fast(uh_in, "u_half: a sequence expected");
     PyObject *ue_f = uh_f ? PySequence_Fast(ue_in, "u_end: a sequence expected") : NULL;
@@ -95,83 +189,12 @@ static PyObject *loop(PyObject *self, PyObject *args)
         if (PyErr_Occurred())
             goto fail;
         n += 1;
-        /* upper sub-piston: (3.4) by Theorem 1, cancellation-free root */
-        double f = Ku * uh;                                  /* N */
-        double b = Ku * Uu - tMu * Vu - f;                   /* N */
-        double Vb = -2.0 * b / (au + sqrt(a2u + c4u * fabs(b))); /* m/s, (V_n + V_{n+1})/2 */
-        double U1 = Uu + Vb * dt;
-        Vu = 2.0 * Vb - Vu;
-        Du += (Cu + Ctu * fabs(Vb)) * Vb * Vb * dt;          /* (3.5), J */
-        Wu += Vb * f * dt;                                   /* (3.5), J */
-        double rel = U1 - ue;
-        if (rel < lou) {                                     /* (4.1) on the whole gap domain */
-            Uu = ue + lou;
-            Pu += hKu * (Uu * Uu - U1 * U1);                 /* J, energy added by the projection */
-            pu = clu;
-            n_ulo += 1;
-        } else if (rel > hiu) {
-            Uu = ue + hiu;
-            Pu += hKu * (Uu * Uu - U1 * U1);
-            pu = chu;
-            n_uhi += 1;
-        } else {
-            Uu = U1;
-            pu = PROJ_NONE;
-        }
-        /* lower sub-piston: the same */
-        f = Kl * uh;
-        b = Kl * Ul - tMl * Vl - f;
-        Vb = -2.0 * b / (al + sqrt(a2l + c4l * fabs(b)));
-        U1 = Ul + Vb * dt;
-        Vl = 2.0 * Vb - Vl;
-        Dl += (Cl + Ctl * fabs(Vb)) * Vb * Vb * dt;
-        Wl += Vb * f * dt;
-        rel = U1 - ue;
-        if (rel < lol) {
-            Ul = ue + lol;
-            Pl += hKl * (Ul * Ul - U1 * U1);
-            pl = cll;
-            n_llo += 1;
-        } else if (rel > hil) {
-            Ul = ue + hil;
-            Pl += hKl * (Ul * Ul - U1 * U1);
-            pl = chl;
-            n_lhi += 1;
-        } else {
-            Ul = U1;
-            pl = PROJ_NONE;
-        }
+        sub_step(&ku, &su, uh, ue, dt);
+        sub_step(&kl, &sl, uh, ue, dt);
+        double S, Ct_m;
+        n_lock += main_terms(&km, su.U - ue, sl.U - ue, v >= 0.0, &S, &Ct_m);
         if (with_force) {
-            /* F_d (2.9) at the end of the step: gaps (2.12), phi (2.5), C_m and C~_m (2.10)-(2.11) */
-            const double t0u = km[0], su = km[1], tmu = km[2], gu_ = km[3], c1u = km[4], c2u = km[5],
-                         nu = km[6], eu_pos = km[7], eu_neg = km[8];
-            const double t0l = km[9], sl = km[10], tml = km[11], gl_ = km[12], c1l = km[13], c2l = km[14],
-                         nl = km[15], el_pos = km[16], el_neg = km[17];
-            const double S_lock = km[18], A2 = km[19], k_dyn = km[20];
-            double tu = t0u + su * (Uu - ue);
-            tu = tu < 0.0 ? 0.0 : (tu > tmu ? tmu : tu);     /* rounding only */
-            double tl = t0l + sl * (Ul - ue);
-            tl = tl < 0.0 ? 0.0 : (tl > tml ? tml : tl);
-            const double gu = gu_ / log1p(c1u / (c2u - tu)); /* phi_u / t_u^3 */
-            const double gl = gl_ / log1p(c1l / (c2l - tl));
-            const double ph_u = gu * tu * tu * tu;            /* m^3/(Pa s) */
-            const double ph_l = gl * tl * tl * tl;
-            double S = nu * ph_u + nl * ph_l;
-            if (S <= S_lock) {                               /* hydraulic lock: C_m held at C_m_max */
-                S = S_lock;
-                n_lock += 1;
-            }
-            double qu, ql;
-            if (v >= 0.0) {                                  /* exits at the low ends; pi is in k_dyn */
-                qu = gu * tu * tu / (eu_pos - tu);
-                ql = gl * tl * tl / (el_pos - tl);
-            } else {                                         /* exits at the high ends */
-                qu = gu * tu * tu / (eu_neg - tu);
-                ql = gl * tl * tl / (el_neg - tl);
-            }
-            const double Ct_m = k_dyn * (nu * qu * qu * ph_u + nl * ql * ql * ph_l) / (S * S * S);
-            const double F = (A2 / S + Ct_m * fabs(v)) * v + (Cu + Ctu * fabs(Vu)) * Vu
-                             + (Cl + Ctl * fabs(Vl)) * Vl;   /* (2.9), N */
+            const double F = damper_force(km.A2 / S, Ct_m, v, &ku, su.V, &kl, sl.V);
             PyObject *Fo = PyFloat_FromDouble(F);
             if (!Fo || PyList_Append(forces, Fo) < 0) {
                 Py_XDECREF(Fo);
@@ -183,8 +206,8 @@ static PyObject *loop(PyObject *self, PyObject *args)
     Py_DECREF(uh_f);
     Py_DECREF(ue_f);
     Py_XDECREF(v_f);
-    return Py_BuildValue("(ddddddddddLdlllllll)", Uu, Vu, Ul, Vl, Du, Wu, Pu, Dl, Wl, Pl, n, ue, pu, pl, n_ulo,
-                         n_uhi, n_llo, n_lhi, n_lock);
+    return Py_BuildValue("(ddddddddddLdlllllll)", su.U, su.V, sl.U, sl.V, su.D, su.W, su.P, sl.D, sl.W,
+                         sl.P, n, ue, su.code, sl.code, su.n_lo, su.n_hi, sl.n_lo, sl.n_hi, n_lock);
 fail:
     Py_XDECREF(uh_f);
     Py_XDECREF(ue_f);
@@ -252,48 +275,25 @@ fail:
     return NULL;
 }
 
-/* main_coefficients(kern_mc, rel_u, rel_l) -> (C_m, Ct_pos, Ct_neg, locked): model._main_coefficients_py.
- * kern_mc = (t0, slope, t_max, g, R0, R1, n) of each channel, then S_lock, A_m, k_dyn. */
-static double clamp_gap(double t, double t_max)
-{
-    const double y = 0.0 > t ? 0.0 : t; /* Python's max(t, 0.0), then min(y, t_max) */
-    return t_max < y ? t_max : y;
-}
-
+/* main_coefficients(main, rel_u, rel_l) -> (C_m, Ct_pos, Ct_neg, locked), model.python_main_coefficients */
 static PyObject *main_coefficients(PyObject *self, PyObject *args)
 {
     PyObject *kern;
-    double rel_u, rel_l, k[17];
+    double rel_u, rel_l, S, Ct_pos, Ct_neg;
+    MainKernel km;
     (void)self;
-    if (!PyArg_ParseTuple(args, "O!dd", &PyTuple_Type, &kern, &rel_u, &rel_l) || unpack(kern, 17, k, "kern_mc"))
+    if (!PyArg_ParseTuple(args, "O!dd", &PyTuple_Type, &kern, &rel_u, &rel_l) ||
+        unpack(kern, 21, (double *)&km, "main"))
         return NULL;
-    const double *cu = k, *cl = k + 7; /* t0, slope, t_max, g, R0, R1, n */
-    const double S_lock = k[14], A_m = k[15], k_dyn = k[16];
-    const double tu = clamp_gap(cu[0] + cu[1] * rel_u, cu[2]); /* gaps (2.12) */
-    const double tl = clamp_gap(cl[0] + cl[1] * rel_l, cl[2]);
-    const double gu = cu[3] / log1p(2.0 * (cu[5] - cu[4]) / (2.0 * cu[4] - tu)); /* (2.5), phi / t^3 */
-    const double gl = cl[3] / log1p(2.0 * (cl[5] - cl[4]) / (2.0 * cl[4] - tl));
-    const double ph_u = gu * tu * tu * tu; /* (2.5), m^3/(Pa s) */
-    const double ph_l = gl * tl * tl * tl;
-    double S = cu[6] * ph_u + cl[6] * ph_l;
-    const int locked = S <= S_lock;
-    if (locked)
-        S = S_lock;
-    const double C_m = A_m * A_m / S; /* (2.10), N s/m */
-    const double kk = k_dyn / (S * S * S);
-    /* (2.11) with the exit areas a = pi t (2 R - t): R0 for V_m >= 0, R1 otherwise */
-    double qu = gu * tu * tu / (M_PI * (2.0 * cu[4] - tu)), ql = gl * tl * tl / (M_PI * (2.0 * cl[4] - tl));
-    const double Ct_pos = kk * (cu[6] * qu * qu * ph_u + cl[6] * ql * ql * ph_l);
-    qu = gu * tu * tu / (M_PI * (2.0 * cu[5] - tu));
-    ql = gl * tl * tl / (M_PI * (2.0 * cl[5] - tl));
-    const double Ct_neg = kk * (cu[6] * qu * qu * ph_u + cl[6] * ql * ql * ph_l);
-    return Py_BuildValue("(dddO)", C_m, Ct_pos, Ct_neg, locked ? Py_True : Py_False);
+    const int locked = main_terms(&km, rel_u, rel_l, 1, &S, &Ct_pos);
+    main_terms(&km, rel_u, rel_l, 0, &S, &Ct_neg);
+    return Py_BuildValue("(dddO)", km.A2 / S, Ct_pos, Ct_neg, locked ? Py_True : Py_False);
 }
 
 static PyMethodDef methods[] = {
-    {"main_coefficients", main_coefficients, METH_VARARGS, "model._main_coefficients_py, compiled."},
-    {"loop", loop, METH_VARARGS, "The stepping loop of Damper.advance (see model._loop_py)."},
-    {"half_end", half_end, METH_VARARGS, "PiecewiseLinearInput.half_end, compiled."},
+    {"main_coefficients", main_coefficients, METH_VARARGS, "model.python_main_coefficients, compiled."},
+    {"loop", loop, METH_VARARGS, "The stepping loop of Damper.advance (model.python_loop), compiled."},
+    {"half_end", half_end, METH_VARARGS, "PiecewiseLinearInput.half_end (model.python_half_end), compiled."},
     {NULL, NULL, 0, NULL},
 };
 

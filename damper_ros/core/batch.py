@@ -1,8 +1,13 @@
 """N independent dampers stepped in lockstep with numpy (parameter sweeps, dyno characterisation).
 
 Each damper has its own parameters and its own input; all share one ``dt``.
-The arithmetic is that of :meth:`damper_ros.model.Damper.advance`, element by
-element, so each damper's numbers equal the scalar stepper's (tested to 1e-12).
+The formulas are those of :mod:`damper_ros.core.model` (Theorem 1, the ledger,
+the projection, F_d), on the same kernel constants, written as in-place numpy
+operations on preallocated buffers: at N = 10,000 the temporaries of plain
+expressions cost more than the arithmetic.  Theorem 1's root is written
+``b / (-a/2 - sqrt(a^2/4 + C~|b|))``, the same number as the scalar form (the
+scalings by 2 and 4 are exact), one operation fewer.  Each damper's numbers
+equal the scalar stepper's (tested to 1e-12).
 
     b = BatchDamper([ModelParams(r_u=r, r_l=r) for r in radii])
     for n in range(N):
@@ -17,7 +22,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .model import PROJ_CLOSED, PROJ_OPEN, coefficients
+from .model import coefficients, PROJ_CLOSED, PROJ_OPEN
 from .params import ModelParams
 
 __all__ = ["BatchDamper"]
@@ -45,16 +50,20 @@ class BatchDamper:
         # coefficient rows as contiguous arrays (rows of a transposed (N, k) array would be
         # strided views, and every operation on them markedly slower: docs/OPTIMISATION.md)
         rows = lambda table: np.ascontiguousarray(np.array(table, dtype=float).T)  # noqa: E731
-        ku = rows([c.kern_u[:9] for c in coefs])
-        kl = rows([c.kern_l[:9] for c in coefs])
-        (self._Ku, self._tMu, self._au, self._a2u, self._c4u, self._Cu, self._Ctu, self._lou, self._hiu) = ku
-        (self._Kl, self._tMl, self._al, self._a2l, self._c4l, self._Cl, self._Ctl, self._lol, self._hil) = kl
-        self._code_u = (coefs[0].kern_u[9], coefs[0].kern_u[10])  # same for every valid geometry
-        self._code_l = (coefs[0].kern_l[9], coefs[0].kern_l[10])
-        km = rows([c.kern_main for c in coefs])
-        (self._t0u, self._su, self._tmu, self._gu, self._c1u, self._c2u, self._nu, self._eu_pos, self._eu_neg,
-         self._t0l, self._sl, self._tml, self._gl, self._c1l, self._c2l, self._nl, self._el_pos, self._el_neg,
-         self._S_lock, self._A2, self._k_dyn) = km
+        sub = ('K', 'two_M_dt', 'a', 'a2', 'c4', 'C', 'Ct', 'rel_lo', 'rel_hi')
+        ku = rows([[getattr(c.kern_u, f) for f in sub] for c in coefs])
+        kl = rows([[getattr(c.kern_l, f) for f in sub] for c in coefs])
+        (self._Ku, self._tMu, self._au, self._a2u, self._c4u, self._Cu, self._Ctu, self._lou,
+         self._hiu) = ku
+        (self._Kl, self._tMl, self._al, self._a2l, self._c4l, self._Cl, self._Ctl, self._lol,
+         self._hil) = kl
+        k0 = coefs[0]  # the projection codes are the same for every valid geometry
+        self._code_u = (k0.kern_u.code_lo, k0.kern_u.code_hi)
+        self._code_l = (k0.kern_l.code_lo, k0.kern_l.code_hi)
+        km = rows([c.main_flat for c in coefs])  # MainKernel: each channel, S_lock, A2, k_dyn
+        (self._t0u, self._su, self._tmu, self._gu, self._c1u, self._c2u, self._nu, self._eu_pos,
+         self._eu_neg, self._t0l, self._sl, self._tml, self._gl, self._c1l, self._c2l, self._nl,
+         self._el_pos, self._el_neg, self._S_lock, self._A2, self._k_dyn) = km
         self._hKu, self._hKl = 0.5 * self._Ku, 0.5 * self._Kl
         dt = self.dt  # pre-scaled coefficients of _sub: -a/2, a^2/4, 4C~/4, C dt, C~ dt
         self._pre_u = (-0.5 * self._au, 0.25 * self._a2u, 0.25 * self._c4u, self._Cu * dt, self._Ctu * dt)

@@ -11,8 +11,9 @@ from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from .model import PROJ_CLOSED, PROJ_OPEN, Damper, PiecewiseLinearInput
-from .params import ModelParams
+from .model import Damper, PROJ_CLOSED, PROJ_OPEN, StepReport
+from .params import ModelParams, NodeSettings
+from .stream import LiveStepper
 
 __all__ = ["COLUMNS", "GRID_COLUMNS", "Run", "GridRun", "run_function", "run_samples", "run_grid", "Summary",
            "summarize"]
@@ -77,54 +78,60 @@ def run_function(params: ModelParams, u_m: Callable[[float], float], v_m: Callab
 
 
 def run_samples(params: ModelParams, t: Sequence[float], u: Sequence[float],
-                progress: Optional[Callable[[float], None]] = None) -> Run:
-    """Replay recorded samples ``(t_k, u_k)`` (s, m) on the ``dt`` grid from ``t_0``.
+                progress: Optional[Callable[[float], None]] = None,
+                settings: Optional[NodeSettings] = None, live: bool = False) -> Run:
+    """Replay recorded samples ``(t_k, u_k)`` (s, m) through the live stepper, on the ``dt`` grid.
 
-    ``u_m`` is linear between samples (:class:`PiecewiseLinearInput`, the same
-    interpolation the node uses); ``v_m`` at a step's end is the slope of the
-    segment that ends at or after it (0 at ``t_0``, where the damper starts at
-    rest relative to the first sample).  Times in the output are relative to
-    ``t_0``.  Runs to the last grid point at or before the last sample.
+    The samples go through :class:`damper_ros.core.stream.LiveStepper`, the node's
+    stream policy, so a replay equals the node fed the same samples at the same
+    times.  By default the live rules are off (every sample is a knot, nothing is
+    rejected, held or dropped) and the stepper ticks at each sample: ``u_m`` is linear
+    between samples, ``v_m`` at a step's end is the slope of the segment holding it
+    (0 at ``t_0``, where the damper starts at rest relative to the first sample).
+    With ``live`` the rules of ``settings`` apply (gates, stale hold, re-anchor,
+    drop) and, in timer mode, the ticks fall on the ``publish_rate`` grid from
+    ``t_0``, each after the samples up to its time.  Times in the output are relative
+    to ``t_0``; the run ends at the last step at or before the last sample (timer mode
+    with ``live``: the last tick).  One row per step.
     """
     t_ns = [round(float(x) * 1e9) for x in t]
-    d = Damper(params, float(u[0]))
-    dt_ns = params.dt_ns
-    spacing = min((b - a for a, b in zip(t_ns, t_ns[1:])), default=dt_ns)
-    track = PiecewiseLinearInput(keep=4 + int(math.ceil(dt_ns / max(spacing, 1))))
     t0 = t_ns[0]
-    track.push(t0, float(u[0]))
-    rows = [_row(d, 0.0, d.u_m, 0.0, d.force(0.0), 0, 0)]
-    P_u, P_l = [0.0], [0.0]
-    n_total = (t_ns[-1] - t0) // dt_ns
+    rows: list = []
+    P_u: list = []
+    P_l: list = []
+    n_total = max((t_ns[-1] - t0) // params.dt_ns, 1)
     every = max(1, n_total // 100)
-    model_ns = t0
-    for k in range(1, len(t_ns)):
-        track.push(t_ns[k], float(u[k]))
-        while model_ns + dt_ns <= t_ns[k]:
-            rep, v1 = advance_one(d, track, model_ns, dt_ns)
-            model_ns += dt_ns
-            rows.append(_row(d, (model_ns - t0) * 1e-9, d.u_m, v1, d.force(v1), rep.proj_u, rep.proj_l))
-            P_u.append(d.ledger_u.P)
-            P_l.append(d.ledger_l.P)
-            if progress is not None and d.n % every == 0:
-                progress(d.n / max(n_total, 1))
-    return _finish(rows, d, P_u, P_l)
 
+    def trace(model_ns: int, v_m: float, rep: StepReport) -> None:
+        d = stepper.damper
+        rows.append(_row(d, (model_ns - t0) * 1e-9, d.u_m, v_m, d.force(v_m), rep.proj_u,
+                         rep.proj_l))
+        P_u.append(d.ledger_u.P)
+        P_l.append(d.ledger_l.P)
+        if progress is not None and len(rows) % every == 0:
+            progress(len(rows) / n_total)
 
-def advance_one(d: Damper, track: PiecewiseLinearInput, model_ns: int, dt_ns: int):
-    """One step of ``d`` from ``model_ns`` along ``track``; returns ``(StepReport, v_m)`` at the end."""
-    return advance_along(d, track, model_ns, 1, dt_ns)
-
-
-def advance_along(d: Damper, track: PiecewiseLinearInput, model_ns: int, n: int, dt_ns: int):
-    """``n`` steps of ``d`` from ``model_ns`` along ``track``; returns ``(StepReport, v_m)`` at the end.
-
-    The one place where the node and the simulator turn samples into steps:
-    ``u_m`` at each half and end time from the piecewise-linear input, ``v_m``
-    the slope of the segment holding the last end time.
-    """
-    rep = d.advance(*track.half_end(model_ns, dt_ns, n))
-    return rep, track.slope(model_ns + n * dt_ns)
+    settings = settings or NodeSettings()
+    stepper = LiveStepper(params, settings, live=live, trace=trace)
+    input_mode = stepper.input_mode
+    tick_ns = round(1e9 / settings.publish_rate) if live else None
+    next_tick = t0
+    for tk, uk in zip(t_ns, u):
+        if tick_ns is not None and not input_mode:
+            while next_tick < tk:  # the ticks before this sample
+                stepper.on_tick(next_tick)
+                next_tick += tick_ns
+        stepper.on_sample(tk, float(uk))
+        if tick_ns is None and not input_mode:
+            stepper.on_tick(tk)
+        if not rows and stepper.anchored:  # the anchor: at rest relative to the first sample
+            d = stepper.damper
+            rows.append(_row(d, 0.0, d.u_m, 0.0, d.force(0.0), 0, 0))
+            P_u.append(0.0)
+            P_l.append(0.0)
+    if tick_ns is not None and not input_mode and next_tick <= t_ns[-1]:
+        stepper.on_tick(next_tick)
+    return _finish(rows, stepper.damper, P_u, P_l)
 
 
 @dataclass

@@ -1,0 +1,145 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""The input line: ``u_m(t)`` through timed samples, shared by the node and the offline tools."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+from .backend import Backend, get_backend
+
+__all__ = ['PiecewiseLinearInput', 'python_half_end']
+
+
+def python_half_end(ts: list, us: list, t_ns: int, dt_ns: int, n: int) -> tuple[list[float], list[float]]:
+    """:meth:`PiecewiseLinearInput.half_end` on knots ``ts`` (int ns) and values ``us`` (m), in Python.
+
+    Times doubled and taken relative to ``2 t_ns``: small exact integers (the kernel's
+    64-bit arithmetic gives the same), and the fraction in a segment is one correctly
+    rounded division of two of them.
+    """
+    top = len(ts) - 1
+    base2 = 2 * t_ns
+    last2, last_u = 2 * ts[-1] - base2, us[-1]
+    k = top
+    while k > 0 and 2 * ts[k - 1] - base2 >= dt_ns:
+        k -= 1
+    # the segment (k-1, k] in use: ends (doubled ns, relative) and values (m)
+    ta2, ua = (2 * ts[k - 1] - base2, us[k - 1]) if k > 0 else (0, 0.0)
+    tb2, ub = 2 * ts[k] - base2, us[k]
+    half, end = [], []
+    for j in range(1, 2 * n + 1):
+        q = j * dt_ns  # doubled query time, ns, relative
+        if q >= last2:
+            u = last_u
+        else:
+            while k < top and tb2 < q:
+                k += 1
+                ta2, ua = tb2, ub
+                tb2, ub = 2 * ts[k] - base2, us[k]
+            u = ub if k == 0 else ua + (ub - ua) * ((q - ta2) / (tb2 - ta2))
+        (half if j & 1 else end).append(u)
+    return half, end
+
+
+
+
+class PiecewiseLinearInput:
+    """``u_m(t)`` through samples ``(t_k, u_k)`` (integer nanoseconds, metres).
+
+    Segment ``k`` covers ``(t_{k-1}, t_k]``: :meth:`slope` at a sample time is
+    the slope of the segment that ends there (the step that ends at ``t_k``
+    uses the samples up to ``t_k``).  Before the first sample, the first value
+    holds; beyond the last one, the last value holds and the slope is 0.
+    Queries must not go backwards in time by more than ``keep`` samples; old
+    samples are dropped, so memory stays bounded in a long-running node.
+    """
+
+    def __init__(self, keep: int = 4, backend: Optional[Backend] = None) -> None:
+        self._t: list[int] = []
+        self._u: list[float] = []
+        self._keep = max(2, keep)
+        self._half_end = (backend or get_backend()).half_end
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def push(self, t_ns: int, u: float) -> None:
+        """Add a sample; ``t_ns`` must increase (an equal time replaces the last value)."""
+        if self._t and t_ns <= self._t[-1]:
+            if t_ns == self._t[-1]:
+                self._u[-1] = u
+                return
+            raise ValueError(f"sample time {t_ns} ns is before the last one ({self._t[-1]} ns)")
+        self._t.append(t_ns)
+        self._u.append(u)
+        if len(self._t) > self._keep:
+            del self._t[0]
+            del self._u[0]
+
+    def trim(self, t_ns: int) -> None:
+        """Forget the samples that no query at a time ``> t_ns`` needs (keeps at least two)."""
+        ts, us = self._t, self._u
+        k = 0
+        while len(ts) - k > 2 and ts[k + 1] <= t_ns:
+            k += 1
+        if k:
+            del ts[:k]
+            del us[:k]
+
+    @property
+    def last(self) -> tuple[int, float]:
+        return self._t[-1], self._u[-1]
+
+    def _segment(self, t_ns: int) -> int:
+        """Index k >= 1 of the segment (t_{k-1}, t_k] holding t_ns, or 0/len for outside."""
+        ts = self._t
+        k = len(ts) - 1
+        while k > 0 and ts[k - 1] >= t_ns:
+            k -= 1
+        return k
+
+    def value(self, t_ns: float) -> float:
+        """``u_m`` at ``t_ns`` (m); linear between samples."""
+        ts, us = self._t, self._u
+        if t_ns >= ts[-1]:
+            return us[-1]
+        k = self._segment(t_ns)
+        if k == 0:
+            return us[0]
+        t0, t1 = ts[k - 1], ts[k]
+        return us[k - 1] + (us[k] - us[k - 1]) * ((t_ns - t0) / (t1 - t0))
+
+    def half_end(self, t_ns: int, dt_ns: int, n: int) -> tuple[list[float], list[float]]:
+        """``u_m`` at ``t + (j + 1/2) dt`` and at ``t + (j + 1) dt`` for ``j < n``: two lists, m.
+
+        The stepping's inputs in one pass.  Times are doubled and kept as integers, so
+        every query time is exact however large ``t_ns`` is (wall-clock ns since 1970
+        exceed the 2^53 that a float holds exactly), and the fraction within a segment
+        is one correctly rounded division of two integers.  Compiled as
+        ``damper_ros.core._kernel.half_end`` (the same numbers).
+        """
+        return self._half_end(self._t, self._u, t_ns, dt_ns, n)
+
+    def slope(self, t_ns: float) -> float:
+        """``d u_m / dt`` of the segment holding ``t_ns`` (m/s)."""
+        ts, us = self._t, self._u
+        if t_ns > ts[-1] or len(ts) < 2:
+            return 0.0
+        k = self._segment(t_ns)
+        if k == 0:
+            return 0.0
+        return (us[k] - us[k - 1]) / ((ts[k] - ts[k - 1]) * 1e-9)

@@ -1,0 +1,436 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The stream policy: how timed samples and clock ticks become model steps and outputs.
+
+:class:`LiveStepper` owns every rule between a displacement stream and the
+model; the node, the offline replay (:func:`damper_ros.core.simulate.run_samples`),
+the tests and the benchmarks all call it.  It reads no clock: every call
+carries its time in integer nanoseconds.
+
+* :meth:`LiveStepper.on_sample` accepts or rejects a sample (non-finite,
+  beyond ``max_displacement``, implying a speed beyond ``max_velocity``); with
+  ``step_on: input`` it steps the model to the sample and returns the output.
+* :meth:`LiveStepper.on_tick` (``step_on: timer``) advances the model along
+  the input line and returns the output of the tick.
+
+The rules (each one is a method of its own below):
+
+* A tick that brought a sample adds the knot ``(tick time, latest sample)``
+  and steps towards the tick; a tick without one steps only to the last knot
+  and waits, so a late sample or a burst after a stall is a line of its true
+  mean slope, not a hold-then-jump.
+* Input older than ``input_timeout`` is stale: ``u_m`` is held and the model
+  steps on; when samples resume, the model is translated by the jump (no
+  velocity impulse) and the input line restarts.
+* At most ``max_substeps`` steps per call.  Timer mode carries the rest (the
+  model lags) up to ``input_timeout + max_substeps dt``; beyond that, and in
+  input mode at once, the start of the stretch is skipped by a translation.
+* The clock going backwards, or a reset, re-anchors the model at rest at the
+  latest sample.
+* A non-finite output (never expected) is suppressed and re-anchors the model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+import enum
+import math
+from typing import Callable, NamedTuple, Optional
+
+from .inputs import PiecewiseLinearInput
+from .model import Damper, PROJ_CLOSED, PROJ_OPEN, StepReport
+from .params import ModelParams, NodeSettings
+
+__all__ = ['Health', 'LiveStepper', 'Output', 'StreamCounters', 'TraceFn', 'Verdict',
+           'advance_along']
+
+#: Knots kept on the input line; it is trimmed to the model's time after every step, so it
+#: grows only while the model lags (a memory bound, never reached in normal operation).
+TRACK_KEEP = 1 << 16
+#: How often a continuing stale input is logged again, ns.
+STALE_LOG_NS = 5_000_000_000
+#: Diagnostic levels, as diagnostic_msgs/DiagnosticStatus numbers them.
+OK, WARN, ERROR = 0, 1, 2
+
+#: ``trace(model_ns, v_m, report)`` after every single step (offline replays record rows).
+TraceFn = Callable[[int, float, StepReport], None]
+#: ``log(level, message)`` for the events a user should see (the node maps it to its logger).
+LogFn = Callable[[int, str], None]
+
+
+class Verdict(enum.Enum):
+    """What :meth:`LiveStepper.on_sample` did with a sample."""
+
+    ACCEPTED = 'accepted'
+    NONFINITE = 'rejected: not a finite number'
+    DISPLACEMENT = 'rejected: abs(u_m) beyond max_displacement'
+    VELOCITY = 'rejected: implies a speed beyond max_velocity'
+
+
+class Output(NamedTuple):
+    """One output: F_d (2.9) in N and the energies (3.5) in J at model time ``t_ns``."""
+
+    t_ns: int
+    F: float
+    E_u: float
+    E_l: float
+
+
+@dataclass
+class StreamCounters:
+    """Counts of everything the stepper did; :meth:`minus` gives the counts of a period."""
+
+    received: int = 0
+    accepted: int = 0
+    rejected_nonfinite: int = 0
+    rejected_displacement: int = 0
+    rejected_velocity: int = 0
+    duplicates: int = 0
+    ticks: int = 0
+    ticks_without_sample: int = 0
+    ticks_with_several: int = 0
+    overruns: int = 0
+    steps: int = 0
+    dropped_steps: int = 0
+    reanchors: int = 0
+    clock_jumps: int = 0
+    model_faults: int = 0
+    published: int = 0
+
+    def copy(self) -> 'StreamCounters':
+        """Return a snapshot."""
+        return dataclasses.replace(self)
+
+    def minus(self, mark: 'StreamCounters') -> 'StreamCounters':
+        """Return the counts since the snapshot ``mark``."""
+        return StreamCounters(**{f.name: getattr(self, f.name) - getattr(mark, f.name)
+                                 for f in dataclasses.fields(self)})
+
+    @property
+    def rejected(self) -> int:
+        """Return all rejected samples."""
+        return self.rejected_nonfinite + self.rejected_displacement + self.rejected_velocity
+
+
+class Health(NamedTuple):
+    """The stepper's state for diagnostics: a level (OK, WARN, ERROR), a word and the reasons."""
+
+    level: int
+    state: str
+    messages: list
+
+
+def advance_along(d: Damper, track: PiecewiseLinearInput, model_ns: int, n: int,
+                  dt_ns: int) -> tuple[StepReport, float]:
+    """Step ``d`` ``n`` times from ``model_ns`` along ``track``; return the report and v_m.
+
+    ``u_m`` at each half and end time comes from the piecewise-linear input;
+    ``v_m`` (m/s) is the slope of the segment holding the last end time.
+    """
+    rep = d.advance(*track.half_end(model_ns, dt_ns, n))
+    return rep, track.slope(model_ns + n * dt_ns)
+
+
+class _Rules(NamedTuple):
+    """The settings as the hot path uses them, derived once per change."""
+
+    timeout_ns: float  # input_timeout, ns (inf: never stale)
+    tick_s: float  # tick period, s
+    max_u: float  # m
+    max_v: float  # m/s
+    cap: float  # max_substeps (inf: unbounded)
+    carry_limit: float  # steps of lag that timer mode carries before it drops
+
+
+class LiveStepper:
+    """The model behind a stream of timed samples; see the module docstring for the rules.
+
+    ``live=False`` switches the live rules off (no gates but the finite check,
+    never stale, no step cap, nothing dropped): an offline replay in which
+    every sample is a knot.  ``trace`` is called after every single step.
+    """
+
+    def __init__(self, params: ModelParams, settings: NodeSettings, live: bool = True,
+                 log: Optional[LogFn] = None, trace: Optional[TraceFn] = None,
+                 backend: Optional[str] = None) -> None:
+        self.params = params
+        self.damper = Damper(params, backend=backend)
+        self.counters = StreamCounters()
+        self.live = live
+        self.input_mode = settings.step_on == 'input'
+        self._log = log or (lambda level, message: None)
+        self._trace = trace
+        self.update_settings(settings)
+        self._dt_ns = params.dt_ns
+        self._pending: Optional[ModelParams] = None
+        self._track = PiecewiseLinearInput(keep=TRACK_KEEP, backend=self.damper.backend)
+        self.model_ns = 0
+        self.v_m = 0.0
+        self.anchored = False
+        self.stale = False
+        self._reset_requested = False
+        self.latest: Optional[tuple[int, float]] = None  # (time ns, u_m) of the last accepted
+        self.substeps_last = 0
+        self._accepted_at_tick = 0
+        self._stale_logged_ns: Optional[int] = None
+
+    # -- settings and parameters ---------------------------------------------------
+    def update_settings(self, settings: NodeSettings) -> None:
+        """Use new node settings from the next call on (``step_on`` is read-only)."""
+        self.settings = settings
+        dt_ns = self.params.dt_ns
+        if self.live:
+            timeout_ns = int(settings.input_timeout * 1e9)
+            self._rules = _Rules(
+                timeout_ns=timeout_ns, tick_s=1.0 / settings.publish_rate,
+                max_u=settings.max_displacement, max_v=settings.max_velocity,
+                cap=settings.max_substeps,
+                carry_limit=(timeout_ns + settings.max_substeps * dt_ns) // dt_ns)
+        else:
+            self._rules = _Rules(math.inf, 1.0 / settings.publish_rate, math.inf, math.inf,
+                                 math.inf, math.inf)
+
+    def set_params(self, params: ModelParams) -> None:
+        """Use new physical parameters from the next tick or sample (or reset) on."""
+        self._pending = params
+
+    def _apply_pending(self) -> None:
+        if self._pending is not None:
+            self.damper.set_params(self._pending)
+            self.params, self._pending = self._pending, None
+
+    # -- input ---------------------------------------------------------------------
+    def on_sample(self, t_ns: int, u: float) -> tuple[Verdict, Optional[Output]]:
+        """Accept or reject the sample ``u`` (m) taken at ``t_ns``.
+
+        Return the verdict and, in input mode, the output of the step to the
+        sample (None in timer mode, for a rejected sample, or a suppressed output).
+        """
+        c, r = self.counters, self._rules
+        c.received += 1
+        if not math.isfinite(u):
+            c.rejected_nonfinite += 1
+            return Verdict.NONFINITE, None
+        if abs(u) > r.max_u:
+            c.rejected_displacement += 1
+            return Verdict.DISPLACEMENT, None
+        previous = self.latest
+        if previous is not None:
+            t_ref, u_ref = previous
+            gap_ns = t_ns - t_ref
+            # implied speed against the last accepted sample, over at least one tick (samples
+            # between two ticks are collapsed anyway); not checked across a stale gap
+            span = max(gap_ns * 1e-9, r.tick_s)
+            if gap_ns <= r.timeout_ns and abs(u - u_ref) / span > r.max_v:
+                c.rejected_velocity += 1
+                return Verdict.VELOCITY, None
+            if u == u_ref:
+                c.duplicates += 1  # a repeated value: harmless (a held sensor), counted
+        c.accepted += 1
+        self.latest = (t_ns, u)
+        if self.input_mode:
+            return Verdict.ACCEPTED, self._step_on_input(t_ns, u, previous)
+        return Verdict.ACCEPTED, None
+
+    # -- stepping --------------------------------------------------------------------
+    def on_tick(self, now_ns: int) -> Optional[Output]:
+        """Advance the model along the input line towards ``now_ns``; return the tick's output.
+
+        None before the first sample, or when the output is suppressed.
+        """
+        c = self.counters
+        c.ticks += 1
+        if self.latest is None:
+            return None  # waiting for the first sample
+        self._apply_pending()
+        new = c.accepted - self._accepted_at_tick  # input/tick alignment, for diagnostics
+        self._accepted_at_tick = c.accepted
+        if new == 0:
+            c.ticks_without_sample += 1
+        elif new > 1:
+            c.ticks_with_several += 1
+        t_sample, u = self.latest  # while stale this is the held value
+        stale = now_ns - t_sample > self._rules.timeout_ns
+        if stale:
+            self._log_stale(now_ns, t_sample, u)
+        elif self.stale and self.anchored:
+            self._reanchor(u)
+        self.stale = stale
+        if not self._restart_if_needed(now_ns, u):
+            if new or stale:
+                self._track.push(now_ns, u)  # stale: u is the held value, the last knot's
+                self._advance_to(now_ns, carry=True)
+            else:
+                self._advance_to(self._track.last[0], carry=True)  # to the last knot, then wait
+        return self._output()
+
+    def _step_on_input(self, now_ns: int, u: float,
+                       previous: Optional[tuple[int, float]]) -> Optional[Output]:
+        """``step_on: input``: step the model to this sample (no backlog is ever carried)."""
+        self.counters.ticks += 1
+        self._apply_pending()
+        restarted = self._restart_if_needed(now_ns, u)
+        if not restarted and previous is not None and now_ns - previous[0] > self._rules.timeout_ns:
+            self._reanchor(u, at_ns=now_ns)  # resumed after a stale gap: translate, no impulse
+            self.model_ns = now_ns
+            self.v_m = 0.0
+        elif not restarted:
+            self._track.push(now_ns, u)
+            self._advance_to(now_ns, carry=False)
+        self.stale = False
+        return self._output()
+
+    def _log_stale(self, now_ns: int, t_sample: int, u: float) -> None:
+        if self.stale and self._stale_logged_ns is not None \
+                and now_ns - self._stale_logged_ns <= STALE_LOG_NS:
+            return
+        self._stale_logged_ns = now_ns
+        self._log(WARN, f'input stale for {(now_ns - t_sample) * 1e-9:.3g} s (> input_timeout = '
+                        f'{self.settings.input_timeout:g} s): holding u_m = {u:.6g} m')
+
+    def _anchor(self, now_ns: int, u: float) -> None:
+        """(Re)start the model at rest relative to ``u``, at time ``now_ns``."""
+        self.damper.reset(u)
+        self._track = PiecewiseLinearInput(keep=TRACK_KEEP, backend=self.damper.backend)
+        self._track.push(now_ns, u)
+        self.model_ns = now_ns
+        self.v_m = 0.0
+        self.anchored = True
+
+    def _restart_if_needed(self, now_ns: int, u: float) -> bool:
+        """Anchor before the first step, after a reset request, or if the clock went back."""
+        if self.anchored and not self._reset_requested and now_ns >= self.model_ns:
+            return False
+        if self.anchored and not self._reset_requested:
+            self.counters.clock_jumps += 1
+            self._log(WARN, 'clock went backwards: model re-anchored at the latest sample')
+        self._reset_requested = False
+        self._anchor(now_ns, u)
+        return True
+
+    def _reanchor(self, u: float, at_ns: Optional[int] = None) -> None:
+        """Samples resumed after a stale gap: translate the model by the jump (no impulse).
+
+        The displacement during the gap is unknown; it is taken as a slow motion
+        that the sub-pistons followed, so their relative positions and velocities
+        are kept (:meth:`Damper.translate`) and the input line restarts at the new
+        value, from ``at_ns`` (default: the last knot).
+        """
+        t_last, held = self._track.last
+        shift = u - held
+        self.damper.translate(shift)
+        self._track = PiecewiseLinearInput(keep=TRACK_KEEP, backend=self.damper.backend)
+        self._track.push(t_last if at_ns is None else at_ns, u)
+        self.counters.reanchors += 1
+        self._log(OK, f'input resumed: model translated by {shift:.6g} m (no velocity impulse)')
+
+    def _advance_to(self, target_ns: int, carry: bool) -> None:
+        """Step along the input line towards ``target_ns``, at most ``max_substeps`` steps.
+
+        A call that needs more is an overrun.  With ``carry`` (timer mode) the
+        rest is carried unless the lag exceeds ``input_timeout + max_substeps dt``;
+        without it (input mode) everything beyond the cap is dropped at once, so
+        each output is at its sample's time.  A drop skips the start of the stretch
+        by a translation, which keeps gaps, velocities and F_d (no force jump).
+        The remainder below one ``dt`` carries to the next call.
+        """
+        c, r, dt_ns = self.counters, self._rules, self._dt_ns
+        behind = (target_ns - self.model_ns) // dt_ns
+        if behind > r.cap:
+            c.overruns += 1
+            if behind > (r.carry_limit if carry else r.cap):
+                skip = behind - r.cap
+                t_new = self.model_ns + skip * dt_ns
+                self.damper.translate(self._track.value(t_new) - self.damper.u_m)
+                self.model_ns = t_new
+                c.dropped_steps += skip
+                behind = r.cap
+        n = int(max(0, min(behind, r.cap)))  # 0 when the target is less than one dt ahead
+        if n:
+            if self._trace is None:
+                _, self.v_m = advance_along(self.damper, self._track, self.model_ns, n, dt_ns)
+                self.model_ns += n * dt_ns
+            else:
+                for _ in range(n):
+                    rep, self.v_m = advance_along(self.damper, self._track, self.model_ns, 1, dt_ns)
+                    self.model_ns += dt_ns
+                    self._trace(self.model_ns, self.v_m, rep)
+            self._track.trim(self.model_ns)
+        self.substeps_last = n
+        c.steps += n
+
+    def _output(self) -> Optional[Output]:
+        d = self.damper
+        F = d.force(self.v_m)
+        E_u, E_l = d.ledger_u.E, d.ledger_l.E
+        if not (math.isfinite(F) and math.isfinite(E_u) and math.isfinite(E_l)):
+            # never expected (the core keeps every state finite); defined anyway
+            self.counters.model_faults += 1
+            self._log(ERROR, 'non-finite model output: nothing published, model re-anchored')
+            self._reset_requested = True
+            return None
+        self.counters.published += 1
+        return Output(self.model_ns, F, E_u, E_l)
+
+    # -- reset and health ------------------------------------------------------------
+    def reset(self, now_ns: int) -> Optional[float]:
+        """Restore the initial state at the latest sample; return its u_m, or None if none yet."""
+        self._apply_pending()
+        if self.latest is None:
+            return None
+        u = self.latest[1]
+        self._anchor(now_ns, u)
+        return u
+
+    def lag_ns(self, now_ns: int) -> Optional[int]:
+        """Return how far the model's time is behind ``now_ns``, ns (None before the start)."""
+        return now_ns - self.model_ns if self.anchored else None
+
+    def health(self, now_ns: int, period: StreamCounters) -> Health:
+        """Level, state and reasons at ``now_ns``; ``period`` holds the counts of the last period."""
+        level, msgs = OK, []
+        if self.latest is None:
+            return Health(WARN, 'waiting', ['waiting for the first sample'])
+        age_ns = now_ns - self.latest[0]
+        if self.stale or age_ns > self._rules.timeout_ns:
+            level, state = WARN, 'stale'
+            msgs.append(f'input stale: no sample for {age_ns * 1e-9:.3g} s, u_m held')
+        else:
+            state = 'running'
+        if period.rejected:
+            level = max(level, WARN)
+            msgs.append(f'{period.rejected} samples rejected')
+        if period.dropped_steps:
+            level = max(level, WARN)
+            msgs.append(f'{period.dropped_steps} model steps dropped (the node fell behind by '
+                        f'more than input_timeout + max_substeps dt)')
+        lag = self.lag_ns(now_ns)
+        if lag is not None and lag > self._rules.cap * self._dt_ns:
+            level = max(level, WARN)
+            msgs.append(f'model {lag * 1e-6:.3g} ms behind the clock (late input, or catching up)')
+        if self.anchored and self.damper.locked:
+            level = ERROR
+            msgs.append('hydraulic lock: both channels closed, C_m held at C_m_max')
+        if period.model_faults:
+            level = ERROR
+            msgs.append('non-finite model output suppressed')
+        return Health(level, state, msgs)
+
+    def projections(self) -> dict[str, int]:
+        """Projection counts since the last anchor, by side and bound."""
+        pc = self.damper.proj_counts
+        return {'proj_upper_closed': pc[('u', PROJ_CLOSED)], 'proj_upper_open': pc[('u', PROJ_OPEN)],
+                'proj_lower_closed': pc[('l', PROJ_CLOSED)], 'proj_lower_open': pc[('l', PROJ_OPEN)]}

@@ -1,0 +1,81 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The node's ``/diagnostics`` status, built from the live stepper's health and counters."""
+
+from __future__ import annotations
+
+import math
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+from ..core.stream import LiveStepper, StreamCounters, WARN
+
+__all__ = ['build_status']
+
+
+def build_status(name: str, stepper: LiveStepper, now_ns: int, period: StreamCounters,
+                 span_s: float, topic: str, publishers: int) -> DiagnosticStatus:
+    """Return the status at ``now_ns``: ``period`` holds the counts of the last ``span_s``."""
+    health = stepper.health(now_ns, period)
+    level, msgs = health.level, list(health.messages)
+    if health.state == 'waiting':
+        msgs = [f'waiting for the first sample on {topic}']
+    if publishers > 1:
+        level = max(level, WARN)
+        msgs.append(f'{publishers} publishers on {topic}: their samples interleave')
+    s, d = stepper.counters, stepper.damper
+    rate = (lambda count: count / span_s if span_s > 0 else 0.0)  # noqa: E731
+    latest = stepper.latest
+    age = (now_ns - latest[0]) * 1e-9 if latest is not None else math.nan
+    lag = stepper.lag_ns(now_ns)
+    locked = stepper.anchored and d.locked
+    kv = {
+        'state': health.state,
+        'input_rate_hz': f'{rate(period.accepted):.1f}',
+        'input_age_s': f'{age:.4f}' if math.isfinite(age) else 'none',
+        'step_on': stepper.settings.step_on,
+        'tick_rate_hz': f'{rate(period.ticks):.1f}',
+        'substeps_per_tick': str(stepper.substeps_last),
+        'steps_per_s': f'{rate(period.steps):.0f}',
+        'overruns': str(s.overruns),
+        'dropped_steps': str(s.dropped_steps),
+        'input_publishers': str(publishers),
+        'samples_received': str(s.received),
+        'duplicate_samples': str(s.duplicates),
+        'samples_accepted': str(s.accepted),
+        'rejected_nonfinite': str(s.rejected_nonfinite),
+        'rejected_displacement': str(s.rejected_displacement),
+        'rejected_velocity': str(s.rejected_velocity),
+        **{k: str(v) for k, v in stepper.projections().items()},
+        'energy_residual_upper_J': f'{d.ledger_u.residual:.6g}',
+        'energy_residual_lower_J': f'{d.ledger_l.residual:.6g}',
+        'projection_defect_upper_J': f'{d.ledger_u.P:.6g}',
+        'projection_defect_lower_J': f'{d.ledger_l.P:.6g}',
+        'lock': 'true' if locked else 'false',
+        'lock_steps': str(d.lock_steps),
+        'gap_upper_m': f'{d.t_u:.6g}',
+        'gap_lower_m': f'{d.t_l:.6g}',
+        'model_time_s': f'{d.t:.4f}',
+        'model_lag_s': f'{lag * 1e-9:.4f}' if lag is not None else 'none',
+        'ticks_without_sample': str(s.ticks_without_sample),
+        'ticks_with_several_samples': str(s.ticks_with_several),
+        'reanchors': str(s.reanchors),
+        'clock_jumps': str(s.clock_jumps),
+        'model_faults': str(s.model_faults),
+    }
+    status = DiagnosticStatus(level=bytes([level]), name=name, message='; '.join(msgs or ['running']),
+                              hardware_id='damper_ros')
+    status.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+    return status

@@ -1,0 +1,73 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""Spinning a node until Ctrl-C or SIGTERM, with a clean exit (status 0, no traceback)."""
+
+from __future__ import annotations
+
+import signal
+from typing import Any
+
+from rclpy.executors import SingleThreadedExecutor
+# rclpy exports no public name for the error a shut-down context raises inside spin_once
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+
+__all__ = ['spin', 'StopRequest']
+
+
+class StopRequest:
+    """SIGINT/SIGTERM handler that only records the request.
+
+    rclpy's own handler chains to Python's default SIGINT handler, which raises
+    KeyboardInterrupt inside whatever callback runs; the EventsExecutor then logs it
+    as a callback failure with a stack trace.  Recording the signal and leaving the
+    spin loop between callbacks gives a clean exit with status 0.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.requested = True
+
+    def restore(self) -> None:
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+
+def spin(node: Node, stop: StopRequest, executor_name: str) -> None:
+    """Spin until a stop request or shutdown, as a ``spin_once`` loop of the executor named.
+
+    A loop (rather than ``executor.spin()``) because ``EventsExecutor().spin()`` was
+    seen to run no callbacks and ignore signals with these Jazzy wheels, while
+    ``spin_once`` works; the same loop serves the SingleThreadedExecutor.
+    """
+    if executor_name == "events":
+        from rclpy.experimental import EventsExecutor  # noqa: PLC0415
+
+        executor = EventsExecutor(context=node.context)
+    else:
+        executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while not stop.requested and node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except _rclpy.RCLError:
+        if node.context.ok():  # else: the context was shut down under us, a clean stop
+            raise
+    finally:
+        executor.shutdown(timeout_sec=1.0)
