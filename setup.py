@@ -37,8 +37,13 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     # the model's hot loops, compiled; same numbers as the Python (damper_ros/core/_kernel.c)
-    ext_modules=[Extension(f'{package_name}.core._kernel', [f'{package_name}/core/_kernel.c'],
-                           extra_compile_args=['-O2', '-ffp-contract=off'])],
+    ext_modules=[
+        Extension(
+            f'{package_name}.core._kernel',
+            [f'{package_name}/core/_kernel.c'],
+            extra_compile_args=['-O2', '-ffp-contract=off'],
+        )
+    ],
     cmdclass={'build_ext': OptionalBuildExt},
     install_requires=['setuptools'],
     zip_safe=False,

@@ -40,12 +40,13 @@ from damper_ros.core.model import Damper, coefficients, integrate_subpiston, mid
 from damper_ros.core.params import ModelParams, NodeSettings
 from damper_ros.core.stream import LiveStepper
 
-__all__ = ["main"]
+__all__ = ['main']
 
 
 # ---------------------------------------------------------------------------
 # Reporting
 # ---------------------------------------------------------------------------
+
 
 @dataclass
 class Table:
@@ -55,21 +56,25 @@ class Table:
     notes: list[str] = field(default_factory=list)
 
     def markdown(self) -> str:
-        out = [f"### {self.title}", "", "| " + " | ".join(self.columns) + " |",
-               "|" + "---|" * len(self.columns)]
-        out += ["| " + " | ".join(r) + " |" for r in self.rows]
+        out = [
+            f'### {self.title}',
+            '',
+            '| ' + ' | '.join(self.columns) + ' |',
+            '|' + '---|' * len(self.columns),
+        ]
+        out += ['| ' + ' | '.join(r) + ' |' for r in self.rows]
         if self.notes:
-            out.append("")
-            out += [f"- {n}" for n in self.notes]
-        return "\n".join(out) + "\n"
+            out.append('')
+            out += [f'- {n}' for n in self.notes]
+        return '\n'.join(out) + '\n'
 
 
-def _spread(values: list[float], fmt: str = "{:.3g}") -> str:
+def _spread(values: list[float], fmt: str = '{:.3g}') -> str:
     """``median (min..max)`` of repetitions."""
     med = statistics.median(values)
     if len(values) == 1:
         return fmt.format(med)
-    return f"{fmt.format(med)} ({fmt.format(min(values))}..{fmt.format(max(values))})"
+    return f'{fmt.format(med)} ({fmt.format(min(values))}..{fmt.format(max(values))})'
 
 
 def _reps(fn: Callable[[], float], reps: int) -> list[float]:
@@ -77,26 +82,29 @@ def _reps(fn: Callable[[], float], reps: int) -> list[float]:
 
 
 def machine_info() -> list[str]:
-    cpu = platform.processor() or "?"
+    cpu = platform.processor() or '?'
     try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            m = re.search(r"model name\s*:\s*(.*)", fh.read())
+        with open('/proc/cpuinfo', encoding='utf-8') as fh:
+            m = re.search(r'model name\s*:\s*(.*)', fh.read())
             cpu = m.group(1).strip() if m else cpu
     except OSError:
         pass
     versions = []
-    for pkg in ("numpy", "scipy", "ros-jazzy-rclpy", "ros-jazzy-rmw-fastrtps-cpp"):
+    for pkg in ('numpy', 'scipy', 'ros-jazzy-rclpy', 'ros-jazzy-rmw-fastrtps-cpp'):
         try:
-            versions.append(f"{pkg} {importlib.metadata.version(pkg)}")
+            versions.append(f'{pkg} {importlib.metadata.version(pkg)}')
         except importlib.metadata.PackageNotFoundError:
-            versions.append(f"{pkg} (not installed)")
-    return [f"machine: {os.cpu_count()} cores, {cpu}, {platform.system()} {platform.release()}",
-            f"Python {platform.python_version()}; " + ", ".join(versions)]
+            versions.append(f'{pkg} (not installed)')
+    return [
+        f'machine: {os.cpu_count()} cores, {cpu}, {platform.system()} {platform.release()}',
+        f'Python {platform.python_version()}; ' + ', '.join(versions),
+    ]
 
 
 # ---------------------------------------------------------------------------
 # 1. The model step, and a plain implementation of the same step
 # ---------------------------------------------------------------------------
+
 
 def plain_step(p: ModelParams, c, state: list, u_half: float, u_end: float, v_end: float) -> float:
     """The same step written plainly, as a user would: the formulas as functions, called per step.
@@ -122,7 +130,11 @@ def plain_step(p: ModelParams, c, state: list, u_half: float, u_end: float, v_en
     (tu, pu, au, su), (tl, pl, al, sl) = out
     S = max(p.n_u * pu + p.n_l * pl, p.A_m**2 / p.C_m_max)
     C_m = p.A_m**2 / S
-    terms = sum(n * (ph / S) ** 3 / a**2 for n, ph, a, t in ((p.n_u, pu, au, tu), (p.n_l, pl, al, tl)) if t > 0)
+    terms = sum(
+        n * (ph / S) ** 3 / a**2
+        for n, ph, a, t in ((p.n_u, pu, au, tu), (p.n_l, pl, al, tl))
+        if t > 0
+    )
     Ct_m = p.rho * p.A_m**3 / (2 * p.C_d**2) * terms
     F = C_m * v_end + Ct_m * abs(v_end) * v_end
     for sp, V in ((su, state[1]), (sl, state[3])):
@@ -146,11 +158,13 @@ def bench_model(quick: bool) -> Table:
         d.advance_with_forces(uh, ue, ve)
         return N / (time.perf_counter() - t)
 
-    def fused_tick(backend: Optional[str] = None) -> float:  # the node's use: F_d once per 10 steps
+    def fused_tick(
+        backend: Optional[str] = None,
+    ) -> float:  # the node's use: F_d once per 10 steps
         d = Damper(p, backend=backend)
         t = time.perf_counter()
         for k in range(0, N, 10):
-            d.advance(uh[k:k + 10], ue[k:k + 10])
+            d.advance(uh[k : k + 10], ue[k : k + 10])
             d.force(ve[k + 9])
         return N / (time.perf_counter() - t)
 
@@ -180,35 +194,47 @@ def bench_model(quick: bool) -> Table:
     agree = max(abs(a - b) for a, b in zip(F_fast, F_plain)) / max(map(abs, F_plain))
 
     def python(fn: Callable[..., float]) -> Callable[[], float]:
-        return lambda: fn("python")
+        return lambda: fn('python')
 
-    kernel = "C kernel" if compiled_available() else "C kernel NOT BUILT: Python loops"
+    kernel = 'C kernel' if compiled_available() else 'C kernel NOT BUILT: Python loops'
     rows = {}
-    for name, fn in ((f"Damper.advance, F_d every step ({kernel})", fused),
-                     (f"Damper.advance, 10 steps + F_d per tick ({kernel})", fused_tick),
-                     (f"Damper.step + Damper.force every step ({kernel})", per_step),
-                     ("Damper.advance, F_d every step (its Python loops)", python(fused)),
-                     ("Damper.advance, 10 steps + F_d per tick (its Python loops)", python(fused_tick)),
-                     ("plain Python step (peer)", plain)):
+    for name, fn in (
+        (f'Damper.advance, F_d every step ({kernel})', fused),
+        (f'Damper.advance, 10 steps + F_d per tick ({kernel})', fused_tick),
+        (f'Damper.step + Damper.force every step ({kernel})', per_step),
+        ('Damper.advance, F_d every step (its Python loops)', python(fused)),
+        ('Damper.advance, 10 steps + F_d per tick (its Python loops)', python(fused_tick)),
+        ('plain Python step (peer)', plain),
+    ):
         rows[name] = _reps(fn, reps)
-    base = statistics.median(rows["plain Python step (peer)"])
-    table = Table("Full model step, scalar (both sub-pistons, projection, ledger, F_d): Case 2, Table 1, dt = 1e-4 s",
-                  ["implementation", "steps/s", "x plain", "share of one core for real time at dt = 1e-4"])
+    base = statistics.median(rows['plain Python step (peer)'])
+    table = Table(
+        'Full model step, scalar (both sub-pistons, projection, ledger, F_d): Case 2, Table 1, dt'
+        ' = 1e-4 s',
+        ['implementation', 'steps/s', 'x plain', 'share of one core for real time at dt = 1e-4'],
+    )
     for name, vals in rows.items():
         med = statistics.median(vals)
-        table.rows.append([name, _spread(vals), f"{med / base:.2f}", f"{1e4 / med * 100:.2f} %"])
-    table.notes.append(f"{reps} repetitions of {N} steps ({n_plain} for the plain step); "
-                       f"F_d of the fast path and of the plain step agree to {agree:.1e} (relative).")
-    table.notes.append("the C kernel (damper_ros/core/_kernel.c, built with the package) runs the same operations in the "
-                       "same order as the Python loops, and gives the same doubles (test/test_kernel.py); the "
-                       "Python loops are what runs where no C compiler was at hand.")
-    table.notes.append("targets: >= 5e5 full steps/s; real time at dt = 1e-4 at most 2 % of a core.")
+        table.rows.append([name, _spread(vals), f'{med / base:.2f}', f'{1e4 / med * 100:.2f} %'])
+    table.notes.append(
+        f'{reps} repetitions of {N} steps ({n_plain} for the plain step); '
+        f'F_d of the fast path and of the plain step agree to {agree:.1e} (relative).'
+    )
+    table.notes.append(
+        'the C kernel (damper_ros/core/_kernel.c, built with the package) runs the same operations'
+        ' in the same order as the Python loops, and gives the same doubles (test/test_kernel.py);'
+        ' the Python loops are what runs where no C compiler was at hand.'
+    )
+    table.notes.append(
+        'targets: >= 5e5 full steps/s; real time at dt = 1e-4 at most 2 % of a core.'
+    )
     return table
 
 
 # ---------------------------------------------------------------------------
 # 2. Against scipy.integrate.solve_ivp on the sub-piston equation (3.1)
 # ---------------------------------------------------------------------------
+
 
 def bench_ivp(quick: bool) -> Table:
     from scipy.integrate import solve_ivp  # noqa: PLC0415
@@ -228,8 +254,17 @@ def bench_ivp(quick: bool) -> Table:
     def jac(t, y):
         return [[0.0, 1.0], [-K / M, -(C + 2.0 * Ct * abs(y[1])) / M]]
 
-    ref = solve_ivp(rhs, (0.0, T), [U0, V0], method="Radau", jac=jac, rtol=1e-13, atol=1e-16,
-                    t_eval=grid, dense_output=False)
+    ref = solve_ivp(
+        rhs,
+        (0.0, T),
+        [U0, V0],
+        method='Radau',
+        jac=jac,
+        rtol=1e-13,
+        atol=1e-16,
+        t_eval=grid,
+        dense_output=False,
+    )
     U_ref, V_ref = ref.y
 
     def midpoint(dt: float):
@@ -239,23 +274,39 @@ def bench_ivp(quick: bool) -> Table:
         Us, Vs = integrate_subpiston(M, K, C, Ct, dt, U0, V0, f)
         el = time.perf_counter() - t0
         every = round(0.01 / dt)
-        U = np.concatenate([[U0], np.array(Us)[every - 1::every]])
-        V = np.concatenate([[V0], np.array(Vs)[every - 1::every]])
+        U = np.concatenate([[U0], np.array(Us)[every - 1 :: every]])
+        V = np.concatenate([[V0], np.array(Vs)[every - 1 :: every]])
         return el, np.max(np.abs(U - U_ref)), np.max(np.abs(V - V_ref))
 
     def ivp(method: str, rtol: float, t_end: float):
-        kw = dict(jac=jac) if method in ("Radau", "BDF", "LSODA") else {}
+        kw = dict(jac=jac) if method in ('Radau', 'BDF', 'LSODA') else {}
         g = grid[grid <= t_end + 1e-12]
         t0 = time.perf_counter()
-        sol = solve_ivp(rhs, (0.0, t_end), [U0, V0], method=method, rtol=rtol, atol=rtol * 1e-6, t_eval=g, **kw)
+        sol = solve_ivp(
+            rhs, (0.0, t_end), [U0, V0], method=method, rtol=rtol, atol=rtol * 1e-6, t_eval=g, **kw
+        )
         el = time.perf_counter() - t0
         n = len(g)
-        return el, np.max(np.abs(sol.y[0] - U_ref[:n])), np.max(np.abs(sol.y[1] - V_ref[:n])), sol.nfev
+        return (
+            el,
+            np.max(np.abs(sol.y[0] - U_ref[:n])),
+            np.max(np.abs(sol.y[1] - V_ref[:n])),
+            sol.nfev,
+        )
 
-    table = Table(f"Sub-piston equation (3.1), Case 3, Table 1, T = {T:g} s, projection off: time to reach "
-                  f"max |U error| <= {tol:g} m",
-                  ["method", "setting that meets it", "wall time [s]", "x midpoint", "max |U err| [m]",
-                   "max |V err| [m/s]", "RHS evaluations"])
+    table = Table(
+        f'Sub-piston equation (3.1), Case 3, Table 1, T = {T:g} s, projection off: time to reach '
+        f'max |U error| <= {tol:g} m',
+        [
+            'method',
+            'setting that meets it',
+            'wall time [s]',
+            'x midpoint',
+            'max |U err| [m]',
+            'max |V err| [m/s]',
+            'RHS evaluations',
+        ],
+    )
     # the midpoint scheme: the largest dt of a ladder that meets the tolerance
     for dt in (2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4, 1e-4):
         el, eu, ev = midpoint(dt)
@@ -263,10 +314,19 @@ def bench_ivp(quick: bool) -> Table:
             break
     times = [el] + [midpoint(dt)[0] for _ in range(2)]
     mid_t = statistics.median(times)
-    table.rows.append(["midpoint (3.4), Theorem 1", f"dt = {dt:g} s", _spread(times), "1.00", f"{eu:.1e}",
-                       f"{ev:.1e}", "-"])
-    for method in ("LSODA", "Radau", "BDF", "RK45"):
-        t_end = T if method != "RK45" else min(T, 0.02)  # explicit: stiffness bounds its step
+    table.rows.append(
+        [
+            'midpoint (3.4), Theorem 1',
+            f'dt = {dt:g} s',
+            _spread(times),
+            '1.00',
+            f'{eu:.1e}',
+            f'{ev:.1e}',
+            '-',
+        ]
+    )
+    for method in ('LSODA', 'Radau', 'BDF', 'RK45'):
+        t_end = T if method != 'RK45' else min(T, 0.02)  # explicit: stiffness bounds its step
         found = None
         for rtol in (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
             el, eu, ev, nfev = ivp(method, rtol, t_end)
@@ -274,26 +334,53 @@ def bench_ivp(quick: bool) -> Table:
                 found = (rtol, el, eu, ev, nfev)
                 break
         if found is None:
-            table.rows.append([method, "none down to rtol 1e-12", f"{el:.3g}", "-", f"{eu:.1e}", f"{ev:.1e}",
-                               str(nfev)])
+            table.rows.append(
+                [
+                    method,
+                    'none down to rtol 1e-12',
+                    f'{el:.3g}',
+                    '-',
+                    f'{eu:.1e}',
+                    f'{ev:.1e}',
+                    str(nfev),
+                ]
+            )
             continue
         rtol, el, eu, ev, nfev = found
         times = [el] + [ivp(method, rtol, t_end)[0] for _ in range(2)]
         scale = T / t_end
         wall = statistics.median(times) * scale
-        label = f"rtol = {rtol:g}, atol = {rtol * 1e-6:g}"
+        label = f'rtol = {rtol:g}, atol = {rtol * 1e-6:g}'
         if scale != 1:
-            label += f" (run to {t_end:g} s, time x{scale:g})"
-        table.rows.append([method, label, _spread([x * scale for x in times]), f"{wall / mid_t:.1f}",
-                           f"{eu:.1e}", f"{ev:.1e}", str(nfev)])
+            label += f' (run to {t_end:g} s, time x{scale:g})'
+        table.rows.append(
+            [
+                method,
+                label,
+                _spread([x * scale for x in times]),
+                f'{wall / mid_t:.1f}',
+                f'{eu:.1e}',
+                f'{ev:.1e}',
+                str(nfev),
+            ]
+        )
     table.notes += [
-        "reference: Radau with rtol 1e-13, atol 1e-16 and the analytic Jacobian; errors on a 0.01 s grid.",
-        "Radau, BDF and LSODA get the analytic Jacobian; RK45 is explicit and the equation is stiff "
-        "(dt C/M ~ 300 at dt = 1e-4), so it is run over a short span and its time scaled up.",
-        "V: the midpoint rule is A- but not L-stable; from Case 3's initial values (off the slow solution) "
-        "its V carries a decaying step-to-step ripple (docs/MODEL.md), which is where the stiff adaptive "
-        "solvers (Radau, BDF, LSODA) are more accurate in V for the same U accuracy.",
-        "target: the midpoint scheme at least 5 times faster than the fastest solve_ivp method.",
+        (
+            'reference: Radau with rtol 1e-13, atol 1e-16 and the analytic Jacobian; errors on a'
+            ' 0.01 s grid.'
+        ),
+        (
+            'Radau, BDF and LSODA get the analytic Jacobian; RK45 is explicit and the equation is'
+            ' stiff (dt C/M ~ 300 at dt = 1e-4), so it is run over a short span and its time'
+            ' scaled up.'
+        ),
+        (
+            "V: the midpoint rule is A- but not L-stable; from Case 3's initial values (off the"
+            ' slow solution) its V carries a decaying step-to-step ripple (docs/MODEL.md), which'
+            ' is where the stiff adaptive solvers (Radau, BDF, LSODA) are more accurate in V for'
+            ' the same U accuracy.'
+        ),
+        'target: the midpoint scheme at least 5 times faster than the fastest solve_ivp method.',
     ]
     return table
 
@@ -302,51 +389,81 @@ def bench_ivp(quick: bool) -> Table:
 # 3. The batch stepper
 # ---------------------------------------------------------------------------
 
+
 def plain_numpy_step(c: dict, s: dict, uh, ue, v) -> np.ndarray:
     """The same batch step written with plain numpy expressions (np.where, temporaries): the peer."""
-    dt = c["dt"]
-    for side in ("u", "l"):
-        K, M, C, Ct = c["K" + side], c["M" + side], c["C" + side], c["Ct" + side]
-        U, V = s["U" + side], s["V" + side]
+    dt = c['dt']
+    for side in ('u', 'l'):
+        K, M, C, Ct = c['K' + side], c['M' + side], c['C' + side], c['Ct' + side]
+        U, V = s['U' + side], s['V' + side]
         a = 2 * M / dt + K * dt / 2 + C
         b = K * U - 2 * M / dt * V - K * uh
         Vb = -2 * b / (a + np.sqrt(a * a + 4 * Ct * np.abs(b)))
         U1 = U + Vb * dt
         rel = U1 - ue
-        U1 = np.where(rel < c["lo" + side], ue + c["lo" + side], np.where(rel > c["hi" + side], ue + c["hi" + side], U1))
-        s["U" + side], s["V" + side] = U1, 2 * Vb - V
-        t = np.clip(c["t0" + side] + c["s" + side] * (U1 - ue), 0, c["tm" + side])
-        s["t" + side] = t
-        s["ph" + side] = c["g" + side] * t**3 / np.log1p(2 * (c["R1" + side] - c["R0" + side]) / (2 * c["R0" + side] - t))
-        s["a" + side] = np.pi * t * (2 * np.where(v >= 0, c["R0" + side], c["R1" + side]) - t)
-    S = np.maximum(c["nu"] * s["phu"] + c["nl"] * s["phl"], c["S_lock"])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        terms = sum(np.where(s["t" + x] > 0, c["n" + x] * (s["ph" + x] / S) ** 3 / s["a" + x] ** 2, 0.0) for x in "ul")
-    Ct_m = c["k_dyn"] * terms
-    F = c["A2"] / S * v + Ct_m * np.abs(v) * v
-    for side in ("u", "l"):
-        V = s["V" + side]
-        F = F + c["C" + side] * V + c["Ct" + side] * np.abs(V) * V
+        U1 = np.where(
+            rel < c['lo' + side],
+            ue + c['lo' + side],
+            np.where(rel > c['hi' + side], ue + c['hi' + side], U1),
+        )
+        s['U' + side], s['V' + side] = U1, 2 * Vb - V
+        t = np.clip(c['t0' + side] + c['s' + side] * (U1 - ue), 0, c['tm' + side])
+        s['t' + side] = t
+        s['ph' + side] = (
+            c['g' + side]
+            * t**3
+            / np.log1p(2 * (c['R1' + side] - c['R0' + side]) / (2 * c['R0' + side] - t))
+        )
+        s['a' + side] = np.pi * t * (2 * np.where(v >= 0, c['R0' + side], c['R1' + side]) - t)
+    S = np.maximum(c['nu'] * s['phu'] + c['nl'] * s['phl'], c['S_lock'])
+    with np.errstate(divide='ignore', invalid='ignore'):
+        terms = sum(
+            np.where(s['t' + x] > 0, c['n' + x] * (s['ph' + x] / S) ** 3 / s['a' + x] ** 2, 0.0)
+            for x in 'ul'
+        )
+    Ct_m = c['k_dyn'] * terms
+    F = c['A2'] / S * v + Ct_m * np.abs(v) * v
+    for side in ('u', 'l'):
+        V = s['V' + side]
+        F = F + c['C' + side] * V + c['Ct' + side] * np.abs(V) * V
     return F
 
 
 def _plain_setup(params: list[ModelParams]) -> tuple[dict, dict]:
     cs = [coefficients(p) for p in params]
     arr = lambda f: np.array([f(c, p) for c, p in zip(cs, params)], dtype=float)  # noqa: E731
-    c = {"dt": cs[0].dt, "S_lock": arr(lambda c, p: c.S_lock), "A2": arr(lambda c, p: p.A_m**2),
-         "k_dyn": arr(lambda c, p: c.k_dyn), "nu": arr(lambda c, p: p.n_u), "nl": arr(lambda c, p: p.n_l)}
-    for side in ("u", "l"):
-        c.update({
-            "K" + side: arr(lambda c, p: getattr(c, "upper" if side == "u" else "lower").K),
-            "M" + side: arr(lambda c, p: getattr(c, "upper" if side == "u" else "lower").M),
-            "C" + side: arr(lambda c, p: getattr(c, "upper" if side == "u" else "lower").C),
-            "Ct" + side: arr(lambda c, p: getattr(c, "upper" if side == "u" else "lower").Ct),
-            **{k + side: arr(lambda c, p, k=k, a=a: getattr(getattr(c, "ch_" + side), a))
-               for k, a in (("lo", "rel_lo"), ("hi", "rel_hi"), ("t0", "t0"), ("s", "slope"), ("tm", "t_max"),
-                            ("g", "g"), ("R0", "R0"), ("R1", "R1"))},
-        })
+    c = {
+        'dt': cs[0].dt,
+        'S_lock': arr(lambda c, p: c.S_lock),
+        'A2': arr(lambda c, p: p.A_m**2),
+        'k_dyn': arr(lambda c, p: c.k_dyn),
+        'nu': arr(lambda c, p: p.n_u),
+        'nl': arr(lambda c, p: p.n_l),
+    }
+    for side in ('u', 'l'):
+        c.update(
+            {
+                'K' + side: arr(lambda c, p: getattr(c, 'upper' if side == 'u' else 'lower').K),
+                'M' + side: arr(lambda c, p: getattr(c, 'upper' if side == 'u' else 'lower').M),
+                'C' + side: arr(lambda c, p: getattr(c, 'upper' if side == 'u' else 'lower').C),
+                'Ct' + side: arr(lambda c, p: getattr(c, 'upper' if side == 'u' else 'lower').Ct),
+                **{
+                    k + side: arr(lambda c, p, k=k, a=a: getattr(getattr(c, 'ch_' + side), a))
+                    for k, a in (
+                        ('lo', 'rel_lo'),
+                        ('hi', 'rel_hi'),
+                        ('t0', 't0'),
+                        ('s', 'slope'),
+                        ('tm', 't_max'),
+                        ('g', 'g'),
+                        ('R0', 'R0'),
+                        ('R1', 'R1'),
+                    )
+                },
+            }
+        )
     n = len(params)
-    s = {"Uu": np.zeros(n), "Vu": np.zeros(n), "Ul": np.zeros(n), "Vl": np.zeros(n)}
+    s = {'Uu': np.zeros(n), 'Vu': np.zeros(n), 'Ul': np.zeros(n), 'Vl': np.zeros(n)}
     return c, s
 
 
@@ -356,10 +473,20 @@ def bench_batch(quick: bool) -> Table:
     sizes = (1000, 10_000) if not quick else (1000, 5000)
     steps = 100 if quick else 300
     reps = 3 if quick else 5
-    table = Table("Batch stepper: N independent dampers in lockstep (Case 2 scaled by a per-damper amplitude)",
-                  ["N", "window of Case 2", "sub-piston steps projected", "F_d evaluated",
-                   "BatchDamper [damper-steps/s]", "plain numpy peer [damper-steps/s]",
-                   "x plain numpy", "x scalar Damper.advance"])
+    table = Table(
+        'Batch stepper: N independent dampers in lockstep (Case 2 scaled by a per-damper'
+        ' amplitude)',
+        [
+            'N',
+            'window of Case 2',
+            'sub-piston steps projected',
+            'F_d evaluated',
+            'BatchDamper [damper-steps/s]',
+            'plain numpy peer [damper-steps/s]',
+            'x plain numpy',
+            'x scalar Damper.advance',
+        ],
+    )
     # scalar reference rate, same run
     p = ModelParams()
     d = Damper(p)
@@ -376,13 +503,20 @@ def bench_batch(quick: bool) -> Table:
     scalar_med = statistics.median(scalar)
     # two windows of Case 2: the start, where no gap is at a bound (the projection's
     # operations are skipped), and 250 ms in, where most sub-piston steps are projected
-    windows = [("0-30 ms (gaps free)", 0)] + ([] if quick else [("250-280 ms (gaps at a bound)", 2500)])
+    windows = [('0-30 ms (gaps free)', 0)] + (
+        [] if quick else [('250-280 ms (gaps at a bound)', 2500)]
+    )
     for N in sizes:
         amp = np.linspace(0.5, 1.5, N)
         params = [ModelParams()] * N
         for window, k0 in windows if N == max(sizes) else windows[:1]:
+
             def inp(k):
-                return amp * case.u_m((k + 0.5) * dt), amp * case.u_m((k + 1) * dt), amp * case.v_m((k + 1) * dt)
+                return (
+                    amp * case.u_m((k + 0.5) * dt),
+                    amp * case.u_m((k + 1) * dt),
+                    amp * case.v_m((k + 1) * dt),
+                )
 
             inputs = [inp(k) for k in range(k0, k0 + steps)]
             b0 = BatchDamper(params)
@@ -399,7 +533,9 @@ def bench_batch(quick: bool) -> Table:
                 for k, (uhk, uek, vk) in enumerate(inputs):
                     b.step(uhk, uek, vk if k % every == every - 1 else None)
                 rate = N * steps / (time.perf_counter() - t)
-                share.append((sum(int(v.sum()) for v in b.proj.values()) - projected) / (2 * N * steps))
+                share.append(
+                    (sum(int(v.sum()) for v in b.proj.values()) - projected) / (2 * N * steps)
+                )
                 return rate
 
             def plain() -> float:
@@ -410,32 +546,66 @@ def bench_batch(quick: bool) -> Table:
                 return N * steps / (time.perf_counter() - t)
 
             share: list = []
-            f, fd, pl = _reps(lambda: fast(1), reps), _reps(lambda: fast(10), reps), _reps(plain, reps)
-            for label, vals in (("every step", f), ("every 10th step", fd)):
-                table.rows.append([str(N), window, f"{100 * share[-1]:.0f}%", label, _spread(vals), _spread(pl),
-                                   f"{statistics.median(vals) / statistics.median(pl):.2f}",
-                                   f"{statistics.median(vals) / scalar_med:.1f}"])
+            f, fd, pl = (
+                _reps(lambda: fast(1), reps),
+                _reps(lambda: fast(10), reps),
+                _reps(plain, reps),
+            )
+            for label, vals in (('every step', f), ('every 10th step', fd)):
+                table.rows.append(
+                    [
+                        str(N),
+                        window,
+                        f'{100 * share[-1]:.0f}%',
+                        label,
+                        _spread(vals),
+                        _spread(pl),
+                        f'{statistics.median(vals) / statistics.median(pl):.2f}',
+                        f'{statistics.median(vals) / scalar_med:.1f}',
+                    ]
+                )
     # agreement with the scalar stepper, per damper
-    ps = [ModelParams(), ModelParams(r_u=1e-3, r_l=1e-3, rho=835.0), ModelParams(K_u=30000.0, M_l=0.1)]
+    ps = [
+        ModelParams(),
+        ModelParams(r_u=1e-3, r_l=1e-3, rho=835.0),
+        ModelParams(K_u=30000.0, M_l=0.1),
+    ]
     b = BatchDamper(ps)
     amp = np.array([1.0, 0.7, 1.2])
     ds = [Damper(q) for q in ps]
     worst = 0.0
     for k in range(2000):
-        Fb = b.step(amp * case.u_m((k + 0.5) * dt), amp * case.u_m((k + 1) * dt), amp * case.v_m((k + 1) * dt))
+        Fb = b.step(
+            amp * case.u_m((k + 0.5) * dt),
+            amp * case.u_m((k + 1) * dt),
+            amp * case.v_m((k + 1) * dt),
+        )
         for j, dj in enumerate(ds):
-            _, Fs = dj.advance_with_forces([amp[j] * case.u_m((k + 0.5) * dt)],
-                                           [amp[j] * case.u_m((k + 1) * dt)],
-                                           [amp[j] * case.v_m((k + 1) * dt)])
+            _, Fs = dj.advance_with_forces(
+                [amp[j] * case.u_m((k + 0.5) * dt)],
+                [amp[j] * case.u_m((k + 1) * dt)],
+                [amp[j] * case.v_m((k + 1) * dt)],
+            )
             worst = max(worst, abs(Fb[j] - Fs[0]) / max(abs(Fs[0]), 1.0))
-    table.notes += [f"{reps} repetitions of {steps} steps; scalar Damper.advance in the same run: "
-                    f"{_spread(scalar)} steps/s.",
-                    f"BatchDamper and the scalar stepper agree to {worst:.1e} (relative F_d, 2000 steps, 3 parameter sets).",
-                    "the plain numpy peer evaluates F_d every step; 'every 10th step' is BatchDamper with "
-                    "F_d at a 1 kHz output rate (dt = 1e-4), as the node and `damper_sim --grid` use it.",
-                    "the projection's array operations run only in a step where some damper meets a "
-                    "bound, so the window matters: both are shown.",
-                    "target: >= 2e7 damper-steps/s at N = 10,000."]
+    table.notes += [
+        (
+            f'{reps} repetitions of {steps} steps; scalar Damper.advance in the same run: '
+            f'{_spread(scalar)} steps/s.'
+        ),
+        (
+            f'BatchDamper and the scalar stepper agree to {worst:.1e} (relative F_d, 2000 steps, 3'
+            ' parameter sets).'
+        ),
+        (
+            "the plain numpy peer evaluates F_d every step; 'every 10th step' is BatchDamper with "
+            'F_d at a 1 kHz output rate (dt = 1e-4), as the node and `damper_sim --grid` use it.'
+        ),
+        (
+            "the projection's array operations run only in a step where some damper meets a "
+            'bound, so the window matters: both are shown.'
+        ),
+        'target: >= 2e7 damper-steps/s at N = 10,000.',
+    ]
     return table
 
 
@@ -443,15 +613,21 @@ def bench_batch(quick: bool) -> Table:
 # 4. The node under load (processes over DDS)
 # ---------------------------------------------------------------------------
 
+
 def _cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
-        fields = fh.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    with open(f'/proc/{pid}/stat', encoding='ascii') as fh:
+        fields = fh.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def _start(args: list[str], env: dict) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", *args], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, '-m', *args],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _stop(proc: subprocess.Popen) -> str:
@@ -462,7 +638,7 @@ def _stop(proc: subprocess.Popen) -> str:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-    return proc.stderr.read() if proc.stderr else ""
+    return proc.stderr.read() if proc.stderr else ''
 
 
 class _Probe:
@@ -476,10 +652,10 @@ class _Probe:
         self.rclpy = rclpy
         self.Float64 = Float64
         rclpy.init()
-        self.node = rclpy.create_node("damper_bench_probe")
-        self.pub = self.node.create_publisher(Float64, "displacement", 10)
+        self.node = rclpy.create_node('damper_bench_probe')
+        self.pub = self.node.create_publisher(Float64, 'displacement', 10)
         self.arrivals: list[tuple[int, float]] = []
-        self.node.create_subscription(Float64, "force", self._on_force, 100)
+        self.node.create_subscription(Float64, 'force', self._on_force, 100)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
 
@@ -506,17 +682,32 @@ class _Probe:
 
 
 def _target(kind: str, executor: str, extra: tuple[str, ...] = ()) -> list[str]:
-    if kind == "damper":
-        return ["damper_ros.ros.node", "--ros-args", "-p", f"executor:={executor}", *extra]
-    if kind == "damper_e10":
-        return ["damper_ros.ros.node", "--ros-args", "-p", f"executor:={executor}", "-p", "energy_every:=10", *extra]
-    if kind == "nomodel":
-        return ["benchmarks.peers", "no-model", "--ros-args", "-p", f"executor:={executor}", *extra]
-    if kind == "bare3":
-        return ["benchmarks.peers", "bare", "--executor", executor]
-    if kind == "bare1":
-        return ["benchmarks.peers", "bare", "--executor", executor, "--publishers", "1"]
-    return ["benchmarks.peers", "relay", "--executor", executor]
+    if kind == 'damper':
+        return ['damper_ros.ros.node', '--ros-args', '-p', f'executor:={executor}', *extra]
+    if kind == 'damper_e10':
+        return [
+            'damper_ros.ros.node',
+            '--ros-args',
+            '-p',
+            f'executor:={executor}',
+            '-p',
+            'energy_every:=10',
+            *extra,
+        ]
+    if kind == 'nomodel':
+        return [
+            'benchmarks.peers',
+            'no-model',
+            '--ros-args',
+            '-p',
+            f'executor:={executor}',
+            *extra,
+        ]
+    if kind == 'bare3':
+        return ['benchmarks.peers', 'bare', '--executor', executor]
+    if kind == 'bare1':
+        return ['benchmarks.peers', 'bare', '--executor', executor, '--publishers', '1']
+    return ['benchmarks.peers', 'relay', '--executor', executor]
 
 
 def bench_node_cpu(quick: bool, env: dict) -> Table:
@@ -525,26 +716,48 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
     # plumbing) gets the most repetitions; the rows that split or vary it fewer
     reps = 1 if quick else 10
     reps_aux = 1 if quick else 4
-    table = Table(f"Node CPU at publish_rate 1000 Hz, dt 1e-4 (10 steps per tick), 1 kHz input; "
-                  f"{window:g} s windows",
-                  ["process", "executor", "CPU [% of one core]", "above the bare plumbing [points]",
-                   "ticks/s seen by a listener", "tick period p50 / p99 / max [ms]"])
+    table = Table(
+        'Node CPU at publish_rate 1000 Hz, dt 1e-4 (10 steps per tick), 1 kHz input; '
+        f'{window:g} s windows',
+        [
+            'process',
+            'executor',
+            'CPU [% of one core]',
+            'above the bare plumbing [points]',
+            'ticks/s seen by a listener',
+            'tick period p50 / p99 / max [ms]',
+        ],
+    )
     results: dict[tuple[str, str], list[tuple[float, float, list[float]]]] = {}
     probe = _Probe()
     try:
         # interleaved (damper, bare, damper, bare, ...) so that the machine's drift hits both
         # alike; "above the bare plumbing" is the median of the paired differences
-        for executor in ("events", "single_threaded"):
+        for executor in ('events', 'single_threaded'):
             for rep in range(reps):
-                for kind in ("damper", "damper_e10", "nomodel", "bare3", "bare1"):
-                    if kind in ("damper_e10", "nomodel", "bare1") and (executor != "events" or rep >= reps_aux):
+                for kind in ('damper', 'damper_e10', 'nomodel', 'bare3', 'bare1'):
+                    if kind in ('damper_e10', 'nomodel', 'bare1') and (
+                        executor != 'events' or rep >= reps_aux
+                    ):
                         continue
                     proc = _start(_target(kind, executor), env)
-                    rig = _start(["damper_ros.ros.rig", "--case", "2", "--rate", "1000", "--duration", str(window + 4),
-                                  "--wait-for", ""], env)
+                    rig = _start(
+                        [
+                            'damper_ros.ros.rig',
+                            '--case',
+                            '2',
+                            '--rate',
+                            '1000',
+                            '--duration',
+                            str(window + 4),
+                            '--wait-for',
+                            '',
+                        ],
+                        env,
+                    )
                     try:
                         if not probe.wait_for(lambda: len(probe.arrivals) > 200, 20.0):
-                            raise RuntimeError(f"no stream from {kind}")
+                            raise RuntimeError(f'no stream from {kind}')
                         probe.spin_for(0.5)
                         probe.arrivals.clear()
                         c0, t0 = _cpu_s(proc.pid), time.monotonic()
@@ -552,38 +765,77 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
                         cpu = (_cpu_s(proc.pid) - c0) / (time.monotonic() - t0) * 100
                         arr = np.array([a for a, _ in probe.arrivals], dtype=float)
                         periods = np.diff(arr) * 1e-6
-                        results.setdefault((kind, executor), []).append((cpu, len(arr) / window, list(periods)))
+                        results.setdefault((kind, executor), []).append(
+                            (cpu, len(arr) / window, list(periods))
+                        )
                     finally:
                         _stop(rig)
                         _stop(proc)
                         probe.arrivals.clear()
     finally:
         probe.close()
-    names = {"damper": "damper_node", "damper_e10": "damper_node, energy_every:=10 (energies at 100 Hz)",
-             "nomodel": "damper_node with the model's stepping a no-op (peer: the node minus its model)",
-             "bare3": "bare plumbing (timer, sub, 3 pubs)", "bare1": "bare plumbing, 1 publisher (force only)"}
+    names = {
+        'damper': 'damper_node',
+        'damper_e10': 'damper_node, energy_every:=10 (energies at 100 Hz)',
+        'nomodel': (
+            "damper_node with the model's stepping a no-op (peer: the node minus its model)"
+        ),
+        'bare3': 'bare plumbing (timer, sub, 3 pubs)',
+        'bare1': 'bare plumbing, 1 publisher (force only)',
+    }
     for (kind, executor), runs in results.items():
         cpus = [r[0] for r in runs]
-        bare = results.get(("bare3", executor))
-        above = (_spread([c - b[0] for c, b in zip(cpus, bare)], "{:+.1f}")
-                 if bare and kind.startswith("damper") else "-")
+        bare = results.get(('bare3', executor))
+        above = (
+            _spread([c - b[0] for c, b in zip(cpus, bare)], '{:+.1f}')
+            if bare and kind.startswith('damper')
+            else '-'
+        )
         periods = np.concatenate([r[2] for r in runs])
-        jit = (f"{np.percentile(periods, 50):.3f} / {np.percentile(periods, 99):.3f} / {periods.max():.1f}"
-               if len(periods) else "-")
-        table.rows.append([names[kind], executor, _spread(cpus, "{:.1f}"), above,
-                           _spread([r[1] for r in runs], "{:.0f}"), jit])
+        jit = (
+            f'{np.percentile(periods, 50):.3f} / {np.percentile(periods, 99):.3f} /'
+            f' {periods.max():.1f}'
+            if len(periods)
+            else '-'
+        )
+        table.rows.append(
+            [
+                names[kind],
+                executor,
+                _spread(cpus, '{:.1f}'),
+                above,
+                _spread([r[1] for r in runs], '{:.0f}'),
+                jit,
+            ]
+        )
     table.notes += [
-        "CPU from /proc/<pid>/stat (user + system) over the window; the rig and the listener are separate processes.",
-        "the tick period is the listener's inter-arrival time of `force`: it includes the transport's jitter.",
-        f"{reps} interleaved repetitions of damper_node and the bare plumbing ({reps_aux} of the other rows, "
-        "interleaved with the first of them); 'above the bare plumbing' is the median (min..max) of the paired "
-        "differences, damper_node minus the bare plumbing run next to it.",
-        "the no-model peer (`python -m benchmarks.peers no-model`) splits damper_node's figure into the "
-        "model's stepping (damper_node minus it) and the node's own input checks, tick logic and publishing "
-        "(it minus the bare plumbing).",
-        "the bare plumbing's subscription has damper_node's default QoS (reliable, depth "
-        f"{NodeSettings().input_depth}).",
-        "target: damper_node at most 5 points of one core above the bare plumbing with the same executor.",
+        (
+            'CPU from /proc/<pid>/stat (user + system) over the window; the rig and the listener'
+            ' are separate processes.'
+        ),
+        (
+            "the tick period is the listener's inter-arrival time of `force`: it includes the"
+            " transport's jitter."
+        ),
+        (
+            f'{reps} interleaved repetitions of damper_node and the bare plumbing ({reps_aux} of'
+            ' the other rows, interleaved with the first of them); \'above the bare plumbing\' is'
+            ' the median (min..max) of the paired differences, damper_node minus the bare'
+            ' plumbing run next to it.'
+        ),
+        (
+            "the no-model peer (`python -m benchmarks.peers no-model`) splits damper_node's figure"
+            " into the model's stepping (damper_node minus it) and the node's own input checks,"
+            ' tick logic and publishing (it minus the bare plumbing).'
+        ),
+        (
+            "the bare plumbing's subscription has damper_node's default QoS (reliable, depth "
+            f'{NodeSettings().input_depth}).'
+        ),
+        (
+            'target: damper_node at most 5 points of one core above the bare plumbing with the'
+            ' same executor.'
+        ),
     ]
     return table
 
@@ -603,14 +855,18 @@ def bench_node_callbacks(quick: bool) -> Table:
     msgs = [Float64(data=case.u_m(k * 1e-3)) for k in range(n)]
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    table = Table("Node callbacks in-process: one 1 kHz sample and one tick (10 steps + F_d + 3 publishes)",
-                  ["callbacks", "per sample + tick [us]", "at 1 kHz [% of one core]"])
+    table = Table(
+        'Node callbacks in-process: one 1 kHz sample and one tick (10 steps + F_d + 3 publishes)',
+        ['callbacks', 'per sample + tick [us]', 'at 1 kHz [% of one core]'],
+    )
     try:
-        sim = [Parameter("use_sim_time", value=True)]
+        sim = [Parameter('use_sim_time', value=True)]
         node = DamperNode(context=ctx, parameter_overrides=sim)
-        node_py = DamperNode("damper_node_py", context=ctx, parameter_overrides=sim)
-        node_py.stepper = LiveStepper(node_py.stepper.params, node_py.stepper.settings, backend="python")
-        bare = BareNode(1000.0, "events", context=ctx, parameter_overrides=sim)
+        node_py = DamperNode('damper_node_py', context=ctx, parameter_overrides=sim)
+        node_py.stepper = LiveStepper(
+            node_py.stepper.params, node_py.stepper.settings, backend='python'
+        )
+        bare = BareNode(1000.0, 'events', context=ctx, parameter_overrides=sim)
         clock = node.get_clock()
         clock._set_ros_time_is_active(True)  # the sim-time override, set here instead of by /clock
         t_ns = 10**12
@@ -637,33 +893,55 @@ def bench_node_callbacks(quick: bool) -> Table:
         def python_loops() -> float:
             return run(node_py._on_displacement, node_py._on_tick)
 
-        kernel = "C kernel" if compiled_available() else "C kernel NOT BUILT: Python loops"
-        own = f"damper_node: _on_displacement + _on_tick ({kernel})"
-        rows = {own: [], "damper_node: _on_displacement + _on_tick (its Python loops)": [],
-                "bare plumbing: _on_sample + _on_tick": [],
-                "clock read: node.now_ns() with sim time (rcl handle)": [], "clock read: Clock.now().nanoseconds": [],
-                "clock read: node.now_ns() without sim time (time.time_ns())": []}
+        kernel = 'C kernel' if compiled_available() else 'C kernel NOT BUILT: Python loops'
+        own = f'damper_node: _on_displacement + _on_tick ({kernel})'
+        rows = {
+            own: [],
+            'damper_node: _on_displacement + _on_tick (its Python loops)': [],
+            'bare plumbing: _on_sample + _on_tick': [],
+            'clock read: node.now_ns() with sim time (rcl handle)': [],
+            'clock read: Clock.now().nanoseconds': [],
+            'clock read: node.now_ns() without sim time (time.time_ns())': [],
+        }
         for _ in range(reps):  # interleaved
             rows[own].append(run(node._on_displacement, node._on_tick))
-            rows["damper_node: _on_displacement + _on_tick (its Python loops)"].append(python_loops())
-            rows["bare plumbing: _on_sample + _on_tick"].append(run(bare._on_sample, bare._on_tick))
-            rows["clock read: node.now_ns() with sim time (rcl handle)"].append(per_call(node.now_ns))
-            rows["clock read: Clock.now().nanoseconds"].append(per_call(lambda: clock.now().nanoseconds))
-            rows["clock read: node.now_ns() without sim time (time.time_ns())"].append(per_call(time.time_ns))
+            rows['damper_node: _on_displacement + _on_tick (its Python loops)'].append(
+                python_loops()
+            )
+            rows['bare plumbing: _on_sample + _on_tick'].append(
+                run(bare._on_sample, bare._on_tick)
+            )
+            rows['clock read: node.now_ns() with sim time (rcl handle)'].append(
+                per_call(node.now_ns)
+            )
+            rows['clock read: Clock.now().nanoseconds'].append(
+                per_call(lambda: clock.now().nanoseconds)
+            )
+            rows['clock read: node.now_ns() without sim time (time.time_ns())'].append(
+                per_call(time.time_ns)
+            )
         assert node.stepper.counters.steps >= 10 * (n - 1)  # it did step: 10 steps per tick
         for label, vals in rows.items():
-            per_khz = [v / 10.0 for v in vals] if not label.startswith("clock") else None
-            table.rows.append([label, _spread(vals), _spread(per_khz, "{:.2f}") if per_khz else "-"])
+            per_khz = [v / 10.0 for v in vals] if not label.startswith('clock') else None
+            table.rows.append(
+                [label, _spread(vals), _spread(per_khz, '{:.2f}') if per_khz else '-']
+            )
         node.destroy_node()
         node_py.destroy_node()
         bare.destroy_node()
     finally:
         ctx.try_shutdown()
-    table.notes += [f"{reps} interleaved repetitions of {n} samples and ticks of Case 2 (sim time set directly); "
-                    "the time is that of the callbacks alone, timed around them.",
-                    "the first row minus the bare plumbing's is what the node adds in its callbacks; the second "
-                    "runs the model's Python loops instead of the C kernel (as where no compiler was at hand); "
-                    "the CPU table above adds the executor, DDS and the process as a whole."]
+    table.notes += [
+        (
+            f'{reps} interleaved repetitions of {n} samples and ticks of Case 2 (sim time set'
+            ' directly); the time is that of the callbacks alone, timed around them.'
+        ),
+        (
+            "the first row minus the bare plumbing's is what the node adds in its callbacks; the"
+            " second runs the model's Python loops instead of the C kernel (as where no compiler"
+            ' was at hand); the CPU table above adds the executor, DDS and the process as a whole.'
+        ),
+    ]
     return table
 
 
@@ -701,7 +979,7 @@ class _LatencyStream:
     AFTER_HIT_NS = 3_000_000
     STEP_M = 0.001  # +-1 mm
 
-    def __init__(self, probe: "_Probe") -> None:
+    def __init__(self, probe: '_Probe') -> None:
         self.probe = probe
         self.u = 0.0
         self.next_ns = time.monotonic_ns()
@@ -744,9 +1022,13 @@ class _LatencyStream:
 
         def settled() -> bool:
             now = time.monotonic_ns()
-            return (now >= not_before_ns and now - self.regular_since_ns >= 5 * self.PERIOD_NS
-                    and now - self.last_pub_ns < self.GAP_NS
-                    and bool(arrivals) and arrivals[-1][1] * sign > 0.0)
+            return (
+                now >= not_before_ns
+                and now - self.regular_since_ns >= 5 * self.PERIOD_NS
+                and now - self.last_pub_ns < self.GAP_NS
+                and bool(arrivals)
+                and arrivals[-1][1] * sign > 0.0
+            )
 
         deadline = time.monotonic_ns() + 1_000_000_000
         self.run(deadline, settled)
@@ -771,7 +1053,7 @@ class _LatencyStream:
         self._publish(t_pub)
         self.next_ns = t_pub + self.PERIOD_NS
         arrivals = probe.arrivals
-        answered = (lambda: any(F * sign > 0.0 for _, F in arrivals))
+        answered = lambda: any(F * sign > 0.0 for _, F in arrivals)
         self.run(t_pub + _MISS_NS, answered)
         for _ in range(50):  # what arrived while this process was descheduled is taken before
             if answered():  # giving up (with its late arrival time): a stall of ours is no miss
@@ -794,11 +1076,16 @@ def _grid_wakeups(seconds: float) -> np.ndarray:
     return np.diff(stamps) * 1e-6
 
 
-def _p99_above(node: np.ndarray, bare: np.ndarray, resamples: int = 2000) -> tuple[float, float, float]:
+def _p99_above(
+    node: np.ndarray, bare: np.ndarray, resamples: int = 2000
+) -> tuple[float, float, float]:
     """p99(node) - p99(bare) (ms) and its 5th and 95th percentile over bootstrap resamples of the probes."""
     rng = np.random.default_rng(0)  # fixed: the interval of given data is reproducible
-    diff = [np.percentile(rng.choice(node, node.size), 99) - np.percentile(rng.choice(bare, bare.size), 99)
-            for _ in range(resamples)]
+    diff = [
+        np.percentile(rng.choice(node, node.size), 99)
+        - np.percentile(rng.choice(bare, bare.size), 99)
+        for _ in range(resamples)
+    ]
     lo, hi = np.percentile(diff, [5, 95])
     return float(np.percentile(node, 99) - np.percentile(bare, 99)), float(lo), float(hi)
 
@@ -808,84 +1095,119 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
 
     probes = 100 if quick else 400
     reps = 1 if quick else 6
-    table = Table("End-to-end latency: publish a displacement sample -> receive the first force that includes it "
-                  "(round trip through the node, one machine, monotonic clock)",
-                  ["path", "p50 [ms]", "p99 [ms]", "max [ms]",
-                   "probes (misses [with a stall of our own], deferred, void, resyncs)",
-                   "node: re-anchors, dropped steps",
-                   "p99 of each repetition [ms]", "p99 above the bare hop [ms] (90 % interval)",
-                   "p99 of the probes the benchmark ran through [ms] (probes)"])
-    cases = [("bare relay (republish in the callback)", "relay", ()),
-             ("damper_node, step_on: timer (1 kHz)", "damper", ()),
-             ("damper_node, step_on: input", "damper", ("-p", "step_on:=input"))]
+    table = Table(
+        'End-to-end latency: publish a displacement sample -> receive the first force that'
+        ' includes it (round trip through the node, one machine, monotonic clock)',
+        [
+            'path',
+            'p50 [ms]',
+            'p99 [ms]',
+            'max [ms]',
+            'probes (misses [with a stall of our own], deferred, void, resyncs)',
+            'node: re-anchors, dropped steps',
+            'p99 of each repetition [ms]',
+            'p99 above the bare hop [ms] (90 % interval)',
+            'p99 of the probes the benchmark ran through [ms] (probes)',
+        ],
+    )
+    cases = [
+        ('bare relay (republish in the callback)', 'relay', ()),
+        ('damper_node, step_on: timer (1 kHz)', 'damper', ()),
+        ('damper_node, step_on: input', 'damper', ('-p', 'step_on:=input')),
+    ]
     grid_s = 2.0 if quick else 5.0
     grid = _grid_wakeups(grid_s)  # before any node runs: the machine alone
     probe = _Probe()
     out: dict[str, list[list[float]]] = {label: [] for label, _, _ in cases}
-    clean: dict[str, list[float]] = {label: [] for label, _, _ in cases}  # probes without a stall of our own
-    counts = {label: {"misses": 0, "misses_own": 0, "reanchors": 0, "dropped": 0, "deferred": 0, "void": 0,
-                      "resyncs": 0}
-              for label, _, _ in cases}
+    clean: dict[str, list[float]] = {
+        label: [] for label, _, _ in cases
+    }  # probes without a stall of our own
+    counts = {
+        label: {
+            'misses': 0,
+            'misses_own': 0,
+            'reanchors': 0,
+            'dropped': 0,
+            'deferred': 0,
+            'void': 0,
+            'resyncs': 0,
+        }
+        for label, _, _ in cases
+    }
     diag: list[dict[str, str]] = []  # key-values of damper_node's statuses
     probe.node.create_subscription(
-        DiagnosticArray, "/diagnostics",
-        lambda m: diag.extend({kv.key: kv.value for kv in s.values} for s in m.status if s.hardware_id == "damper_ros"),
-        10)
+        DiagnosticArray,
+        '/diagnostics',
+        lambda m: diag.extend(
+            {kv.key: kv.value for kv in s.values}
+            for s in m.status
+            if s.hardware_id == 'damper_ros'
+        ),
+        10,
+    )
     try:
-        # interleaved (relay, timer, input, relay, ...) so that the machine's stalls hit every path alike
+        # interleaved (relay, timer, input, relay, ...) so that the machine's stalls hit
+        # every path alike
         for _ in range(reps):
             for label, kind, extra in cases:
                 lat: list[float] = []
                 out[label].append(lat)
                 count = counts[label]
-                proc = _start(_target(kind, "events", extra), env)
+                proc = _start(_target(kind, 'events', extra), env)
                 try:
-                    if not probe.wait_for(lambda: probe.pub.get_subscription_count() > 0
-                                          and probe.node.count_publishers("force") > 0, 20.0):
-                        raise RuntimeError(f"{label}: no discovery")
+                    if not probe.wait_for(
+                        lambda: probe.pub.get_subscription_count() > 0
+                        and probe.node.count_publishers('force') > 0,
+                        20.0,
+                    ):
+                        raise RuntimeError(f'{label}: no discovery')
                     stream = _LatencyStream(probe)
                     stream.run(time.monotonic_ns() + 100_000_000)  # warm up at rest, then
                     stream.u = -_LatencyStream.STEP_M  # a step to the first probe's opposite
                     stream.run(time.monotonic_ns() + 100_000_000)
                     sign = 1.0
-                    t_prev = t_answer = time.monotonic_ns()  # (the warm-up's step: the first probe's due)
+                    t_prev = t_answer = (
+                        time.monotonic_ns()
+                    )  # (the warm-up's step: the first probe's due)
                     failures = 0
                     while len(lat) < probes:
                         if failures > 50:
-                            raise RuntimeError(f"{label}: the probe cannot settle ({count})")
-                        due = max(t_prev + _LatencyStream.HOLD_NS, t_answer + _LatencyStream.AFTER_HIT_NS)
+                            raise RuntimeError(f'{label}: the probe cannot settle ({count})')
+                        due = max(
+                            t_prev + _LatencyStream.HOLD_NS, t_answer + _LatencyStream.AFTER_HIT_NS
+                        )
                         if not stream.settle(-sign, due):
                             # the output has not taken the held step's sign in 1 s (a step the
                             # node bridged by a translation): step back, unmeasured, and go on
-                            count["resyncs"] += 1
+                            count['resyncs'] += 1
                             failures += 1
                             stream.u, sign = -stream.u, -sign
                             t_prev = t_answer = time.monotonic_ns()
                             continue
                         if time.monotonic_ns() > due + 1_000_000:
-                            count["deferred"] += 1
+                            count['deferred'] += 1
                         try:
                             ms, stalled = stream.fire(sign)
                         except _VoidProbe:
-                            count["void"] += 1
+                            count['void'] += 1
                             failures += 1
                             continue
                         failures = 0
                         t_prev = stream.t_probe
                         t_answer = time.monotonic_ns()
                         if ms is None:
-                            count["misses"] += 1
-                            count["misses_own"] += stalled
+                            count['misses'] += 1
+                            count['misses_own'] += stalled
                             ms = _MISS_NS * 1e-6
                         lat.append(ms)
                         if not stalled:
                             clean[label].append(ms)
                         sign = -sign
-                    if kind != "relay":  # the node's own counters, from its next status
+                    if kind != 'relay':  # the node's own counters, from its next status
                         diag.clear()
                         if probe.wait_for(lambda: bool(diag), 3.0):
-                            count["reanchors"] += int(diag[-1]["reanchors"])
-                            count["dropped"] += int(diag[-1]["dropped_steps"])
+                            count['reanchors'] += int(diag[-1]['reanchors'])
+                            count['dropped'] += int(diag[-1]['dropped_steps'])
                 finally:
                     _stop(proc)
     finally:
@@ -896,66 +1218,89 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     for label, runs in out.items():
         a = pooled[label]
         if not len(a):
-            table.rows.append([label, "-", "-", "-", "0", "-", "-", "-", "-"])
+            table.rows.append([label, '-', '-', '-', '0', '-', '-', '-', '-'])
             continue
         per_rep = [float(np.percentile(lat, 99)) for lat in runs if lat]
         c, n = clean[label], counts[label]
-        above = "-"
+        above = '-'
         if label != cases[0][0] and len(bare):
             d, lo, hi = _p99_above(a, bare)
-            above = f"{d:+.3f} ({lo:+.2f}..{hi:+.2f})"
-        table.rows.append([label, f"{np.percentile(a, 50):.3f}", f"{np.percentile(a, 99):.3f}", f"{a.max():.2f}",
-                           f"{len(a)} ({n['misses']} [{n['misses_own']}], {n['deferred']}, {n['void']}, {n['resyncs']})",
-                           f"{n['reanchors']}, {n['dropped']}" if kind_of[label] != "relay" else "-", _spread(per_rep, "{:.2f}"),
-                           above, f"{np.percentile(c, 99):.3f} ({len(c)})" if c else "-"])
+            above = f'{d:+.3f} ({lo:+.2f}..{hi:+.2f})'
+        table.rows.append(
+            [
+                label,
+                f'{np.percentile(a, 50):.3f}',
+                f'{np.percentile(a, 99):.3f}',
+                f'{a.max():.2f}',
+                (
+                    f"{len(a)} ({n['misses']} [{n['misses_own']}], {n['deferred']}, {n['void']},"
+                    f" {n['resyncs']})"
+                ),
+                f"{n['reanchors']}, {n['dropped']}" if kind_of[label] != 'relay' else '-',
+                _spread(per_rep, '{:.2f}'),
+                above,
+                f'{np.percentile(c, 99):.3f} ({len(c)})' if c else '-',
+            ]
+        )
     if len(bare):
-        table.notes.append(f"targets: timer mode p99 <= bare p99 + one tick ({np.percentile(bare, 99) + 1.0:.3f} ms, "
-                           f"+1 ms in the 'above' column); input mode p99 <= bare p99 + 0.2 ms "
-                           f"({np.percentile(bare, 99) + 0.2:.3f} ms).")
-    table.notes.append(f"the benchmark streams displacement at 1 kHz, as a rig does: the held value, with a step of "
-                       f"+-1 mm every {_LatencyStream.HOLD_NS / 1e6:g} ms; a probe is the step's first sample, and "
-                       "the first force of the step's sign after its publish answers it (each path's output "
-                       "follows the sign of the last step: the relay's force is the sample itself, damper_node's "
-                       "F_d keeps a residual of tens of N of that sign while the value is held, so a step after "
-                       "an irregular stretch of input, a slower line and a smaller force, is answered as early).  "
-                       "A probe is fired once the previous one has settled (the last force of its sign, at least "
-                       f"{_LatencyStream.HOLD_NS / 1e6:g} ms since it and {_LatencyStream.AFTER_HIT_NS / 1e6:g} ms "
-                       "since its answer) and the benchmark's own stream has been regular for 5 ms; 'deferred': "
-                       "probes that waited more than 1 ms beyond that; 'void': probes not fired because the "
-                       "benchmark's own stream had a gap right before them (fired again); 'resyncs': the output "
-                       "had not taken the held step's sign within 1 s (the node had bridged that step by a "
-                       "translation), so the held value was stepped back, unmeasured.  A probe unanswered "
-                       f"within {_MISS_NS / 1e6:g} ms is a miss and counts as that long (in brackets: misses during "
-                       "which the benchmark's own process was descheduled; what arrived meanwhile is taken "
-                       "before a probe is given up).  'node: re-anchors, dropped "
-                       "steps': damper_node's own counters (its status after the probes; summed over the "
-                       "repetitions): a gap in its input beyond input_timeout, or a lag beyond input_timeout + "
-                       "max_substeps dt (the node descheduled that long), is bridged by a translation without a "
-                       "velocity impulse, by design, so a step inside such a gap is not answered by a force of "
-                       "its sign: a miss.  All with the EventsExecutor.")
-    table.notes.append(f"{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool them.  "
-                       "On this VM the p99 is set by the processes being descheduled for tens of ms (the max "
-                       "column), and it moves by several ms from one repetition to the next.  'above the bare "
-                       "hop': the pooled p99's difference, with the 5th..95th percentile of that difference over "
-                       "2000 bootstrap resamples of each path's probes (probes taken as independent; the machine's "
-                       "stalls come in clusters, so the true interval is wider).  The last column keeps only the "
-                       "probes during which the benchmark's own process ran without a gap of more than "
-                       f"{_OWN_STALL_NS / 1e6:g} ms between two passes of its loop (its own stalls inflate every "
-                       "path's figure alike); the node's and DDS's stalls still count there.  The targets are "
-                       "stated for the p99 column.")
-    table.notes.append(f"the machine's own periodic wake-ups, which a timer-driven path pays on top of the hop (the "
-                       f"relay is woken by the sample alone): a plain Python loop sleeping to a 1 kHz grid, no rclpy, "
-                       f"{grid_s:g} s before the nodes ran: period p50 / p99 / max "
-                       f"{np.percentile(grid, 50):.3f} / {np.percentile(grid, 99):.3f} / {grid.max():.2f} ms, "
-                       f"{(grid > 1.5).mean() * 100:.1f} % of the periods longer than 1.5 ms.")
+        table.notes.append(
+            'targets: timer mode p99 <= bare p99 + one tick'
+            f' ({np.percentile(bare, 99) + 1.0:.3f} ms, +1 ms in the \'above\' column); input mode'
+            f' p99 <= bare p99 + 0.2 ms ({np.percentile(bare, 99) + 0.2:.3f} ms).'
+        )
+    table.notes.append(
+        'the benchmark streams displacement at 1 kHz, as a rig does: the held value, with a step'
+        f' of +-1 mm every {_LatencyStream.HOLD_NS / 1e6:g} ms; a probe is the step\'s first'
+        ' sample, and the first force of the step\'s sign after its publish answers it (each'
+        ' path\'s output follows the sign of the last step: the relay\'s force is the sample'
+        ' itself, damper_node\'s F_d keeps a residual of tens of N of that sign while the value'
+        ' is held, so a step after an irregular stretch of input, a slower line and a smaller'
+        ' force, is answered as early).  A probe is fired once the previous one has settled (the'
+        f' last force of its sign, at least {_LatencyStream.HOLD_NS / 1e6:g} ms since it and'
+        f' {_LatencyStream.AFTER_HIT_NS / 1e6:g} ms since its answer) and the benchmark\'s own'
+        ' stream has been regular for 5 ms; \'deferred\': probes that waited more than 1 ms'
+        ' beyond that; \'void\': probes not fired because the benchmark\'s own stream had a gap'
+        ' right before them (fired again); \'resyncs\': the output had not taken the held step\'s'
+        ' sign within 1 s (the node had bridged that step by a translation), so the held value'
+        f' was stepped back, unmeasured.  A probe unanswered within {_MISS_NS / 1e6:g} ms is a'
+        ' miss and counts as that long (in brackets: misses during which the benchmark\'s own'
+        ' process was descheduled; what arrived meanwhile is taken before a probe is given up). '
+        ' \'node: re-anchors, dropped steps\': damper_node\'s own counters (its status after the'
+        ' probes; summed over the repetitions): a gap in its input beyond input_timeout, or a lag'
+        ' beyond input_timeout + max_substeps dt (the node descheduled that long), is bridged by'
+        ' a translation without a velocity impulse, by design, so a step inside such a gap is not'
+        ' answered by a force of its sign: a miss.  All with the EventsExecutor.'
+    )
+    table.notes.append(
+        f'{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool'
+        ' them.  On this VM the p99 is set by the processes being descheduled for tens of ms (the'
+        ' max column), and it moves by several ms from one repetition to the next.  \'above the'
+        ' bare hop\': the pooled p99\'s difference, with the 5th..95th percentile of that'
+        ' difference over 2000 bootstrap resamples of each path\'s probes (probes taken as'
+        ' independent; the machine\'s stalls come in clusters, so the true interval is wider). '
+        ' The last column keeps only the probes during which the benchmark\'s own process ran'
+        f' without a gap of more than {_OWN_STALL_NS / 1e6:g} ms between two passes of its loop'
+        ' (its own stalls inflate every path\'s figure alike); the node\'s and DDS\'s stalls'
+        ' still count there.  The targets are stated for the p99 column.'
+    )
+    table.notes.append(
+        "the machine's own periodic wake-ups, which a timer-driven path pays on top of the hop"
+        ' (the relay is woken by the sample alone): a plain Python loop sleeping to a 1 kHz grid,'
+        f' no rclpy, {grid_s:g} s before the nodes ran: period p50 / p99 / max'
+        f' {np.percentile(grid, 50):.3f} / {np.percentile(grid, 99):.3f} / {grid.max():.2f} ms,'
+        f' {(grid > 1.5).mean() * 100:.1f} % of the periods longer than 1.5 ms.'
+    )
     return table
 
 
 def bench_node_rate(quick: bool, env: dict) -> Table:
     duration = 1.5 if quick else 3.0
     rates = (1000, 5000, 10000, 20000)
-    table = Table(f"Highest input rate without losing samples (damper_node, default parameters, {duration:g} s per rate)",
-                  ["offered rate [samples/s]", "sent", "received by the node", "lost", "rejected"])
+    table = Table(
+        'Highest input rate without losing samples (damper_node, default parameters,'
+        f' {duration:g} s per rate)',
+        ['offered rate [samples/s]', 'sent', 'received by the node', 'lost', 'rejected'],
+    )
     import rclpy  # noqa: PLC0415
     from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
 
@@ -964,42 +1309,62 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
 
     def on_diag(msg) -> None:
         for s in msg.status:
-            if s.hardware_id == "damper_ros":
+            if s.hardware_id == 'damper_ros':
                 latest.clear()
                 latest.update({kv.key: kv.value for kv in s.values})
 
-    probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     try:
         for rate in rates:
-            proc = _start(_target("damper", "events", ("-p", "diagnostics_period:=0.25")), env)
-            rig = _start(["damper_ros.ros.rig", "--case", "2", "--rate", str(rate), "--duration", str(duration)], env)
+            proc = _start(_target('damper', 'events', ('-p', 'diagnostics_period:=0.25')), env)
+            rig = _start(
+                [
+                    'damper_ros.ros.rig',
+                    '--case',
+                    '2',
+                    '--rate',
+                    str(rate),
+                    '--duration',
+                    str(duration),
+                ],
+                env,
+            )
             try:
                 rig.wait(duration + 30)
-                text = rig.stderr.read() if rig.stderr else ""
-                m = re.search(r"done: (\d+) samples", text)
+                text = rig.stderr.read() if rig.stderr else ''
+                m = re.search(r'done: (\d+) samples', text)
                 sent = int(m.group(1)) if m else -1
                 latest.clear()
-                probe.wait_for(lambda: bool(latest) and int(latest.get("samples_received", "0")) >= sent, 3.0)
+                probe.wait_for(
+                    lambda: bool(latest) and int(latest.get('samples_received', '0')) >= sent, 3.0
+                )
                 probe.spin_for(0.6)  # one more diagnostics period
-                recv = int(latest.get("samples_received", "0"))
-                rej = sum(int(latest.get(k, "0")) for k in ("rejected_nonfinite", "rejected_displacement",
-                                                           "rejected_velocity"))
-                table.rows.append([str(rate), str(sent), str(recv), str(max(sent - recv, 0)), str(rej)])
+                recv = int(latest.get('samples_received', '0'))
+                rej = sum(
+                    int(latest.get(k, '0'))
+                    for k in ('rejected_nonfinite', 'rejected_displacement', 'rejected_velocity')
+                )
+                table.rows.append(
+                    [str(rate), str(sent), str(recv), str(max(sent - recv, 0)), str(rej)]
+                )
             finally:
                 _stop(rig)
                 _stop(proc)
     finally:
         probe.close()
     del rclpy
-    table.notes.append("the rig publishes from its own process with a sleep-paced loop (reliable QoS; depth 10000 on the "
-                       "rig, the node's default input_depth 10000); `received` is the node's `samples_received` diagnostic.  Target: >= 10k/s "
-                       "(20k/s stretch).")
+    table.notes.append(
+        'the rig publishes from its own process with a sleep-paced loop (reliable QoS; depth 10000'
+        ' on the rig, the node\'s default input_depth 10000); `received` is the node\'s'
+        ' `samples_received` diagnostic.  Target: >= 10k/s (20k/s stretch).'
+    )
     return table
 
 
 # ---------------------------------------------------------------------------
 # 5. Process faults (RELIABILITY.md)
 # ---------------------------------------------------------------------------
+
 
 def bench_faults(quick: bool, env: dict) -> Table:
     """kill -9 and restart, against a plain rclpy publisher in the same situation; signal exit times."""
@@ -1014,21 +1379,21 @@ def bench_faults(quick: bool, env: dict) -> Table:
         """Start ``kind``, feed it samples, return seconds from the start to the first force received."""
         probe.arrivals.clear()
         t0 = time.monotonic()
-        proc = _start(_target(kind, "events"), run_env)
+        proc = _start(_target(kind, 'events'), run_env)
         try:
             k = 0
             while not probe.arrivals:
                 if time.monotonic() - t0 > 30.0:
-                    return float("nan")
+                    return float('nan')
                 probe.pub.publish(probe.Float64(data=1e-6 * k))
                 k += 1
                 probe.executor.spin_once(timeout_sec=0.001)
             took = probe.arrivals[0][0] * 1e-9 - t0
             probe.spin_for(0.3)
-            before = set(glob.glob("/dev/shm/fastrtps_*"))
+            before = set(glob.glob('/dev/shm/fastrtps_*'))
             proc.send_signal(signal.SIGKILL)
             proc.wait(5)
-            shm_left.append(len(set(glob.glob("/dev/shm/fastrtps_*")) - before))
+            shm_left.append(len(set(glob.glob('/dev/shm/fastrtps_*')) - before))
             probe.spin_for(0.3)
             return took
         finally:
@@ -1037,45 +1402,71 @@ def bench_faults(quick: bool, env: dict) -> Table:
                 proc.wait()
 
     try:
-        fastdds_id = dict(env, **{participant.ENV_CHOICE: "auto"})
+        fastdds_id = dict(env, **{participant.ENV_CHOICE: 'auto'})
         for kind, label, run_env in (
-                ("bare1", "plain rclpy publisher (1 kHz timer, 1 publisher)", env),
-                ("relay", "plain rclpy relay (publishes each sample it receives)", env),
-                ("damper", "damper_node", env),
-                ("damper", f"damper_node with {participant.ENV_CHOICE}=auto (Fast DDS picks the id)", fastdds_id)):
+            ('bare1', 'plain rclpy publisher (1 kHz timer, 1 publisher)', env),
+            ('relay', 'plain rclpy relay (publishes each sample it receives)', env),
+            ('damper', 'damper_node', env),
+            (
+                'damper',
+                f'damper_node with {participant.ENV_CHOICE}=auto (Fast DDS picks the id)',
+                fastdds_id,
+            ),
+        ):
             first_message_after_start(kind, run_env)  # a first start, then kill -9
-            rows[f"{label}: restart after kill -9, start -> first message [s]"] = [
-                first_message_after_start(kind, run_env) for _ in range(reps)]
-        for sig, name in ((signal.SIGINT, "SIGINT"), (signal.SIGTERM, "SIGTERM")):
+            rows[f'{label}: restart after kill -9, start -> first message [s]'] = [
+                first_message_after_start(kind, run_env) for _ in range(reps)
+            ]
+        for sig, name in ((signal.SIGINT, 'SIGINT'), (signal.SIGTERM, 'SIGTERM')):
             times, codes = [], []
             for _ in range(reps):
-                proc = subprocess.Popen([sys.executable, "-m", "damper_ros.ros.node"], env=env,
-                                        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-                probe.wait_for(lambda: probe.node.count_publishers("force") > 0, 20.0)
+                proc = subprocess.Popen(
+                    [sys.executable, '-m', 'damper_ros.ros.node'],
+                    env=env,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                )
+                probe.wait_for(lambda: probe.node.count_publishers('force') > 0, 20.0)
                 probe.spin_for(0.5)
                 t0 = time.monotonic()
                 proc.send_signal(sig)
                 _, err = proc.communicate(timeout=10)
                 times.append(time.monotonic() - t0)
                 codes.append(f"{proc.returncode}{' traceback' if 'Traceback' in err else ''}")
-                probe.wait_for(lambda: probe.node.count_publishers("force") == 0, 10.0)
-            rows[f"damper_node: {name} -> exit [s] (exit codes: {', '.join(sorted(set(codes)))})"] = times
+                probe.wait_for(lambda: probe.node.count_publishers('force') == 0, 10.0)
+            rows[
+                f"damper_node: {name} -> exit [s] (exit codes: {', '.join(sorted(set(codes)))})"
+            ] = times
     finally:
         probe.close()
-    table = Table("Process faults", ["scenario", "median (min..max)", "repetitions"])
+    table = Table('Process faults', ['scenario', 'median (min..max)', 'repetitions'])
     for label, vals in rows.items():
-        table.rows.append([label, _spread(vals, "{:.3f}"), str(len(vals))])
+        table.rows.append([label, _spread(vals, '{:.3f}'), str(len(vals))])
     table.notes += [
-        "restart: the process is started again at once after `kill -9` of the previous one, with the benchmark "
-        "publishing displacement all along; the figure is from the start to the first `force` received.",
-        f"Fast DDS shared-memory files left in /dev/shm by each kill -9: {shm_left}; none stopped a restart "
-        "(Fast DDS reclaims segments whose owner is gone; `fastdds shm clean` in a ROS install removes them).",
-        "damper_node, like the relay, publishes only once a sample has reached it (nothing before the first "
-        "sample), so a sample must reach the restarted process; the plain publisher's samples go to the probe's "
-        "unchanged ports.  Started again at once, a process gets the killed one's participant id and ports from "
-        "Fast DDS, and the probe, which still holds the killed participant, reaches a reader there only seconds "
-        "later (the relay's and the `auto` row); damper_node takes the next id of its own (damper_ros/participant.py).",
-        "target: damper_node streams again within 1 s of the plain publisher; SIGINT and SIGTERM exit 0 within 1 s.",
+        (
+            'restart: the process is started again at once after `kill -9` of the previous one,'
+            ' with the benchmark publishing displacement all along; the figure is from the start'
+            ' to the first `force` received.'
+        ),
+        (
+            f'Fast DDS shared-memory files left in /dev/shm by each kill -9: {shm_left}; none'
+            ' stopped a restart (Fast DDS reclaims segments whose owner is gone; `fastdds shm'
+            ' clean` in a ROS install removes them).'
+        ),
+        (
+            'damper_node, like the relay, publishes only once a sample has reached it (nothing'
+            ' before the first sample), so a sample must reach the restarted process; the plain'
+            ' publisher\'s samples go to the probe\'s unchanged ports.  Started again at once, a'
+            ' process gets the killed one\'s participant id and ports from Fast DDS, and the'
+            ' probe, which still holds the killed participant, reaches a reader there only seconds'
+            ' later (the relay\'s and the `auto` row); damper_node takes the next id of its own'
+            ' (damper_ros/participant.py).'
+        ),
+        (
+            'target: damper_node streams again within 1 s of the plain publisher; SIGINT and'
+            ' SIGTERM exit 0 within 1 s.'
+        ),
     ]
     return table
 
@@ -1084,10 +1475,11 @@ def bench_faults(quick: bool, env: dict) -> Table:
 # 6. Soak (RELIABILITY.md)
 # ---------------------------------------------------------------------------
 
+
 def _rss_kib(pid: int) -> int:
-    with open(f"/proc/{pid}/status", encoding="ascii") as fh:
+    with open(f'/proc/{pid}/status', encoding='ascii') as fh:
         for line in fh:
-            if line.startswith("VmRSS:"):
+            if line.startswith('VmRSS:'):
                 return int(line.split()[1])
     return -1
 
@@ -1103,34 +1495,50 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
 
     probe = _Probe()
     probe.executor.remove_node(probe.node)
-    probe.executor = EventsExecutor()  # the listener takes three 1 kHz topics: the cheaper executor
+    probe.executor = (
+        EventsExecutor()
+    )  # the listener takes three 1 kHz topics: the cheaper executor
     probe.executor.add_node(probe.node)
-    counts = {"force": 0, "energy/upper": 0, "energy/lower": 0, "nonfinite": 0}
+    counts = {'force': 0, 'energy/upper': 0, 'energy/lower': 0, 'nonfinite': 0}
     latest: dict[str, str] = {}
 
     def counter(topic: str):
         def cb(msg) -> None:
             counts[topic] += 1
             if not math.isfinite(msg.data):
-                counts["nonfinite"] += 1
+                counts['nonfinite'] += 1
+
         return cb
 
-    for topic in ("energy/upper", "energy/lower"):
+    for topic in ('energy/upper', 'energy/lower'):
         probe.node.create_subscription(probe.Float64, topic, counter(topic), 100)
     probe.arrivals = None  # the force callback below replaces the latency recorder
-    probe.node.destroy_subscription(next(s for s in probe.node.subscriptions if s.topic_name == "/force"))
-    probe.node.create_subscription(probe.Float64, "force", counter("force"), 100)
+    probe.node.destroy_subscription(
+        next(s for s in probe.node.subscriptions if s.topic_name == '/force')
+    )
+    probe.node.create_subscription(probe.Float64, 'force', counter('force'), 100)
 
     def on_diag(msg) -> None:
         for st in msg.status:
-            if st.hardware_id == "damper_ros":
+            if st.hardware_id == 'damper_ros':
                 latest.clear()
                 latest.update({kv.key: kv.value for kv in st.values})
-                latest["_level"] = str(ord(st.level))
+                latest['_level'] = str(ord(st.level))
 
-    probe.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-    proc = _start(_target("damper", "events"), env)
-    rig = _start(["damper_ros.ros.rig", "--case", "2", "--rate", str(input_rate), "--duration", str(seconds)], env)
+    probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    proc = _start(_target('damper', 'events'), env)
+    rig = _start(
+        [
+            'damper_ros.ros.rig',
+            '--case',
+            '2',
+            '--rate',
+            str(input_rate),
+            '--duration',
+            str(seconds),
+        ],
+        env,
+    )
     rss: list[tuple[float, int]] = []
     t0 = time.monotonic()
     ok = True
@@ -1141,44 +1549,58 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
                 ok = False
                 break
             rss.append((time.monotonic() - t0, _rss_kib(proc.pid)))
-        text = rig.stderr.read() if rig.stderr else ""
-        m = re.search(r"done: (\d+) samples", text)
+        text = rig.stderr.read() if rig.stderr else ''
+        m = re.search(r'done: (\d+) samples', text)
         sent = int(m.group(1)) if m else -1
-        probe.wait_for(lambda: int(latest.get("samples_received", "0")) >= sent, 5.0)
+        probe.wait_for(lambda: int(latest.get('samples_received', '0')) >= sent, 5.0)
         probe.spin_for(1.2)
         alive = proc.poll() is None
     finally:
         _stop(rig)
         _stop(proc)
         probe.close()
-    g = lambda k: int(latest.get(k, "0"))  # noqa: E731
-    received, accepted = g("samples_received"), g("samples_accepted")
-    rejected = g("rejected_nonfinite") + g("rejected_displacement") + g("rejected_velocity")
+    g = lambda k: int(latest.get(k, '0'))  # noqa: E731
+    received, accepted = g('samples_received'), g('samples_accepted')
+    rejected = g('rejected_nonfinite') + g('rejected_displacement') + g('rejected_velocity')
     dropped = sent - received
     warm = min(max(5.0, 0.1 * seconds), 60.0)
     after = [kib for t, kib in rss if t >= warm]
-    growth = (after[-1] - after[0]) / 1024 if len(after) >= 2 else float("nan")
-    peak_growth = (max(after) - after[0]) / 1024 if len(after) >= 2 else float("nan")
+    growth = (after[-1] - after[0]) / 1024 if len(after) >= 2 else float('nan')
+    peak_growth = (max(after) - after[0]) / 1024 if len(after) >= 2 else float('nan')
     accounted = sent >= 0 and received == accepted + rejected and dropped >= 0
-    ok = ok and alive and counts["nonfinite"] == 0 and accounted
-    table = Table(f"Soak: damper_node at 1 kHz, {input_rate:g} samples/s input, {seconds:g} s",
-                  ["figure", "value"])
+    ok = ok and alive and counts['nonfinite'] == 0 and accounted
+    table = Table(
+        f'Soak: damper_node at 1 kHz, {input_rate:g} samples/s input, {seconds:g} s',
+        ['figure', 'value'],
+    )
     table.rows += [
-        ["node alive at the end", str(alive)],
-        ["samples sent / received / accepted / rejected / dropped by QoS",
-         f"{sent} / {received} / {accepted} / {rejected} / {dropped}"],
-        ["accounted for (received = accepted + rejected, sent = received + dropped)", str(accounted)],
-        ["outputs received: force / energy/upper / energy/lower",
-         f"{counts['force']} / {counts['energy/upper']} / {counts['energy/lower']}"],
-        ["non-finite outputs", str(counts["nonfinite"])],
-        ["tick overruns / dropped steps", f"{g('overruns')} / {g('dropped_steps')}"],
-        [f"resident memory after {warm:g} s warm-up -> end [MiB]",
-         f"{after[0] / 1024:.2f} -> {after[-1] / 1024:.2f}" if after else "-"],
-        ["memory growth after warm-up: end / peak [MiB]", f"{growth:.3f} / {peak_growth:.3f}"],
-        ["last diagnostics level (0 OK, 1 WARN, 2 ERROR)", latest.get("_level", "-")],
+        ['node alive at the end', str(alive)],
+        [
+            'samples sent / received / accepted / rejected / dropped by QoS',
+            f'{sent} / {received} / {accepted} / {rejected} / {dropped}',
+        ],
+        [
+            'accounted for (received = accepted + rejected, sent = received + dropped)',
+            str(accounted),
+        ],
+        [
+            'outputs received: force / energy/upper / energy/lower',
+            f"{counts['force']} / {counts['energy/upper']} / {counts['energy/lower']}",
+        ],
+        ['non-finite outputs', str(counts['nonfinite'])],
+        ['tick overruns / dropped steps', f"{g('overruns')} / {g('dropped_steps')}"],
+        [
+            f'resident memory after {warm:g} s warm-up -> end [MiB]',
+            f'{after[0] / 1024:.2f} -> {after[-1] / 1024:.2f}' if after else '-',
+        ],
+        ['memory growth after warm-up: end / peak [MiB]', f'{growth:.3f} / {peak_growth:.3f}'],
+        ['last diagnostics level (0 OK, 1 WARN, 2 ERROR)', latest.get('_level', '-')],
     ]
-    table.notes.append("targets: memory growth at most 1 MiB after warm-up, zero non-finite outputs, every sample "
-                       "accounted for; overruns are reported (this shared VM deschedules processes now and then).")
+    table.notes.append(
+        'targets: memory growth at most 1 MiB after warm-up, zero non-finite outputs, every sample'
+        ' accounted for; overruns are reported (this shared VM deschedules processes now and'
+        ' then).'
+    )
     return table, ok
 
 
@@ -1186,79 +1608,112 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
 # Command line
 # ---------------------------------------------------------------------------
 
-SECTIONS = ("model", "ivp", "batch", "node", "faults")
+SECTIONS = ('model', 'ivp', 'batch', 'node', 'faults')
 
 
 def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
     started = time.monotonic()
     domain, lock = claim_domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     tables: list[Table] = []
     try:
         for section in only or SECTIONS:
-            print(f"damper_bench: {section} ...", file=sys.stderr, flush=True)
-            if section == "model":
+            print(f'damper_bench: {section} ...', file=sys.stderr, flush=True)
+            if section == 'model':
                 tables.append(bench_model(quick))
-            elif section == "ivp":
+            elif section == 'ivp':
                 tables.append(bench_ivp(quick))
-            elif section == "batch":
+            elif section == 'batch':
                 tables.append(bench_batch(quick))
-            elif section == "node":
-                tables += [bench_node_cpu(quick, env), bench_node_callbacks(quick), bench_node_latency(quick, env),
-                           bench_node_rate(quick, env)]
-            elif section == "faults":
+            elif section == 'node':
+                tables += [
+                    bench_node_cpu(quick, env),
+                    bench_node_callbacks(quick),
+                    bench_node_latency(quick, env),
+                    bench_node_rate(quick, env),
+                ]
+            elif section == 'faults':
                 tables.append(bench_faults(quick, env))
     finally:
         release_domain(lock)
-    cmd = "damper_bench " + " ".join(sys.argv[1:]) if sys.argv[1:] else "damper_bench"
-    head = ["# Benchmarks", "",
+    cmd = 'damper_bench ' + ' '.join(sys.argv[1:]) if sys.argv[1:] else 'damper_bench'
+    head = [
+        '# Benchmarks',
+        '',
+        (
             f"Written by `{cmd}` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')} "
-            f"in {time.monotonic() - started:.0f} s.", ""]
-    head += [f"- {line}" for line in machine_info()]
-    head += ["- ratios are measured side by side in this run; absolute figures on this shared machine are "
-             "only indicative.", ""]
-    text = "\n".join(head) + "\n" + "\n".join(t.markdown() for t in tables)
+            f'in {time.monotonic() - started:.0f} s.'
+        ),
+        '',
+    ]
+    head += [f'- {line}' for line in machine_info()]
+    head += [
+        (
+            '- ratios are measured side by side in this run; absolute figures on this shared'
+            ' machine are only indicative.'
+        ),
+        '',
+    ]
+    text = '\n'.join(head) + '\n' + '\n'.join(t.markdown() for t in tables)
     if out:
-        with open(out, "w", encoding="utf-8") as fh:
+        with open(out, 'w', encoding='utf-8') as fh:
             fh.write(text)
     return text
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="damper_bench", description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="small sizes: under a minute")
-    ap.add_argument("--only", action="append", choices=SECTIONS, help="run only this section (repeatable)")
-    ap.add_argument("--soak", type=float, metavar="SECONDS",
-                    help="instead: the soak of RELIABILITY.md for SECONDS (exit 1 if a hard check fails)")
-    ap.add_argument("--out", default=None,
-                    help="Markdown file to write ('-': stdout only; default BENCHMARKS.md, or out/soak.md for --soak)")
+    ap = argparse.ArgumentParser(prog='damper_bench', description=__doc__.splitlines()[0])
+    ap.add_argument('--quick', action='store_true', help='small sizes: under a minute')
+    ap.add_argument(
+        '--only', action='append', choices=SECTIONS, help='run only this section (repeatable)'
+    )
+    ap.add_argument(
+        '--soak',
+        type=float,
+        metavar='SECONDS',
+        help='instead: the soak of RELIABILITY.md for SECONDS (exit 1 if a hard check fails)',
+    )
+    ap.add_argument(
+        '--out',
+        default=None,
+        help=(
+            "Markdown file to write ('-': stdout only; default BENCHMARKS.md, or out/soak.md for"
+            ' --soak)'
+        ),
+    )
     opts = ap.parse_args(sys.argv[1:] if args is None else args)
     if opts.soak is not None:
         domain, lock = claim_domain()
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-        os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+        env = dict(
+            os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'
+        )
+        os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         try:
             table, ok = bench_soak(opts.soak, env)
         finally:
             release_domain(lock)
-        cmd = "damper_bench " + " ".join(sys.argv[1:] if args is None else args)
-        text = (f"Written by `{cmd}` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}.\n\n"
-                + "\n".join(f"- {line}" for line in machine_info()) + "\n\n" + table.markdown())
-        out = opts.out or "out/soak.md"
-        if out != "-":
+        cmd = 'damper_bench ' + ' '.join(sys.argv[1:] if args is None else args)
+        text = (
+            f"Written by `{cmd}` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}.\n\n"
+            + '\n'.join(f'- {line}' for line in machine_info())
+            + '\n\n'
+            + table.markdown()
+        )
+        out = opts.out or 'out/soak.md'
+        if out != '-':
             os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-            with open(out, "w", encoding="utf-8") as fh:
+            with open(out, 'w', encoding='utf-8') as fh:
                 fh.write(text)
         print(text)
         if not ok:
-            print("damper_bench: soak: a hard check failed (see the table)", file=sys.stderr)
+            print('damper_bench: soak: a hard check failed (see the table)', file=sys.stderr)
         return 0 if ok else 1
-    out = opts.out or "BENCHMARKS.md"
-    text = run(opts.quick, opts.only, None if out == "-" else out)
+    out = opts.out or 'BENCHMARKS.md'
+    text = run(opts.quick, opts.only, None if out == '-' else out)
     print(text)
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -13,7 +13,7 @@ import random
 import time
 from typing import IO
 
-__all__ = ["claim_domain", "release_domain", "DOMAIN_IDS"]
+__all__ = ['claim_domain', 'release_domain', 'DOMAIN_IDS']
 
 #: Valid Fast DDS domain ids, without 0 (the default that an unconfigured process uses).
 DOMAIN_IDS = range(1, 233)
@@ -24,14 +24,16 @@ def claim_domain() -> tuple[int, IO]:
     ids = list(DOMAIN_IDS)
     random.Random(os.getpid() ^ time.monotonic_ns()).shuffle(ids)
     for domain in ids:
-        fh = open(f"/tmp/damper_ros_domain_{domain}.lock", "w")  # noqa: SIM115 - held by the caller
+        fh = open(
+            f'/tmp/damper_ros_domain_{domain}.lock', 'w'
+        )  # noqa: SIM115 - held by the caller
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             fh.close()
             continue
         return domain, fh
-    raise RuntimeError("no free ROS domain id on this machine")
+    raise RuntimeError('no free ROS domain id on this machine')
 
 
 def release_domain(lock: IO) -> None:

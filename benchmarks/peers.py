@@ -25,18 +25,21 @@ from damper_ros.ros.spin import spin, StopRequest
 from damper_ros.core.params import NodeSettings
 
 # damper_node's default input QoS (reliable, its default input_depth): the same subscription
-_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=NodeSettings().input_depth,
-                        reliability=ReliabilityPolicy.RELIABLE)
+_INPUT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=NodeSettings().input_depth,
+    reliability=ReliabilityPolicy.RELIABLE,
+)
 
 
 class BareNode(Node):
     """damper_node's plumbing: timer, subscription, three publishers; no model."""
 
     def __init__(self, rate: float, executor: str, publishers: int = 3, **node_kwargs) -> None:
-        super().__init__("damper_bare", **node_kwargs)
+        super().__init__('damper_bare', **node_kwargs)
         self.latest = 0.0
-        self.sub = self.create_subscription(Float64, "displacement", self._on_sample, _INPUT_QOS)
-        names = ("force", "energy/upper", "energy/lower")[:publishers]
+        self.sub = self.create_subscription(Float64, 'displacement', self._on_sample, _INPUT_QOS)
+        names = ('force', 'energy/upper', 'energy/lower')[:publishers]
         self.pubs = [self.create_publisher(Float64, n, 10) for n in names]
         self.msg = Float64()
         self.timer = self.create_timer(1.0 / rate, self._on_tick)
@@ -54,9 +57,9 @@ class RelayNode(Node):
     """Republishes each displacement sample on ``force`` in its callback."""
 
     def __init__(self, executor: str) -> None:
-        super().__init__("damper_relay")
-        self.pub = self.create_publisher(Float64, "force", 10)
-        self.sub = self.create_subscription(Float64, "displacement", self.pub.publish, _INPUT_QOS)
+        super().__init__('damper_relay')
+        self.pub = self.create_publisher(Float64, 'force', 10)
+        self.sub = self.create_subscription(Float64, 'displacement', self.pub.publish, _INPUT_QOS)
 
 
 def _no_model(d, track, model_ns, n, dt_ns):
@@ -65,13 +68,13 @@ def _no_model(d, track, model_ns, n, dt_ns):
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.peers")
-    ap.add_argument("kind", choices=("bare", "relay", "no-model"))
-    ap.add_argument("--executor", default="events", choices=("events", "single_threaded"))
-    ap.add_argument("--rate", type=float, default=1000.0)
-    ap.add_argument("--publishers", type=int, default=3)
+    ap = argparse.ArgumentParser(prog='python -m benchmarks.peers')
+    ap.add_argument('kind', choices=('bare', 'relay', 'no-model'))
+    ap.add_argument('--executor', default='events', choices=('events', 'single_threaded'))
+    ap.add_argument('--rate', type=float, default=1000.0)
+    ap.add_argument('--publishers', type=int, default=3)
     opts, rest = ap.parse_known_args(sys.argv[1:] if args is None else args)
-    if opts.kind == "no-model":
+    if opts.kind == 'no-model':
         # damper_node itself with the model's stepping replaced by a no-op: what the node
         # costs apart from the model (input checks, tick logic, F_d from the held state,
         # publishing, diagnostics).  A benchmark peer only; it publishes meaningless forces.
@@ -79,13 +82,16 @@ def main(args: Optional[list[str]] = None) -> int:
         from damper_ros.ros import node as damper_node  # noqa: PLC0415
 
         stream.advance_along = _no_model
-        return damper_node.main(["damper_node", *rest])
+        return damper_node.main(['damper_node', *rest])
     stop = StopRequest()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:
-        node = (BareNode(opts.rate, opts.executor, opts.publishers) if opts.kind == "bare"
-                else RelayNode(opts.executor))
+        node = (
+            BareNode(opts.rate, opts.executor, opts.publishers)
+            if opts.kind == 'bare'
+            else RelayNode(opts.executor)
+        )
         spin(node, stop, opts.executor)
     finally:
         if node is not None:
@@ -95,5 +101,5 @@ def main(args: Optional[list[str]] = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

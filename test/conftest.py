@@ -12,29 +12,29 @@ from hypothesis import settings
 
 from benchmarks.isolation import claim_domain, release_domain
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 # Property tests: the same examples on every run by default (a suite that gates a merge
 # should not change its verdict by chance); HYPOTHESIS_PROFILE=explore draws new ones on
 # every run.  A counterexample found while exploring becomes a fixed test.
-settings.register_profile("repeatable", derandomize=True)
-settings.register_profile("explore", derandomize=False)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
+settings.register_profile('repeatable', derandomize=True)
+settings.register_profile('explore', derandomize=False)
+settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'repeatable'))
 
 
 @pytest.fixture
 def domain_id():
     """A ROS domain id held by this test alone; also exported for subprocesses."""
     domain, lock = claim_domain()
-    old = os.environ.get("ROS_DOMAIN_ID")
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    old = os.environ.get('ROS_DOMAIN_ID')
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
     try:
         yield domain
     finally:
         if old is None:
-            os.environ.pop("ROS_DOMAIN_ID", None)
+            os.environ.pop('ROS_DOMAIN_ID', None)
         else:
-            os.environ["ROS_DOMAIN_ID"] = old
+            os.environ['ROS_DOMAIN_ID'] = old
         release_domain(lock)
 
 

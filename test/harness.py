@@ -25,30 +25,50 @@ T0_NS = 1_000_000_000_000  # sim-time origin, 1000 s
 
 
 class Harness:
-    def __init__(self, context, overrides: Optional[dict] = None, sim_time: bool = True,
-                 namespace: str = "", remaps: Optional[list[str]] = None, driver_ns: str = "",
-                 topics: Optional[dict] = None, executor: str = "single_threaded") -> None:
+    def __init__(
+        self,
+        context,
+        overrides: Optional[dict] = None,
+        sim_time: bool = True,
+        namespace: str = '',
+        remaps: Optional[list[str]] = None,
+        driver_ns: str = '',
+        topics: Optional[dict] = None,
+        executor: str = 'single_threaded',
+    ) -> None:
         self.context = context
         params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
         if sim_time:
-            params.append(Parameter("use_sim_time", value=True))
-        cli = ["--ros-args"] + sum((["-r", r] for r in (remaps or [])), []) if remaps else None
-        self.node = DamperNode(context=context, parameter_overrides=params, namespace=namespace,
-                               cli_args=cli)
-        self.driver = Node("test_driver", context=context, namespace=driver_ns)
-        t = {"displacement": "displacement", "force": "force", "energy/upper": "energy/upper",
-             "energy/lower": "energy/lower", **(topics or {})}
-        self.pub_u = self.driver.create_publisher(Float64, t["displacement"], 10)
-        self.pub_clock = self.driver.create_publisher(Clock, "/clock", 10)
+            params.append(Parameter('use_sim_time', value=True))
+        cli = ['--ros-args'] + sum((['-r', r] for r in (remaps or [])), []) if remaps else None
+        self.node = DamperNode(
+            context=context, parameter_overrides=params, namespace=namespace, cli_args=cli
+        )
+        self.driver = Node('test_driver', context=context, namespace=driver_ns)
+        t = {
+            'displacement': 'displacement',
+            'force': 'force',
+            'energy/upper': 'energy/upper',
+            'energy/lower': 'energy/lower',
+            **(topics or {}),
+        }
+        self.pub_u = self.driver.create_publisher(Float64, t['displacement'], 10)
+        self.pub_clock = self.driver.create_publisher(Clock, '/clock', 10)
         self.force: list[float] = []
         self.e_u: list[float] = []
         self.e_l: list[float] = []
         self.diag: list[DiagnosticArray] = []
-        self.driver.create_subscription(Float64, t["force"], lambda m: self.force.append(m.data), 100)
-        self.driver.create_subscription(Float64, t["energy/upper"], lambda m: self.e_u.append(m.data), 100)
-        self.driver.create_subscription(Float64, t["energy/lower"], lambda m: self.e_l.append(m.data), 100)
-        self.driver.create_subscription(DiagnosticArray, "/diagnostics", self.diag.append, 10)
-        if executor == "events":
+        self.driver.create_subscription(
+            Float64, t['force'], lambda m: self.force.append(m.data), 100
+        )
+        self.driver.create_subscription(
+            Float64, t['energy/upper'], lambda m: self.e_u.append(m.data), 100
+        )
+        self.driver.create_subscription(
+            Float64, t['energy/lower'], lambda m: self.e_l.append(m.data), 100
+        )
+        self.driver.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append, 10)
+        if executor == 'events':
             from rclpy.experimental import EventsExecutor
 
             self.executor = EventsExecutor(context=context)
@@ -59,11 +79,13 @@ class Harness:
         self.sim_ns = None
 
     # -- spinning -----------------------------------------------------------
-    def spin_until(self, cond: Callable[[], bool], timeout: float = 5.0, what: str = "condition") -> None:
+    def spin_until(
+        self, cond: Callable[[], bool], timeout: float = 5.0, what: str = 'condition'
+    ) -> None:
         deadline = time.monotonic() + timeout
         while not cond():
             if time.monotonic() > deadline:
-                raise TimeoutError(f"timed out after {timeout} s waiting for {what}")
+                raise TimeoutError(f'timed out after {timeout} s waiting for {what}')
             self.executor.spin_once(timeout_sec=0.01)
 
     def spin_for(self, seconds: float) -> None:
@@ -74,13 +96,20 @@ class Harness:
 
     def wait_for_discovery(self, timeout: float = 10.0) -> None:
         n = self.node
-        self.spin_until(lambda: (self.pub_u.get_subscription_count() >= 1
-                                 and n.pub_force.get_subscription_count() >= 1
-                                 and n.pub_e_u.get_subscription_count() >= 1
-                                 and n.pub_e_l.get_subscription_count() >= 1),
-                        timeout, "discovery between the node and the driver")
-        if self.sim_ns is not None or self.node.get_parameter("use_sim_time").value:
-            self.spin_until(lambda: self.pub_clock.get_subscription_count() >= 1, timeout, "/clock discovery")
+        self.spin_until(
+            lambda: (
+                self.pub_u.get_subscription_count() >= 1
+                and n.pub_force.get_subscription_count() >= 1
+                and n.pub_e_u.get_subscription_count() >= 1
+                and n.pub_e_l.get_subscription_count() >= 1
+            ),
+            timeout,
+            'discovery between the node and the driver',
+        )
+        if self.sim_ns is not None or self.node.get_parameter('use_sim_time').value:
+            self.spin_until(
+                lambda: self.pub_clock.get_subscription_count() >= 1, timeout, '/clock discovery'
+            )
 
     # -- driving -------------------------------------------------------------
     def set_clock(self, t_ns: int, expect_tick: bool = True) -> None:
@@ -89,19 +118,26 @@ class Harness:
         msg = Clock(clock=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
         self.pub_clock.publish(msg)
         self.sim_ns = t_ns
-        self.spin_until(lambda: self.node.get_clock().now().nanoseconds == t_ns, 5.0, f"clock {t_ns}")
+        self.spin_until(
+            lambda: self.node.get_clock().now().nanoseconds == t_ns, 5.0, f'clock {t_ns}'
+        )
         if expect_tick:
-            self.spin_until(lambda: self.node.stepper.counters.ticks > ticks, 5.0, f"tick at {t_ns}")
+            self.spin_until(
+                lambda: self.node.stepper.counters.ticks > ticks, 5.0, f'tick at {t_ns}'
+            )
 
-    def send(self, u: float, expect: str = "accepted") -> None:
+    def send(self, u: float, expect: str = 'accepted') -> None:
         """Publish one sample and spin until the node has counted it (accepted or a rejection)."""
         before = self.node.stepper.counters.received
         self.pub_u.publish(Float64(data=u))
-        self.spin_until(lambda: self.node.stepper.counters.received > before, 5.0, f"sample {u!r}")
+        self.spin_until(lambda: self.node.stepper.counters.received > before, 5.0, f'sample {u!r}')
 
     def wait_outputs(self, count: int, timeout: float = 5.0) -> None:
-        self.spin_until(lambda: min(len(self.force), len(self.e_u), len(self.e_l)) >= count, timeout,
-                        f"{count} outputs")
+        self.spin_until(
+            lambda: min(len(self.force), len(self.e_u), len(self.e_l)) >= count,
+            timeout,
+            f'{count} outputs',
+        )
 
     def lockstep(self, samples, period_ns: int = 1_000_000, start_ns: int = T0_NS) -> None:
         """Sample k is sent, then /clock advances to start + (k+1) period: one tick per sample."""

@@ -15,9 +15,14 @@ from damper_ros.core.simulate import run_function, run_grid
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-SETS = [ModelParams(), ModelParams(r_u=1e-3, r_l=1e-3, rho=835.0), ModelParams(K_u=30000.0, M_l=0.1),
-        ModelParams(u_u0=1e-4, u_l0=-1.1e-4), ModelParams(rho=0.0, C_d=0.9, n_u=3),
-        ModelParams(R_u1=0.003, t_l0=0.0005, C_m_max=5e5)]
+SETS = [
+    ModelParams(),
+    ModelParams(r_u=1e-3, r_l=1e-3, rho=835.0),
+    ModelParams(K_u=30000.0, M_l=0.1),
+    ModelParams(u_u0=1e-4, u_l0=-1.1e-4),
+    ModelParams(rho=0.0, C_d=0.9, n_u=3),
+    ModelParams(R_u1=0.003, t_l0=0.0005, C_m_max=5e5),
+]
 
 
 def test_batch_equals_scalar_per_damper():
@@ -29,7 +34,11 @@ def test_batch_equals_scalar_per_damper():
     ds = [Damper(p) for p in SETS]
     F_b, F_s = [], []
     for n in range(4000):
-        uh, ue, v = amp * c.u_m((n + 0.5) * dt), amp * c.u_m((n + 1) * dt), amp * c.v_m((n + 1) * dt)
+        uh, ue, v = (
+            amp * c.u_m((n + 0.5) * dt),
+            amp * c.u_m((n + 1) * dt),
+            amp * c.v_m((n + 1) * dt),
+        )
         F_b.append(b.step(uh, ue, v).copy())
         row = []
         for j, d in enumerate(ds):
@@ -50,7 +59,7 @@ def test_batch_equals_scalar_per_damper():
 
 
 def test_batch_refuses_mixed_dt():
-    with pytest.raises(ValueError, match="share one dt"):
+    with pytest.raises(ValueError, match='share one dt'):
         BatchDamper([ModelParams(), ModelParams(dt=2e-4)])
 
 
@@ -60,31 +69,68 @@ def test_grid_rows_equal_scalar_runs():
     grid = run_grid(params, c.u_m, c.v_m, 2.0, every=10)
     for i, p in enumerate(params):
         ref = run_function(p, c.u_m, c.v_m, 2.0)
-        F_ref = ref["F_d"][::10]
+        F_ref = ref['F_d'][::10]
         np.testing.assert_allclose(grid.F[:, i], F_ref, rtol=1e-12, atol=1e-9)
-        assert grid.summary["proj_u_closed"][i] == np.count_nonzero(ref["proj_u"] == -1)
-        assert grid.summary["max_abs_res_minus_P"][i] <= 1e-9 * max(grid.summary["E_u_max"][i], 1.0)
+        assert grid.summary['proj_u_closed'][i] == np.count_nonzero(ref['proj_u'] == -1)
+        assert grid.summary['max_abs_res_minus_P'][i] <= 1e-9 * max(
+            grid.summary['E_u_max'][i], 1.0
+        )
 
 
 def test_damper_sim_grid_command(tmp_path):
-    out = tmp_path / "grid.csv"
-    r = subprocess.run([sys.executable, "-m", "damper_ros.tools.sim", "--case", "3", "--grid", "r_u=1e-4,1e-3",
-                        "--grid", "rho=0.835,835.0", "--out", str(out)], capture_output=True, text=True,
-                       cwd=ROOT, timeout=120)
+    out = tmp_path / 'grid.csv'
+    r = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'damper_ros.tools.sim',
+            '--case',
+            '3',
+            '--grid',
+            'r_u=1e-4,1e-3',
+            '--grid',
+            'rho=0.835,835.0',
+            '--out',
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
-    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    rows = np.loadtxt(out, delimiter=',', skiprows=1)
     assert rows.shape == (4, 2 + 10)
-    assert open(out).readline().startswith("r_u,rho,F_min,F_max")
-    bad = subprocess.run([sys.executable, "-m", "damper_ros.tools.sim", "--case", "3", "--grid", "r_u=1e-4,-1.0"],
-                         capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert open(out).readline().startswith('r_u,rho,F_min,F_max')
+    bad = subprocess.run(
+        [sys.executable, '-m', 'damper_ros.tools.sim', '--case', '3', '--grid', 'r_u=1e-4,-1.0'],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert bad.returncode == 2 and "'r_u' = -1.0 is out of range" in bad.stderr
 
 
 def test_benchmark_smoke(tmp_path):
     """The benchmark command runs (tiny sizes, model section); it asserts no speed."""
-    out = tmp_path / "BENCH.md"
-    r = subprocess.run([sys.executable, "-m", "benchmarks.bench", "--quick", "--only", "model", "--out", str(out)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    out = tmp_path / 'BENCH.md'
+    r = subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'benchmarks.bench',
+            '--quick',
+            '--only',
+            'model',
+            '--out',
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     text = out.read_text()
-    assert "Full model step" in text and "plain Python step (peer)" in text and "machine:" in text
+    assert 'Full model step' in text and 'plain Python step (peer)' in text and 'machine:' in text

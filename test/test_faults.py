@@ -23,27 +23,35 @@ from std_msgs.msg import Float64
 
 from test_node_process import node_command
 
-OVERRIDES = ["-p", "diagnostics_period:=0.2", "-p", "input_timeout:=0.2", "-p", "max_displacement:=1.0",
-             "-p", "max_velocity:=5.0"]
+OVERRIDES = [
+    '-p',
+    'diagnostics_period:=0.2',
+    '-p',
+    'input_timeout:=0.2',
+    '-p',
+    'max_displacement:=1.0',
+    '-p',
+    'max_velocity:=5.0',
+]
 
 
 class Watcher:
     """Publishes displacement; records every output and the latest diagnostics of the node."""
 
     def __init__(self, context):
-        self.node = Node("fault_watcher", context=context)
-        self.pub = self.node.create_publisher(Float64, "displacement", 10000)
-        self.outputs = {"force": [], "energy/upper": [], "energy/lower": []}
+        self.node = Node('fault_watcher', context=context)
+        self.pub = self.node.create_publisher(Float64, 'displacement', 10000)
+        self.outputs = {'force': [], 'energy/upper': [], 'energy/lower': []}
         for topic, sink in self.outputs.items():
             self.node.create_subscription(Float64, topic, lambda m, s=sink: s.append(m.data), 1000)
         self.diags = []
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
 
     def _on_diag(self, msg):
         for s in msg.status:
-            if s.hardware_id == "damper_ros":
+            if s.hardware_id == 'damper_ros':
                 self.diags.append((s.level, s.message, {kv.key: kv.value for kv in s.values}))
 
     def spin(self, seconds):
@@ -54,7 +62,7 @@ class Watcher:
     def spin_until(self, cond, timeout, what):
         end = time.monotonic() + timeout
         while not cond():
-            assert time.monotonic() < end, f"timed out waiting for {what}"
+            assert time.monotonic() < end, f'timed out waiting for {what}'
             self.executor.spin_once(timeout_sec=0.01)
 
     def stream(self, values, rate=1000.0):
@@ -75,13 +83,14 @@ class Watcher:
 
 
 def start_node(*extra):
-    return subprocess.Popen(node_command(*OVERRIDES, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    return subprocess.Popen(
+        node_command(*OVERRIDES, *extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def participant_id(log):
     """The Fast DDS participant id damper_node logs at start (damper_ros.participant)."""
-    found = re.search(r"Fast DDS participant id (\d+) ", log)
+    found = re.search(r'Fast DDS participant id (\d+) ', log)
     assert found, f"no participant id in the node's log: {log[-500:]}"
     return int(found.group(1))
 
@@ -89,7 +98,7 @@ def participant_id(log):
 def stop_node(proc):
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=10)
-    assert proc.returncode == 0 and "Traceback" not in err, err
+    assert proc.returncode == 0 and 'Traceback' not in err, err
     return err
 
 
@@ -102,10 +111,17 @@ def setup(context):
         w = Watcher(context)
         procs.append(proc)
         watchers.append(w)
-        w.spin_until(lambda: w.pub.get_subscription_count() >= 1 and w.node.count_publishers("force") >= 1,
-                     20.0, "the node")
+        w.spin_until(
+            lambda: w.pub.get_subscription_count() >= 1 and w.node.count_publishers('force') >= 1,
+            20.0,
+            'the node',
+        )
         # discovery is complete on the node's side too once it reports our publisher
-        w.spin_until(lambda: w.diags and int(w.diags[-1][2]["input_publishers"]) >= 1, 10.0, "the node's view")
+        w.spin_until(
+            lambda: w.diags and int(w.diags[-1][2]['input_publishers']) >= 1,
+            10.0,
+            "the node's view",
+        )
         return proc, w
 
     try:
@@ -125,16 +141,30 @@ def ramp(n, start=0.0, speed=0.05, rate=1000.0):
 def test_non_finite_huge_and_jumping_samples(setup):
     proc, w = setup()
     good = ramp(300)
-    bad = {50: math.nan, 80: math.inf, 110: -math.inf, 140: 1e300, 170: 5.0, 200: -7.5,
-           230: good[230] + 0.5}  # +0.5 m in 1 ms: 500 m/s
+    bad = {
+        50: math.nan,
+        80: math.inf,
+        110: -math.inf,
+        140: 1e300,
+        170: 5.0,
+        200: -7.5,
+        230: good[230] + 0.5,
+    }  # +0.5 m in 1 ms: 500 m/s
     w.stream([bad.get(k, u) for k, u in enumerate(good)])
-    w.spin_until(lambda: w.diags and int(w.diags[-1][2]["samples_received"]) >= 300, 5.0, "all samples counted")
+    w.spin_until(
+        lambda: w.diags and int(w.diags[-1][2]['samples_received']) >= 300,
+        5.0,
+        'all samples counted',
+    )
     kv = w.diags[-1][2]
-    assert int(kv["rejected_nonfinite"]) == 3 and int(kv["rejected_displacement"]) == 3
-    assert int(kv["rejected_velocity"]) == 1 and int(kv["samples_accepted"]) == 293
-    assert any(level == 1 and "rejected" in msg for level, msg, _ in [(ord(a), b, c) for a, b, c in w.diags])
-    assert w.all_finite() and len(w.outputs["force"]) > 100
-    assert max(abs(F) for F in w.outputs["force"]) < 1e4  # a ramp at 0.05 m/s
+    assert int(kv['rejected_nonfinite']) == 3 and int(kv['rejected_displacement']) == 3
+    assert int(kv['rejected_velocity']) == 1 and int(kv['samples_accepted']) == 293
+    assert any(
+        level == 1 and 'rejected' in msg
+        for level, msg, _ in [(ord(a), b, c) for a, b, c in w.diags]
+    )
+    assert w.all_finite() and len(w.outputs['force']) > 100
+    assert max(abs(F) for F in w.outputs['force']) < 1e4  # a ramp at 0.05 m/s
     assert proc.poll() is None
 
 
@@ -150,41 +180,60 @@ def test_duplicates_bursts_and_20k_per_second(setup):
     sent = 100 + len(burst) + len(fast)
 
     def settled():  # the node's count no longer moves (or has everything)
-        seen = [int(d[2]["samples_received"]) for d in w.diags[-4:]]
+        seen = [int(d[2]['samples_received']) for d in w.diags[-4:]]
         return len(seen) == 4 and (seen[-1] >= sent or len(set(seen)) == 1)
 
-    w.spin_until(settled, 20.0, "the counts to settle")
+    w.spin_until(settled, 20.0, 'the counts to settle')
     kv = w.diags[-1][2]
-    received, accepted = int(kv["samples_received"]), int(kv["samples_accepted"])
-    rejected = sum(int(kv[k]) for k in ("rejected_nonfinite", "rejected_displacement", "rejected_velocity"))
+    received, accepted = int(kv['samples_received']), int(kv['samples_accepted'])
+    rejected = sum(
+        int(kv[k]) for k in ('rejected_nonfinite', 'rejected_displacement', 'rejected_velocity')
+    )
     # every sample that reached the node is accounted for; what did not was dropped by QoS
     # (20k/s is beyond what this 2-core VM sustains without loss: see BENCHMARKS.md)
     assert accepted + rejected == received <= sent
     assert received >= 0.5 * sent
-    assert int(kv["duplicate_samples"]) >= 99
-    assert w.all_finite() and max(abs(F) for F in w.outputs["force"]) < 2e4
+    assert int(kv['duplicate_samples']) >= 99
+    assert w.all_finite() and max(abs(F) for F in w.outputs['force']) < 2e4
 
 
 def test_publisher_dies_comes_back_and_two_publishers(setup):
     proc, w = setup()
     env = dict(os.environ)
-    rig_cmd = [sys.executable, "-m", "damper_ros.ros.rig", "--case", "3", "--rate", "1000", "--duration", "30",
-               "--settle", "0.0"]
+    rig_cmd = [
+        sys.executable,
+        '-m',
+        'damper_ros.ros.rig',
+        '--case',
+        '3',
+        '--rate',
+        '1000',
+        '--duration',
+        '30',
+        '--settle',
+        '0.0',
+    ]
     rig = subprocess.Popen(rig_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        w.spin_until(lambda: len(w.outputs["force"]) > 300, 20.0, "the rig's stream")
+        w.spin_until(lambda: len(w.outputs['force']) > 300, 20.0, "the rig's stream")
         # two publishers on displacement: the watcher's own and the rig
-        w.spin_until(lambda: w.diags and w.diags[-1][2]["input_publishers"] == "2", 5.0, "2 publishers")
-        assert ord(w.diags[-1][0]) >= 1 and "2 publishers" in w.diags[-1][1]
+        w.spin_until(
+            lambda: w.diags and w.diags[-1][2]['input_publishers'] == '2', 5.0, '2 publishers'
+        )
+        assert ord(w.diags[-1][0]) >= 1 and '2 publishers' in w.diags[-1][1]
         rig.send_signal(signal.SIGKILL)  # dies mid-stream
         rig.wait(5)
-        w.spin_until(lambda: w.diags and w.diags[-1][2]["state"] == "stale", 5.0, "stale")
+        w.spin_until(lambda: w.diags and w.diags[-1][2]['state'] == 'stale', 5.0, 'stale')
         assert ord(w.diags[-1][0]) == 1
-        n_before = len(w.outputs["force"])
-        rig = subprocess.Popen(rig_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        w.spin_until(lambda: w.diags and int(w.diags[-1][2]["reanchors"]) >= 1, 20.0, "the resumed stream")
+        n_before = len(w.outputs['force'])
+        rig = subprocess.Popen(
+            rig_cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        )
+        w.spin_until(
+            lambda: w.diags and int(w.diags[-1][2]['reanchors']) >= 1, 20.0, 'the resumed stream'
+        )
         w.spin(0.3)
-        after = w.outputs["force"][n_before:]
+        after = w.outputs['force'][n_before:]
         # Case 3 restarts at u_m = 0 from wherever it was held: a jump of up to 0.2 m, taken as a
         # translation; as motion over one tick it would be ~100 m/s and millions of N
         assert after and max(abs(F) for F in after) < 2000.0
@@ -203,18 +252,18 @@ def _call(w, srv_type, name, request):
 
 
 ATTACKS = [
-    ("M_u", -0.04, "'M_u' = -0.04 is out of range"),
-    ("K_l", 0.0, "'K_l' = 0.0 is out of range"),
-    ("mu", math.nan, "is not finite"),
-    ("K_u", math.inf, "is not finite"),
-    ("dt", 0.0, "read-only"),
-    ("publish_rate", 50.0, "read-only"),
-    ("t_u0", 0.004, "min(R_u0, R_u1)"),  # 2 t > 2 min(R): the log in (2.5) would be undefined
-    ("R_l1", 0.0001, "min(R_l0, R_l1)"),
-    ("R_u1", 0.001, "R_u1 > R_u0"),
-    ("C_d", 1.5, "'C_d' = 1.5 is out of range; allowed range (0, 1]"),
-    ("rho", "oil", "Wrong parameter type"),
-    ("n_u", 2.5, "Wrong parameter type"),
+    ('M_u', -0.04, "'M_u' = -0.04 is out of range"),
+    ('K_l', 0.0, "'K_l' = 0.0 is out of range"),
+    ('mu', math.nan, 'is not finite'),
+    ('K_u', math.inf, 'is not finite'),
+    ('dt', 0.0, 'read-only'),
+    ('publish_rate', 50.0, 'read-only'),
+    ('t_u0', 0.004, 'min(R_u0, R_u1)'),  # 2 t > 2 min(R): the log in (2.5) would be undefined
+    ('R_l1', 0.0001, 'min(R_l0, R_l1)'),
+    ('R_u1', 0.001, 'R_u1 > R_u0'),
+    ('C_d', 1.5, "'C_d' = 1.5 is out of range; allowed range (0, 1]"),
+    ('rho', 'oil', 'Wrong parameter type'),
+    ('n_u', 2.5, 'Wrong parameter type'),
 ]
 
 
@@ -222,53 +271,70 @@ def test_parameter_attacks_through_the_service(setup):
     proc, w = setup()
     w.stream(ramp(200))
     names = [a[0] for a in ATTACKS]
-    before = _call(w, GetParameters, "/damper_node/get_parameters", GetParameters.Request(names=names)).values
+    before = _call(
+        w, GetParameters, '/damper_node/get_parameters', GetParameters.Request(names=names)
+    ).values
     for name, value, needle in ATTACKS:
         req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-        result = _call(w, SetParameters, "/damper_node/set_parameters", req).results[0]
+        result = _call(w, SetParameters, '/damper_node/set_parameters', req).results[0]
         assert not result.successful and needle in result.reason, (name, result.reason)
-    after = _call(w, GetParameters, "/damper_node/get_parameters", GetParameters.Request(names=names)).values
-    assert [Parameter.from_parameter_msg(type("P", (), {"name": n, "value": v})()).value
-            for n, v in zip(names, before)] == [Parameter.from_parameter_msg(
-                type("P", (), {"name": n, "value": v})()).value for n, v in zip(names, after)]
-    # the node still takes and steps a new stream (waits, not a count in a fixed time: this VM stalls)
-    accepted0 = int(w.diags[-1][2]["samples_accepted"])
-    n0 = len(w.outputs["force"])
+    after = _call(
+        w, GetParameters, '/damper_node/get_parameters', GetParameters.Request(names=names)
+    ).values
+    assert [
+        Parameter.from_parameter_msg(type('P', (), {'name': n, 'value': v})()).value
+        for n, v in zip(names, before)
+    ] == [
+        Parameter.from_parameter_msg(type('P', (), {'name': n, 'value': v})()).value
+        for n, v in zip(names, after)
+    ]
+    # the node still takes and steps a new stream (waits, not a count in a fixed time: this
+    # VM stalls)
+    accepted0 = int(w.diags[-1][2]['samples_accepted'])
+    n0 = len(w.outputs['force'])
     w.stream(ramp(200, start=0.01))
-    w.spin_until(lambda: int(w.diags[-1][2]["samples_accepted"]) >= accepted0 + 190, 10.0, "the new samples")
-    w.spin_until(lambda: len(w.outputs["force"]) > n0 + 100, 10.0, "outputs of the new stream")
+    w.spin_until(
+        lambda: int(w.diags[-1][2]['samples_accepted']) >= accepted0 + 190, 10.0, 'the new samples'
+    )
+    w.spin_until(lambda: len(w.outputs['force']) > n0 + 100, 10.0, 'outputs of the new stream')
     assert w.all_finite() and proc.poll() is None
 
 
 def test_kill9_restart_streams_fresh(setup, tmp_path):
     proc, w = setup()
     w.stream(ramp(300))
-    shm_before = set(glob.glob("/dev/shm/fastrtps_*"))
+    shm_before = set(glob.glob('/dev/shm/fastrtps_*'))
     proc.send_signal(signal.SIGKILL)
     proc.wait(5)
     killed_id = participant_id(proc.stderr.read())
     w.spin(0.5)  # take what the killed process had already delivered
-    left = set(glob.glob("/dev/shm/fastrtps_*")) - shm_before
+    left = set(glob.glob('/dev/shm/fastrtps_*')) - shm_before
     # start again, as a user would, while the killed process's segments may still be there
     proc2 = start_node()
     try:
-        n0 = len(w.outputs["force"])
+        n0 = len(w.outputs['force'])
         t0 = time.monotonic()
-        w.spin_until(lambda: w.pub.get_subscription_count() >= 1 and w.node.count_publishers("force") >= 1,
-                     20.0, "the restarted node")
+        w.spin_until(
+            lambda: w.pub.get_subscription_count() >= 1 and w.node.count_publishers('force') >= 1,
+            20.0,
+            'the restarted node',
+        )
         n_diag = len(w.diags)
-        w.spin_until(lambda: len(w.diags) > n_diag and int(w.diags[-1][2]["input_publishers"]) >= 1, 10.0,
-                     "the restarted node's view")
-        assert w.diags[-1][2]["state"] == "waiting"  # a fresh process: no state carried over
+        w.spin_until(
+            lambda: len(w.diags) > n_diag and int(w.diags[-1][2]['input_publishers']) >= 1,
+            10.0,
+            "the restarted node's view",
+        )
+        assert w.diags[-1][2]['state'] == 'waiting'  # a fresh process: no state carried over
         k = 0
-        while len(w.outputs["force"]) == n0:
-            assert time.monotonic() - t0 < 20.0, "the restarted node does not stream"
+        while len(w.outputs['force']) == n0:
+            assert time.monotonic() - t0 < 20.0, 'the restarted node does not stream'
             w.pub.publish(Float64(data=0.02 + 1e-6 * k))
             k += 1
             w.spin(0.001)
         # the first output of the new process is its fresh anchor: the sub-pistons at rest, F_d = 0
-        assert w.outputs["force"][n0] == 0.0
-        assert all(math.isfinite(x) for x in w.outputs["force"][n0:])
+        assert w.outputs['force'][n0] == 0.0
+        assert all(math.isfinite(x) for x in w.outputs['force'][n0:])
     finally:
         err = stop_node(proc2)
     # the restart did not take the killed process's ports (damper_ros.participant): its peers still

@@ -11,14 +11,22 @@ import pytest
 
 from damper_ros.core.cases import CASES
 from damper_ros.core.inputs import PiecewiseLinearInput
-from damper_ros.core.model import (PROJ_CLOSED, PROJ_OPEN, Damper, coefficients,
-                              integrate_subpiston, midpoint_step, phi)
+from damper_ros.core.model import (
+    PROJ_CLOSED,
+    PROJ_OPEN,
+    Damper,
+    coefficients,
+    integrate_subpiston,
+    midpoint_step,
+    phi,
+)
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_function, run_samples
 
 TABLE1 = ModelParams()
 A = 0.0465**2 * math.pi / 4  # Table 1, m^2
-# The misprint hypothesis of MODEL-NOTES: tube radius 1 mm, real oil density; no projection in Case 3.
+# The misprint hypothesis of MODEL-NOTES: tube radius 1 mm, real oil density; no projection in
+# Case 3.
 SOFT = dict(r_u=1e-3, r_l=1e-3, rho=835.0)
 
 
@@ -26,16 +34,19 @@ SOFT = dict(r_u=1e-3, r_l=1e-3, rho=835.0)
 # Theorem 1: the closed-form step solves (3.4)
 # ---------------------------------------------------------------------------
 
+
 def scheme_residuals(U, V, U1, V1, f, M, K, C, Ct, dt):
     """Both equations of (3.4), as printed, each scaled by its largest term."""
     Vb = 0.5 * (V1 + V)
     r1 = (U1 - U) / dt - Vb
     terms = [M * (V1 - V) / dt, C * Vb, Ct * abs(Vb) * Vb, K * 0.5 * (U1 + U), f]
     r2 = terms[0] + terms[1] + terms[2] + terms[3] - terms[4]
-    return abs(r1) / max(abs(Vb), abs(U) / dt, abs(U1) / dt, 1e-300), abs(r2) / max(map(abs, terms))
+    return abs(r1) / max(abs(Vb), abs(U) / dt, abs(U1) / dt, 1e-300), abs(r2) / max(
+        map(abs, terms)
+    )
 
 
-@pytest.mark.parametrize("Ct", [0.0, 16516.12, 1e9])
+@pytest.mark.parametrize('Ct', [0.0, 16516.12, 1e9])
 def test_theorem1_step_solves_scheme(Ct):
     rng = np.random.default_rng(1)
     sp = coefficients(TABLE1).upper
@@ -71,7 +82,9 @@ def test_integrate_subpiston_is_the_scheme():
     U, V = 1e-4, 0.0
     for n in range(500):
         U, V, _ = midpoint_step(U, V, f[n], sp.M, sp.K, sp.C, sp.Ct, 1e-4)
-        assert Us[n] == pytest.approx(U, rel=1e-14, abs=1e-18) and Vs[n] == pytest.approx(V, rel=1e-12, abs=1e-15)
+        assert Us[n] == pytest.approx(U, rel=1e-14, abs=1e-18) and Vs[n] == pytest.approx(
+            V, rel=1e-12, abs=1e-15
+        )
 
 
 def test_theorem1_large_b_and_tiny_Ct_stay_finite():
@@ -90,6 +103,7 @@ def test_theorem1_large_b_and_tiny_Ct_stay_finite():
 # ---------------------------------------------------------------------------
 # Coefficients (2.1), (2.5), (2.10)-(2.12) against the printed formulas
 # ---------------------------------------------------------------------------
+
 
 def test_subpiston_coefficients_table1():
     c = coefficients(TABLE1)
@@ -138,7 +152,7 @@ def test_main_piston_coefficients_nominal():
         assert d.force(v) == pytest.approx(Cm * v + Ctm * abs(v) * v, rel=1e-12)
 
 
-@pytest.mark.parametrize("t_u,t_l", [(1e-4, 1.5e-3), (1.5e-3, 2e-5), (7e-4, 7e-4)])
+@pytest.mark.parametrize('t_u,t_l', [(1e-4, 1.5e-3), (1.5e-3, 2e-5), (7e-4, 7e-4)])
 def test_main_piston_coefficients_off_nominal(t_u, t_l):
     p = TABLE1
     c = coefficients(p)
@@ -152,8 +166,14 @@ def test_main_piston_coefficients_off_nominal(t_u, t_l):
     assert d.t_u == pytest.approx(t_u, rel=1e-9) and d.t_l == pytest.approx(t_l, rel=1e-9)
     for v in (0.5, -0.5):
         Cm, Ctm = main_coefficients_paper(t_u, t_l, v)
-        F = (Cm * v + Ctm * abs(v) * v + c.upper.C * 0.01 + c.upper.Ct * 0.01**2
-             + c.lower.C * -0.02 - c.lower.Ct * 0.02**2)  # (2.9)
+        F = (
+            Cm * v
+            + Ctm * abs(v) * v
+            + c.upper.C * 0.01
+            + c.upper.Ct * 0.01**2
+            + c.lower.C * -0.02
+            - c.lower.Ct * 0.02**2
+        )  # (2.9)
         assert d.force(v) == pytest.approx(F, rel=1e-10)
 
 
@@ -183,7 +203,9 @@ def test_hydraulic_lock_is_capped_and_reported():
     assert math.isfinite(d.force(1.0)) and math.isfinite(d.force(-1.0))
     assert d.force(0.01) == pytest.approx(p.C_m_max * 0.01, rel=1e-9)
     # just above the lock threshold the coefficient is continuous with the cap
-    t_lock = (c.main.S_lock / (p.n_u * phi(c.ch_u, 1e-4) / 1e-12 + p.n_l * phi(c.ch_l, 1e-4) / 1e-12)) ** (1 / 3)
+    t_lock = (
+        c.main.S_lock / (p.n_u * phi(c.ch_u, 1e-4) / 1e-12 + p.n_l * phi(c.ch_l, 1e-4) / 1e-12)
+    ) ** (1 / 3)
     for side_gap in (0.999 * t_lock, 1.001 * t_lock):
         d.U_u = d.u_m + (side_gap - p.t_u0) / c.ch_u.slope
         d.U_l = d.u_m + (side_gap - p.t_l0) / c.ch_l.slope
@@ -208,41 +230,45 @@ def test_lock_counted_while_stepping():
 # The energy law (3.5) and the ledger
 # ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize("case,T", [(1, 4.7), (2, 0.26), (3, 6.0)])
+
+@pytest.mark.parametrize('case,T', [(1, 4.7), (2, 0.26), (3, 6.0)])
 def test_energy_law_without_projection(case, T):
     """Soft sub-pistons: Case 3 meets no bound; Cases 1 and 2 until their first projection."""
     c = CASES[case]
     p = TABLE1.replace(**c.initial, **SOFT)
     run = run_function(p, c.u_m, c.v_m, T)
-    assert (run["proj_u"] == 0).all() and (run["proj_l"] == 0).all()
-    for side in ("u", "l"):
-        E_max = np.max(run[f"E_{side}"])
+    assert (run['proj_u'] == 0).all() and (run['proj_l'] == 0).all()
+    for side in ('u', 'l'):
+        E_max = np.max(run[f'E_{side}'])
         assert E_max > 1e-3
-        assert np.max(np.abs(run[f"res_{side}"])) <= 1e-9 * E_max
+        assert np.max(np.abs(run[f'res_{side}'])) <= 1e-9 * E_max
         # the ledger is not trivially zero: dissipation and work both grow large
-        assert run[f"D_{side}"][-1] > 1e-3 * E_max and abs(run[f"W_{side}"][-1]) > 1e-3 * E_max
+        assert run[f'D_{side}'][-1] > 1e-3 * E_max and abs(run[f'W_{side}'][-1]) > 1e-3 * E_max
 
 
 def test_energy_law_table1_before_first_projection():
     c = CASES[3]
-    run = run_function(TABLE1.replace(**c.initial), c.u_m, c.v_m, 0.17)  # (4.1) first acts at 0.18 s
-    assert (run["proj_u"] == 0).all() and (run["proj_l"] == 0).all()
-    for side in ("u", "l"):
-        assert np.max(np.abs(run[f"res_{side}"])) <= 1e-9 * np.max(run[f"E_{side}"])
+    run = run_function(
+        TABLE1.replace(**c.initial), c.u_m, c.v_m, 0.17
+    )  # (4.1) first acts at 0.18 s
+    assert (run['proj_u'] == 0).all() and (run['proj_l'] == 0).all()
+    for side in ('u', 'l'):
+        assert np.max(np.abs(run[f'res_{side}'])) <= 1e-9 * np.max(run[f'E_{side}'])
 
 
 def test_energy_residual_equals_projection_defects():
     c = CASES[2]
     run = run_function(TABLE1, c.u_m, c.v_m, c.T)
-    for side in ("u", "l"):
-        res, P = run[f"res_{side}"], run.extra[f"P_{side}"]
+    for side in ('u', 'l'):
+        res, P = run[f'res_{side}'], run.extra[f'P_{side}']
         assert np.max(np.abs(P)) > 1.0  # the projection broke the law visibly
-        assert np.max(np.abs(res - P)) <= 1e-9 * np.max(run[f"E_{side}"])
+        assert np.max(np.abs(res - P)) <= 1e-9 * np.max(run[f'E_{side}'])
 
 
 # ---------------------------------------------------------------------------
 # Convergence (Theorem 2) and the linear limit
 # ---------------------------------------------------------------------------
+
 
 def _solve(sp, u_m, dt, T, U0, V0):
     U, V = U0, V0
@@ -259,7 +285,10 @@ def test_convergence_order_U_table1_case3():
     sp = coefficients(TABLE1).upper
     u_m = CASES[3].u_m
     ref = _solve(sp, u_m, 1.25e-4 / 32, 1.0, 1e-4, 0.0)
-    errs = [abs(_solve(sp, u_m, dt, 1.0, 1e-4, 0.0)[0] - ref[0]) for dt in (1e-3, 5e-4, 2.5e-4, 1.25e-4)]
+    errs = [
+        abs(_solve(sp, u_m, dt, 1.0, 1e-4, 0.0)[0] - ref[0])
+        for dt in (1e-3, 5e-4, 2.5e-4, 1.25e-4)
+    ]
     for order in _orders(errs):
         assert order == pytest.approx(2.0, abs=0.1)
 
@@ -295,8 +324,9 @@ def linear_oscillator_exact(M, C, K, amp, omega, u0, v0, t):
     return u, v
 
 
-@pytest.mark.parametrize("overrides", [dict(rho=0.0), dict(rho=0.0, r_u=1e-3, r_l=1e-3)],
-                         ids=["table1", "soft"])
+@pytest.mark.parametrize(
+    'overrides', [dict(rho=0.0), dict(rho=0.0, r_u=1e-3, r_l=1e-3)], ids=['table1', 'soft']
+)
 def test_linear_limit_against_closed_form(overrides):
     p = TABLE1.replace(**overrides)
     sp = coefficients(p).upper
@@ -321,12 +351,14 @@ def test_linear_limit_against_closed_form(overrides):
 # ---------------------------------------------------------------------------
 
 # MODEL-NOTES' independent computation: first time each bound is met (s).
-FIRST_TIMES = {1: {("u", PROJ_CLOSED): 0.35, ("l", PROJ_OPEN): 1.15},
-               2: {("u", PROJ_CLOSED): 0.08, ("l", PROJ_OPEN): 0.25},
-               3: {("u", PROJ_CLOSED): 0.18, ("l", PROJ_OPEN): 0.58}}
+FIRST_TIMES = {
+    1: {('u', PROJ_CLOSED): 0.35, ('l', PROJ_OPEN): 1.15},
+    2: {('u', PROJ_CLOSED): 0.08, ('l', PROJ_OPEN): 0.25},
+    3: {('u', PROJ_CLOSED): 0.18, ('l', PROJ_OPEN): 0.58},
+}
 
 
-@pytest.mark.parametrize("case", [1, 2, 3])
+@pytest.mark.parametrize('case', [1, 2, 3])
 def test_cases_table1_domain_and_finite_force(case):
     c = CASES[case]
     p = TABLE1.replace(**c.initial)
@@ -334,28 +366,30 @@ def test_cases_table1_domain_and_finite_force(case):
     assert len(run) == round(c.T / p.dt) + 1
     assert np.isfinite(np.column_stack(list(run.data.values()))).all()
     # gaps recomputed here from U and u_m with (2.12), not read from the model
-    for side, R0, R1, t0 in (("u", p.R_u0, p.R_u1, p.t_u0), ("l", p.R_l0, p.R_l1, p.t_l0)):
-        gap = t0 + (R1 - R0) / p.L_m * (run[f"u_{side}"] - run["u_m"])
+    for side, R0, R1, t0 in (('u', p.R_u0, p.R_u1, p.t_u0), ('l', p.R_l0, p.R_l1, p.t_l0)):
+        gap = t0 + (R1 - R0) / p.L_m * (run[f'u_{side}'] - run['u_m'])
         assert gap.min() >= -1e-15 and gap.max() <= min(R0, R1) + 1e-15
     for (side, code), t_first in FIRST_TIMES[case].items():
-        hits = np.flatnonzero(run[f"proj_{side}"] == code)
+        hits = np.flatnonzero(run[f'proj_{side}'] == code)
         assert hits.size > 0
-        assert run["t"][hits[0]] == pytest.approx(t_first, abs=0.006)
-    assert run.damper.proj_counts[("u", PROJ_CLOSED)] == np.count_nonzero(run["proj_u"] == PROJ_CLOSED)
+        assert run['t'][hits[0]] == pytest.approx(t_first, abs=0.006)
+    assert run.damper.proj_counts[('u', PROJ_CLOSED)] == np.count_nonzero(
+        run['proj_u'] == PROJ_CLOSED
+    )
     # v_m is the analytic derivative
-    assert np.allclose(run["v_m"], [c.v_m(t) for t in run["t"]], rtol=0, atol=1e-15)
+    assert np.allclose(run['v_m'], [c.v_m(t) for t in run['t']], rtol=0, atol=1e-15)
 
 
 def test_case2_force_plateau_and_hysteresis():
     """With Table 1 and the whole-domain projection, F_d rises to a plateau (MODEL-NOTES)."""
     c = CASES[2]
     run = run_function(TABLE1, c.u_m, c.v_m, c.T)
-    F, v = run["F_d"], run["v_m"]
+    F, v = run['F_d'], run['v_m']
     fast = v > 0.4
     assert F[fast].max() - F[fast].min() < 0.1 * F[fast].max()  # a plateau
     assert np.all(np.sign(F[np.abs(v) > 0.3]) == np.sign(v[np.abs(v) > 0.3]))  # a resistance
     # hysteresis: at the same speed, rising and falling branches differ
-    t = run["t"]
+    t = run['t']
     up = F[np.argmin(np.abs(v - 0.1) + (t > 1.25) * 10)]
     down = F[np.argmin(np.abs(v - 0.1) + (t < 1.25) * 10 + (t > 2.5) * 10)]
     assert abs(up - down) > 10.0
@@ -365,6 +399,7 @@ def test_case2_force_plateau_and_hysteresis():
 # Replay of samples
 # ---------------------------------------------------------------------------
 
+
 def test_replay_of_case_samples_matches_analytic_run_in_U():
     c = CASES[3]
     p = TABLE1.replace(**c.initial)
@@ -373,8 +408,8 @@ def test_replay_of_case_samples_matches_analytic_run_in_U():
     run_f = run_function(p, c.u_m, c.v_m, 2.0)
     assert len(run_s) == len(run_f)
     # the only input difference: u_m at the half step is linear instead of exact (O(dt^2) f error)
-    assert np.max(np.abs(run_s["u_u"] - run_f["u_u"])) < 1e-9
-    assert np.allclose(run_s["v_m"][1:], np.diff(run_s["u_m"]) / p.dt, rtol=1e-6, atol=1e-9)
+    assert np.max(np.abs(run_s['u_u'] - run_f['u_u'])) < 1e-9
+    assert np.allclose(run_s['v_m'][1:], np.diff(run_s['u_m']) / p.dt, rtol=1e-6, atol=1e-9)
 
 
 def test_piecewise_linear_input_segments():
@@ -406,11 +441,14 @@ def test_fused_loop_matches_the_reference_formulas_step_by_step():
     d = Damper(p)
     _, forces = d.advance_with_forces(uh, ue, ve)
     # reference: one sub-piston at a time, plain formulas
-    U = {"u": 0.0, "l": 0.0}
-    V = {"u": 0.0, "l": 0.0}
+    U = {'u': 0.0, 'l': 0.0}
+    V = {'u': 0.0, 'l': 0.0}
     F_ref = []
     for n in range(N):
-        for side, sp, R0, R1, t0 in (("u", co.upper, p.R_u0, p.R_u1, p.t_u0), ("l", co.lower, p.R_l0, p.R_l1, p.t_l0)):
+        for side, sp, R0, R1, t0 in (
+            ('u', co.upper, p.R_u0, p.R_u1, p.t_u0),
+            ('l', co.lower, p.R_l0, p.R_l1, p.t_l0),
+        ):
             U1, V1, _ = midpoint_step(U[side], V[side], sp.K * uh[n], sp.M, sp.K, sp.C, sp.Ct, dt)
             gap = t0 + (R1 - R0) / p.L_m * (U1 - ue[n])
             t_max = min(R0, R1)
@@ -418,14 +456,23 @@ def test_fused_loop_matches_the_reference_formulas_step_by_step():
                 target = 0.0 if gap < 0 else t_max
                 U1 = ue[n] + (target - t0) * p.L_m / (R1 - R0)
             U[side], V[side] = U1, V1
-        t_u = min(max(p.t_u0 + (p.R_u1 - p.R_u0) / p.L_m * (U["u"] - ue[n]), 0.0), min(p.R_u0, p.R_u1))
-        t_l = min(max(p.t_l0 + (p.R_l1 - p.R_l0) / p.L_m * (U["l"] - ue[n]), 0.0), min(p.R_l0, p.R_l1))
+        t_u = min(
+            max(p.t_u0 + (p.R_u1 - p.R_u0) / p.L_m * (U['u'] - ue[n]), 0.0), min(p.R_u0, p.R_u1)
+        )
+        t_l = min(
+            max(p.t_l0 + (p.R_l1 - p.R_l0) / p.L_m * (U['l'] - ue[n]), 0.0), min(p.R_l0, p.R_l1)
+        )
         Cm, Ctm = main_coefficients_paper(t_u, t_l, ve[n])
-        F_ref.append(Cm * ve[n] + Ctm * abs(ve[n]) * ve[n]
-                     + co.upper.C * V["u"] + co.upper.Ct * abs(V["u"]) * V["u"]
-                     + co.lower.C * V["l"] + co.lower.Ct * abs(V["l"]) * V["l"])
-    assert d.U_u == pytest.approx(U["u"], rel=1e-12, abs=1e-15)
-    assert d.V_l == pytest.approx(V["l"], rel=1e-9, abs=1e-12)
+        F_ref.append(
+            Cm * ve[n]
+            + Ctm * abs(ve[n]) * ve[n]
+            + co.upper.C * V['u']
+            + co.upper.Ct * abs(V['u']) * V['u']
+            + co.lower.C * V['l']
+            + co.lower.Ct * abs(V['l']) * V['l']
+        )
+    assert d.U_u == pytest.approx(U['u'], rel=1e-12, abs=1e-15)
+    assert d.V_l == pytest.approx(V['l'], rel=1e-9, abs=1e-12)
     F_ref = np.array(F_ref)
     assert np.max(np.abs(np.array(forces) - F_ref)) <= 1e-9 * np.max(np.abs(F_ref))
     assert sum(d.proj_counts.values()) > 1000
@@ -454,7 +501,7 @@ def test_piecewise_linear_trim_keeps_every_later_query():
     assert len(track) == 2 and track.last == (5_000_000, 0.4)
 
 
-@pytest.mark.parametrize("step_s", [1e-3, 1e-4])
+@pytest.mark.parametrize('step_s', [1e-3, 1e-4])
 def test_force_follows_the_sign_of_the_last_step_while_held(step_s):
     """A +-1 mm square wave sampled at 1 kHz (the latency benchmark's input), Table 1.
 
@@ -479,9 +526,13 @@ def test_force_follows_the_sign_of_the_last_step_while_held(step_s):
             t.append(t[-1] + 0.001)
             u.append(value)
     run = run_samples(ModelParams(), t, u)
-    time_s, F = run["t"], run["F_d"]
+    time_s, F = run['t'], run['F_d']
     for k, (t_step, sign) in enumerate(steps):
-        t_next = steps[k + 1][0] - (0.030 if k + 1 == 7 else step_s) if k + 1 < len(steps) else time_s[-1]
+        t_next = (
+            steps[k + 1][0] - (0.030 if k + 1 == 7 else step_s)
+            if k + 1 < len(steps)
+            else time_s[-1]
+        )
         on_step = (time_s > t_step - step_s + 1e-9) & (time_s <= t_step + 1e-9)
         held = (time_s > t_step + 1e-9) & (time_s <= t_next + 1e-9)
         if k != 7:

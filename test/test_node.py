@@ -18,7 +18,7 @@ from harness import T0_NS, Harness
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
 
-@pytest.fixture(params=["single_threaded", "events"])
+@pytest.fixture(params=['single_threaded', 'events'])
 def harness(context, request):
     """Build a Harness; every node test runs with both executors the node can use."""
     made = []
@@ -49,58 +49,74 @@ def test_sim_time_stream_equals_offline_simulator(harness):
     samples = case_samples(2, 400)  # 0.4 s of Case 2: both projections start inside it
     h.lockstep(samples)
     ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
-    F_ref = ref["F_d"][::10]  # the node publishes once per 1 ms tick = every 10 steps
-    E_u_ref, E_l_ref = ref["E_u"][::10], ref["E_l"][::10]
+    F_ref = ref['F_d'][::10]  # the node publishes once per 1 ms tick = every 10 steps
+    E_u_ref, E_l_ref = ref['E_u'][::10], ref['E_l'][::10]
     assert len(h.force) == len(F_ref) == len(samples)
     scale = np.max(np.abs(F_ref))
     np.testing.assert_allclose(h.force, F_ref, rtol=1e-9, atol=1e-9 * scale)
     np.testing.assert_allclose(h.e_u, E_u_ref, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(h.e_l, E_l_ref, rtol=1e-9, atol=1e-12)
     # the run is not trivial: both gaps met a bound, the force is large
-    assert ref["proj_u"].any() and ref["proj_l"].any() and scale > 100.0
+    assert ref['proj_u'].any() and ref['proj_l'].any() and scale > 100.0
     assert h.node.stepper.counters.steps == 10 * (len(samples) - 1)
 
 
 def test_energy_every_decimates_the_energy_topics_only(harness):
     """energy_every = 5: force on every tick, the energies with every 5th force, each equal to the simulator's."""
-    h = harness(overrides={"energy_every": 5})
+    h = harness(overrides={'energy_every': 5})
     h.set_clock(T0_NS)
     samples = case_samples(2, 100)
     for k, u in enumerate(samples):
         h.send(u)
         h.set_clock(T0_NS + (k + 1) * 1_000_000)
-    h.spin_until(lambda: len(h.force) == 100 and len(h.e_u) == len(h.e_l) == 20, 5.0, "100 forces, 20 energies")
+    h.spin_until(
+        lambda: len(h.force) == 100 and len(h.e_u) == len(h.e_l) == 20,
+        5.0,
+        '100 forces, 20 energies',
+    )
     ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
-    np.testing.assert_allclose(h.force, ref["F_d"][::10], rtol=1e-9, atol=1e-6)
-    np.testing.assert_allclose(h.e_u, ref["E_u"][::10][::5], rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(h.e_l, ref["E_l"][::10][::5], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(h.force, ref['F_d'][::10], rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(h.e_u, ref['E_u'][::10][::5], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(h.e_l, ref['E_l'][::10][::5], rtol=1e-9, atol=1e-12)
 
 
 def test_input_mode_stream_equals_offline_simulator(harness):
     """step_on: input: every sample steps by its own elapsed time and publishes at once; same numbers."""
-    h = harness(overrides={"step_on": "input"})
+    h = harness(overrides={'step_on': 'input'})
     assert h.node.timer is None
     samples = case_samples(2, 300)
     h.lockstep_input(samples)
     ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
     assert len(h.force) == len(samples) == h.node.stepper.counters.published
-    np.testing.assert_allclose(h.force, ref["F_d"][::10], rtol=1e-9, atol=1e-9 * np.max(np.abs(ref["F_d"])))
-    np.testing.assert_allclose(h.e_l, ref["E_l"][::10], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        h.force, ref['F_d'][::10], rtol=1e-9, atol=1e-9 * np.max(np.abs(ref['F_d']))
+    )
+    np.testing.assert_allclose(h.e_l, ref['E_l'][::10], rtol=1e-9, atol=1e-12)
 
 
 def test_namespace_and_remapping(harness):
-    h = harness(namespace="/rig/front_left", driver_ns="/rig/front_left", sim_time=False)
+    h = harness(namespace='/rig/front_left', driver_ns='/rig/front_left', sim_time=False)
     n = h.node
-    assert n.sub.topic_name == "/rig/front_left/displacement"
-    assert n.pub_force.topic_name == "/rig/front_left/force"
-    assert n.pub_e_u.topic_name == "/rig/front_left/energy/upper"
-    h.spin_until(lambda: "/rig/front_left/damper_node/reset" in dict(h.driver.get_service_names_and_types()),
-                 5.0, "the reset service under the namespace")
+    assert n.sub.topic_name == '/rig/front_left/displacement'
+    assert n.pub_force.topic_name == '/rig/front_left/force'
+    assert n.pub_e_u.topic_name == '/rig/front_left/energy/upper'
+    h.spin_until(
+        lambda: '/rig/front_left/damper_node/reset'
+        in dict(h.driver.get_service_names_and_types()),
+        5.0,
+        'the reset service under the namespace',
+    )
     h.send(0.0)
     h.wait_outputs(3)
-    h2 = harness(remaps=["displacement:=/shaker/position", "force:=/shaker/load"], sim_time=False,
-                 topics={"displacement": "/shaker/position", "force": "/shaker/load"})
-    assert h2.node.sub.topic_name == "/shaker/position" and h2.node.pub_force.topic_name == "/shaker/load"
+    h2 = harness(
+        remaps=['displacement:=/shaker/position', 'force:=/shaker/load'],
+        sim_time=False,
+        topics={'displacement': '/shaker/position', 'force': '/shaker/load'},
+    )
+    assert (
+        h2.node.sub.topic_name == '/shaker/position'
+        and h2.node.pub_force.topic_name == '/shaker/load'
+    )
     h2.send(0.0)
     h2.wait_outputs(3)
 
@@ -108,7 +124,7 @@ def test_namespace_and_remapping(harness):
 def _call(h, client, request, timeout=5.0):
     assert client.wait_for_service(timeout_sec=timeout)
     future = client.call_async(request)
-    h.spin_until(future.done, timeout, "service reply")
+    h.spin_until(future.done, timeout, 'service reply')
     return future.result()
 
 
@@ -117,10 +133,10 @@ def test_reset_service_restores_initial_state(harness):
     h.set_clock(T0_NS)
     h.lockstep(case_samples(2, 120))
     n = h.node
-    assert n.stepper.damper.n > 0 and n.stepper.damper.proj_counts[("u", -1)] > 0
-    client = h.driver.create_client(Trigger, "/damper_node/reset")
+    assert n.stepper.damper.n > 0 and n.stepper.damper.proj_counts[('u', -1)] > 0
+    client = h.driver.create_client(Trigger, '/damper_node/reset')
     reply = _call(h, client, Trigger.Request())
-    assert reply.success and "initial values" in reply.message and "u_m = " in reply.message
+    assert reply.success and 'initial values' in reply.message and 'u_m = ' in reply.message
     d = n.stepper.damper
     assert d.n == 0 and d.V_u == 0.0 and d.V_l == 0.0
     assert d.U_u == pytest.approx(d.u_m) and d.U_l == pytest.approx(d.u_m)
@@ -128,21 +144,26 @@ def test_reset_service_restores_initial_state(harness):
 
 
 def _set_params(h, params, timeout=5.0):
-    client = h.driver.create_client(SetParameters, "/damper_node/set_parameters")
-    req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in params.items()])
+    client = h.driver.create_client(SetParameters, '/damper_node/set_parameters')
+    req = SetParameters.Request(
+        parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in params.items()]
+    )
     return _call(h, client, req, timeout).results
 
 
-@pytest.mark.parametrize("name,value,needle", [
-    ("M_u", -1.0, "'M_u' = -1.0 is out of range; allowed range (0, inf) kg"),
-    ("K_l", 0.0, "'K_l' = 0.0 is out of range"),
-    ("mu", math.nan, "'mu' = nan is not finite"),
-    ("R_u1", 0.001, "R_u1 > R_u0"),
-    ("t_l0", 0.003, "min(R_l0, R_l1)"),
-    ("dt", 0.0005, "read-only"),
-    ("K_u", "stiff", "Wrong parameter type"),
-    ("max_velocity", -1.0, "'max_velocity' = -1.0 is out of range"),
-])
+@pytest.mark.parametrize(
+    'name,value,needle',
+    [
+        ('M_u', -1.0, "'M_u' = -1.0 is out of range; allowed range (0, inf) kg"),
+        ('K_l', 0.0, "'K_l' = 0.0 is out of range"),
+        ('mu', math.nan, "'mu' = nan is not finite"),
+        ('R_u1', 0.001, 'R_u1 > R_u0'),
+        ('t_l0', 0.003, 'min(R_l0, R_l1)'),
+        ('dt', 0.0005, 'read-only'),
+        ('K_u', 'stiff', 'Wrong parameter type'),
+        ('max_velocity', -1.0, "'max_velocity' = -1.0 is out of range"),
+    ],
+)
 def test_runtime_parameter_refusal_keeps_old_values(harness, name, value, needle):
     h = harness()
     h.set_clock(T0_NS)
@@ -160,7 +181,7 @@ def test_runtime_parameter_change_applies_from_next_tick(harness):
     h = harness()
     h.set_clock(T0_NS)
     h.lockstep(case_samples(3, 10))
-    results = _set_params(h, {"K_u": 30000.0, "rho": 835.0})
+    results = _set_params(h, {'K_u': 30000.0, 'rho': 835.0})
     assert all(r.successful for r in results)
     assert h.node.stepper.damper.coef.upper.K == 25240.0  # not yet: the next tick applies it
     h.lockstep(case_samples(3, 11)[10:], start_ns=T0_NS + 10 * 1_000_000)
@@ -168,33 +189,47 @@ def test_runtime_parameter_change_applies_from_next_tick(harness):
 
 
 def test_diagnostics_content(harness):
-    h = harness(overrides={"diagnostics_period": 0.1})
+    h = harness(overrides={'diagnostics_period': 0.1})
     h.set_clock(T0_NS)
     waiting = h.node.diagnostics()
-    assert waiting.level == WARN and "waiting" in waiting.message
+    assert waiting.level == WARN and 'waiting' in waiting.message
     h.lockstep(case_samples(2, 300))
-    h.spin_until(lambda: len(h.diag) >= 2, 5.0, "/diagnostics")  # the 0.1 s timer runs on sim time
+    h.spin_until(lambda: len(h.diag) >= 2, 5.0, '/diagnostics')  # the 0.1 s timer runs on sim time
     status = h.diag[-1].status[0]
-    assert status.name == "/damper_node" and status.hardware_id == "damper_ros"
+    assert status.name == '/damper_node' and status.hardware_id == 'damper_ros'
     kv = {v.key: v.value for v in status.values}
-    for key in ("input_rate_hz", "input_age_s", "tick_rate_hz", "substeps_per_tick", "overruns",
-                "proj_upper_closed", "proj_upper_open", "proj_lower_closed", "proj_lower_open",
-                "energy_residual_upper_J", "energy_residual_lower_J", "rejected_nonfinite",
-                "rejected_displacement", "rejected_velocity", "lock", "state"):
+    for key in (
+        'input_rate_hz',
+        'input_age_s',
+        'tick_rate_hz',
+        'substeps_per_tick',
+        'overruns',
+        'proj_upper_closed',
+        'proj_upper_open',
+        'proj_lower_closed',
+        'proj_lower_open',
+        'energy_residual_upper_J',
+        'energy_residual_lower_J',
+        'rejected_nonfinite',
+        'rejected_displacement',
+        'rejected_velocity',
+        'lock',
+        'state',
+    ):
         assert key in kv, key
-    assert int(kv["proj_upper_closed"]) > 0 and int(kv["proj_lower_open"]) >= 0
-    assert kv["lock"] == "false" and int(kv["substeps_per_tick"]) == 10
-    assert float(kv["tick_rate_hz"]) == pytest.approx(1000.0, rel=0.02)  # per sim-time second
-    assert float(kv["input_rate_hz"]) == pytest.approx(1000.0, rel=0.02)
-    assert status.level == OK and kv["state"] == "running"
+    assert int(kv['proj_upper_closed']) > 0 and int(kv['proj_lower_open']) >= 0
+    assert kv['lock'] == 'false' and int(kv['substeps_per_tick']) == 10
+    assert float(kv['tick_rate_hz']) == pytest.approx(1000.0, rel=0.02)  # per sim-time second
+    assert float(kv['input_rate_hz']) == pytest.approx(1000.0, rel=0.02)
+    assert status.level == OK and kv['state'] == 'running'
 
 
-@pytest.mark.parametrize("step_on", ["timer", "input"])
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
 def test_diagnostics_follow_their_period_on_the_node_clock(harness, step_on):
     """Every diagnostics_period of ROS time (from the tick in timer mode, a timer in input mode),
     also after /clock went back."""
-    h = harness(overrides={"diagnostics_period": 0.1, "step_on": step_on})
-    drive = h.lockstep if step_on == "timer" else h.lockstep_input
+    h = harness(overrides={'diagnostics_period': 0.1, 'step_on': step_on})
+    drive = h.lockstep if step_on == 'timer' else h.lockstep_input
     h.set_clock(T0_NS, expect_tick=False)
     drive(case_samples(2, 500))  # 0.5 s of sim time
     h.spin_for(0.2)
@@ -217,11 +252,9 @@ def test_node_time_is_ros_time_with_and_without_sim_time(harness):
         mine = n.now_ns()
         after = n.get_clock().now().nanoseconds
         assert before <= mine <= after  # the same clock as rclpy's ROS time (the system clock)
-    assert n.set_parameters([Parameter("use_sim_time", value=True)])[0].successful
-    h.spin_until(lambda: h.pub_clock.get_subscription_count() >= 1, 10.0, "/clock discovery")
+    assert n.set_parameters([Parameter('use_sim_time', value=True)])[0].successful
+    h.spin_until(lambda: h.pub_clock.get_subscription_count() >= 1, 10.0, '/clock discovery')
     h.set_clock(T0_NS, expect_tick=False)
     assert n.now_ns() == T0_NS
-    assert n.set_parameters([Parameter("use_sim_time", value=False)])[0].successful
+    assert n.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
     assert abs(n.now_ns() - n.get_clock().now().nanoseconds) < 1_000_000_000
-
-

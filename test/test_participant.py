@@ -20,7 +20,7 @@ def test_ports_follow_the_rtps_port_mapping():
     assert P.ports(1, 3) == (7400 + 250 + 10 + 6, 7400 + 250 + 11 + 6)
 
 
-@pytest.mark.parametrize("domain", [0, 1, 100, 200, 232])
+@pytest.mark.parametrize('domain', [0, 1, 100, 200, 232])
 def test_id_range_is_the_upper_half_with_ports_that_exist(domain):
     ids = P.id_range(domain)
     assert len(ids) >= 30
@@ -53,69 +53,92 @@ def test_choose_skips_ids_with_a_port_taken_and_gives_up_when_all_are():
 
 
 def _env(**kv):
-    return {"ROS_DOMAIN_ID": "9", **kv}
+    return {'ROS_DOMAIN_ID': '9', **kv}
 
 
 def test_apply_advances_per_domain_and_writes_a_profile_with_only_the_id(tmp_path):
-    env1, env2, env3 = _env(), _env(), _env(ROS_DOMAIN_ID="10")
+    env1, env2, env3 = _env(), _env(), _env(ROS_DOMAIN_ID='10')
     note1 = P.apply(env1, cwd=str(tmp_path), state_dir=str(tmp_path))
     note2 = P.apply(env2, cwd=str(tmp_path), state_dir=str(tmp_path))
     P.apply(env3, cwd=str(tmp_path), state_dir=str(tmp_path))
     ids = []
     for env in (env1, env2, env3):
-        root = ET.parse(env["FASTRTPS_DEFAULT_PROFILES_FILE"]).getroot()
-        ns = {"f": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
-        (part,) = root.findall("f:participant", ns)
-        assert part.get("is_default_profile") == "true"
-        ids.append(int(part.find("f:rtps/f:participantID", ns).text))
-        assert len(list(part.find("f:rtps", ns))) == 1  # nothing but the id
+        root = ET.parse(env['FASTRTPS_DEFAULT_PROFILES_FILE']).getroot()
+        ns = {'f': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+        (part,) = root.findall('f:participant', ns)
+        assert part.get('is_default_profile') == 'true'
+        ids.append(int(part.find('f:rtps/f:participantID', ns).text))
+        assert len(list(part.find('f:rtps', ns))) == 1  # nothing but the id
     assert ids[1] != ids[0] and ids[0] in P.id_range(9) and ids[1] in P.id_range(9)
     assert ids[2] in P.id_range(10)
-    assert f"participant id {ids[0]} " in note1 and f"participant id {ids[1]} " in note2
+    assert f'participant id {ids[0]} ' in note1 and f'participant id {ids[1]} ' in note2
 
 
-@pytest.mark.parametrize("env, reason", [
-    (_env(DAMPER_ROS_PARTICIPANT_ID="auto"), "DAMPER_ROS_PARTICIPANT_ID=auto"),
-    (_env(RMW_IMPLEMENTATION="rmw_cyclonedds_cpp"), "RMW_IMPLEMENTATION=rmw_cyclonedds_cpp"),
-    (_env(FASTRTPS_DEFAULT_PROFILES_FILE="/etc/mine.xml"), "FASTRTPS_DEFAULT_PROFILES_FILE is set"),
-    (_env(FASTDDS_DEFAULT_PROFILES_FILE="/etc/mine.xml"), "FASTDDS_DEFAULT_PROFILES_FILE is set"),
-    (_env(ROS_STATIC_PEERS="192.168.1.2"), "ROS_STATIC_PEERS is set"),
-    (_env(ROS_DOMAIN_ID="x"), "ROS_DOMAIN_ID is not an integer"),
-    (_env(DAMPER_ROS_PARTICIPANT_ID="seven"), "neither 'auto' nor an integer"),
-    (_env(DAMPER_ROS_PARTICIPANT_ID="200"), "has no ports in domain 9"),
-])
+@pytest.mark.parametrize(
+    'env, reason',
+    [
+        (_env(DAMPER_ROS_PARTICIPANT_ID='auto'), 'DAMPER_ROS_PARTICIPANT_ID=auto'),
+        (_env(RMW_IMPLEMENTATION='rmw_cyclonedds_cpp'), 'RMW_IMPLEMENTATION=rmw_cyclonedds_cpp'),
+        (
+            _env(FASTRTPS_DEFAULT_PROFILES_FILE='/etc/mine.xml'),
+            'FASTRTPS_DEFAULT_PROFILES_FILE is set',
+        ),
+        (
+            _env(FASTDDS_DEFAULT_PROFILES_FILE='/etc/mine.xml'),
+            'FASTDDS_DEFAULT_PROFILES_FILE is set',
+        ),
+        (_env(ROS_STATIC_PEERS='192.168.1.2'), 'ROS_STATIC_PEERS is set'),
+        (_env(ROS_DOMAIN_ID='x'), 'ROS_DOMAIN_ID is not an integer'),
+        (_env(DAMPER_ROS_PARTICIPANT_ID='seven'), "neither 'auto' nor an integer"),
+        (_env(DAMPER_ROS_PARTICIPANT_ID='200'), 'has no ports in domain 9'),
+    ],
+)
 def test_apply_leaves_the_id_to_fast_dds_and_says_why(tmp_path, env, reason):
     before = dict(env)
     note = P.apply(env, cwd=str(tmp_path), state_dir=str(tmp_path))
-    assert note.startswith("participant id left to Fast DDS") and reason in note
+    assert note.startswith('participant id left to Fast DDS') and reason in note
     assert env == before  # the user's profile (if any) is untouched, nothing added
 
 
 def test_apply_leaves_a_profile_file_in_the_working_directory_alone(tmp_path):
-    (tmp_path / "DEFAULT_FASTRTPS_PROFILES.xml").write_text("<profiles/>")
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text('<profiles/>')
     env = _env()
-    assert "DEFAULT_FASTRTPS_PROFILES.xml in the working directory" in P.apply(env, str(tmp_path), str(tmp_path))
-    assert "FASTRTPS_DEFAULT_PROFILES_FILE" not in env
+    assert 'DEFAULT_FASTRTPS_PROFILES.xml in the working directory' in P.apply(
+        env, str(tmp_path), str(tmp_path)
+    )
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in env
 
 
 def test_apply_pins_an_id_on_request(tmp_path):
-    env = _env(DAMPER_ROS_PARTICIPANT_ID="42")
-    assert "participant id 42 (pinned" in P.apply(env, cwd=str(tmp_path), state_dir=str(tmp_path))
+    env = _env(DAMPER_ROS_PARTICIPANT_ID='42')
+    assert 'participant id 42 (pinned' in P.apply(env, cwd=str(tmp_path), state_dir=str(tmp_path))
 
 
 def test_fast_dds_takes_the_id_it_is_given(tmp_path, domain_id):
     """A real rclpy participant started with the profile binds the ports of the chosen id."""
-    env = {k: v for k, v in os.environ.items() if k not in ("FASTRTPS_DEFAULT_PROFILES_FILE", P.ENV_CHOICE)}
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ('FASTRTPS_DEFAULT_PROFILES_FILE', P.ENV_CHOICE)
+    }
     note = P.apply(env, cwd=str(tmp_path), state_dir=str(tmp_path))
-    pid = int(note.split("participant id ")[1].split()[0])
+    pid = int(note.split('participant id ')[1].split()[0])
     meta, user = P.ports(domain_id, pid)
     assert P.port_free(meta) and P.port_free(user)
-    code = "import rclpy, sys; rclpy.init(); n = rclpy.create_node('probe'); print('up', flush=True); sys.stdin.readline(); rclpy.shutdown()"
-    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            text=True)
+    code = (
+        "import rclpy, sys; rclpy.init(); n = rclpy.create_node('probe'); print('up', flush=True);"
+        ' sys.stdin.readline(); rclpy.shutdown()'
+    )
+    proc = subprocess.Popen(
+        [sys.executable, '-c', code],
+        env=env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
-        assert proc.stdout.readline().strip() == "up"
+        assert proc.stdout.readline().strip() == 'up'
         assert not P.port_free(meta) and not P.port_free(user)  # held by that participant
     finally:
-        proc.communicate("\n", timeout=20)
+        proc.communicate('\n', timeout=20)
     assert proc.returncode == 0

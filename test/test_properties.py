@@ -20,13 +20,31 @@ def valid_params(draw):
     t_u0 = min(R_u0, R_u1) * draw(pos(0.01, 1.0))
     t_l0 = min(R_l0, R_l1) * draw(pos(0.01, 1.0))
     return ModelParams(
-        rho=draw(st.sampled_from([0.0, 0.835, 835.0])), mu=draw(pos(1e-3, 0.5)), C_d=draw(pos(0.5, 1.0)),
-        L_m=draw(pos(2e-3, 0.05)), A_m=draw(pos(1e-4, 5e-3)), n_u=draw(st.integers(1, 8)),
-        n_l=draw(st.integers(1, 8)), R_u0=R_u0, R_u1=R_u1, R_l0=R_l0, R_l1=R_l1, t_u0=t_u0, t_l0=t_l0,
-        M_u=draw(pos(1e-3, 1.0)), K_u=draw(pos(1e2, 1e6)), A_u=draw(pos(1e-4, 5e-3)),
-        L_u=draw(pos(1e-4, 1e-2)), r_u=draw(pos(5e-5, 2e-3)), n_s_u=draw(st.integers(1, 64)),
-        M_l=draw(pos(1e-3, 1.0)), K_l=draw(pos(1e2, 1e6)), A_l=draw(pos(1e-4, 5e-3)),
-        L_l=draw(pos(1e-4, 1e-2)), r_l=draw(pos(5e-5, 2e-3)), n_s_l=draw(st.integers(1, 64)),
+        rho=draw(st.sampled_from([0.0, 0.835, 835.0])),
+        mu=draw(pos(1e-3, 0.5)),
+        C_d=draw(pos(0.5, 1.0)),
+        L_m=draw(pos(2e-3, 0.05)),
+        A_m=draw(pos(1e-4, 5e-3)),
+        n_u=draw(st.integers(1, 8)),
+        n_l=draw(st.integers(1, 8)),
+        R_u0=R_u0,
+        R_u1=R_u1,
+        R_l0=R_l0,
+        R_l1=R_l1,
+        t_u0=t_u0,
+        t_l0=t_l0,
+        M_u=draw(pos(1e-3, 1.0)),
+        K_u=draw(pos(1e2, 1e6)),
+        A_u=draw(pos(1e-4, 5e-3)),
+        L_u=draw(pos(1e-4, 1e-2)),
+        r_u=draw(pos(5e-5, 2e-3)),
+        n_s_u=draw(st.integers(1, 64)),
+        M_l=draw(pos(1e-3, 1.0)),
+        K_l=draw(pos(1e2, 1e6)),
+        A_l=draw(pos(1e-4, 5e-3)),
+        L_l=draw(pos(1e-4, 1e-2)),
+        r_l=draw(pos(5e-5, 2e-3)),
+        n_s_l=draw(st.integers(1, 64)),
         dt=draw(st.sampled_from([1e-5, 1e-4, 1e-3])),
     )
 
@@ -48,8 +66,20 @@ def test_random_parameters_and_inputs_stay_finite_and_in_domain(p, knots, steps_
             d.step(u_half, u_end)
             v_m = (u_next - u_prev) / (steps_per_knot * p.dt)
             F = d.force(v_m)
-            state = (F, d.U_u, d.V_u, d.U_l, d.V_l, d.C_m, d.Ct_m_pos, d.Ct_m_neg,
-                     d.ledger_u.E, d.ledger_l.E, d.ledger_u.residual, d.ledger_l.residual)
+            state = (
+                F,
+                d.U_u,
+                d.V_u,
+                d.U_l,
+                d.V_l,
+                d.C_m,
+                d.Ct_m_pos,
+                d.Ct_m_neg,
+                d.ledger_u.E,
+                d.ledger_l.E,
+                d.ledger_u.residual,
+                d.ledger_l.residual,
+            )
             assert all(map(math.isfinite, state)), state
             n_steps, U_max = n_steps + 1, max(U_max, abs(d.U_u), abs(d.U_l))
             for ch, U in ((d.coef.ch_u, d.U_u), (d.coef.ch_l, d.U_l)):
@@ -67,26 +97,31 @@ def test_random_parameters_and_inputs_stay_finite_and_in_domain(p, knots, steps_
 
 
 def _bad_value(spec, kind):
-    if kind == "below":
-        return spec.lo if spec.lo_open else (spec.lo - max(1.0, abs(spec.lo)) if spec.kind is float
-                                             else spec.lo - 1)
+    if kind == 'below':
+        return (
+            spec.lo
+            if spec.lo_open
+            else (spec.lo - max(1.0, abs(spec.lo)) if spec.kind is float else spec.lo - 1)
+        )
     return spec.hi if spec.hi_open else (spec.hi * 2 + 1 if spec.kind is float else spec.hi + 1)
 
 
 @settings(max_examples=200, deadline=None)
-@given(spec=st.sampled_from([s for s in MODEL_SPECS if s.kind is not str]),
-       kind=st.sampled_from(["below", "above", "nan", "type"]))
+@given(
+    spec=st.sampled_from([s for s in MODEL_SPECS if s.kind is not str]),
+    kind=st.sampled_from(['below', 'above', 'nan', 'type']),
+)
 def test_every_validation_rule_refuses_its_bad_value(spec, kind):
-    if kind == "below" and math.isinf(spec.lo):
+    if kind == 'below' and math.isinf(spec.lo):
         return
-    if kind == "above" and math.isinf(spec.hi):
+    if kind == 'above' and math.isinf(spec.hi):
         return
-    if kind == "nan":
+    if kind == 'nan':
         if spec.kind is not float:
             return
         value = math.nan
-    elif kind == "type":
-        value = "1.0" if spec.kind is float else 1.5
+    elif kind == 'type':
+        value = '1.0' if spec.kind is float else 1.5
     else:
         value = _bad_value(spec, kind)
     try:
@@ -95,7 +130,7 @@ def test_every_validation_rule_refuses_its_bad_value(spec, kind):
         text = str(exc)
         assert f"'{spec.name}'" in text and repr(value) in text and spec.range_text() in text, text
     else:
-        raise AssertionError(f"{spec.name} = {value!r} accepted")
+        raise AssertionError(f'{spec.name} = {value!r} accepted')
 
 
 @st.composite
@@ -104,19 +139,19 @@ def hostile_input(draw):
     n_seg = draw(st.integers(1, 6))
     u = [draw(pos(-2.0, 2.0))]
     for _ in range(n_seg):
-        kind = draw(st.sampled_from(["hold", "step", "spike", "oscillation", "ramp", "limit"]))
+        kind = draw(st.sampled_from(['hold', 'step', 'spike', 'oscillation', 'ramp', 'limit']))
         n = draw(st.integers(1, 400))
         last = u[-1]
-        if kind == "hold":
+        if kind == 'hold':
             seg = [last] * n
-        elif kind == "step":
+        elif kind == 'step':
             seg = [draw(pos(-2.0, 2.0))] * n
-        elif kind == "spike":
+        elif kind == 'spike':
             seg = [draw(pos(-2.0, 2.0))] + [last] * n
-        elif kind == "oscillation":  # up to the Nyquist rate of the step
+        elif kind == 'oscillation':  # up to the Nyquist rate of the step
             amp, period = draw(pos(1e-6, 0.5)), draw(st.integers(2, 40))
             seg = [last + amp * math.sin(2 * math.pi * k / period) for k in range(n)]
-        elif kind == "ramp":
+        elif kind == 'ramp':
             target = draw(pos(-2.0, 2.0))
             seg = [last + (target - last) * (k + 1) / n for k in range(n)]
         else:

@@ -13,81 +13,100 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def sim(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "damper_ros.tools.sim", *args], capture_output=True, text=True,
-                          cwd=cwd or ROOT, timeout=120)
+    return subprocess.run(
+        [sys.executable, '-m', 'damper_ros.tools.sim', *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd or ROOT,
+        timeout=120,
+    )
 
 
-@pytest.mark.parametrize("case", [1, 2, 3])
+@pytest.mark.parametrize('case', [1, 2, 3])
 def test_case_writes_csv_plot_and_summary(tmp_path, case):
-    out, png = tmp_path / f"c{case}.csv", tmp_path / f"c{case}.png"
-    r = sim("--case", str(case), "--out", str(out), "--plot", str(png))
+    out, png = tmp_path / f'c{case}.csv', tmp_path / f'c{case}.png'
+    r = sim('--case', str(case), '--out', str(out), '--plot', str(png))
     assert r.returncode == 0, r.stderr
     with open(out) as fh:
-        assert fh.readline().strip() == ",".join(COLUMNS)
-    data = np.loadtxt(out, delimiter=",", skiprows=1)
+        assert fh.readline().strip() == ','.join(COLUMNS)
+    data = np.loadtxt(out, delimiter=',', skiprows=1)
     T = {1: 10.0, 2: 6.0, 3: 6.0}[case]
     assert data.shape == (round(T / 1e-4) + 1, len(COLUMNS))
     assert np.isfinite(data).all()
     assert set(np.unique(data[:, -2:])) <= {-1.0, 0.0, 1.0}
-    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    for text in ("F_d range", "projections, upper gap held closed (t=0)", "first at t =",
-                 "max |energy residual| before the first", "hydraulic lock"):
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    for text in (
+        'F_d range',
+        'projections, upper gap held closed (t=0)',
+        'first at t =',
+        'max |energy residual| before the first',
+        'hydraulic lock',
+    ):
         assert text in r.stdout
 
 
 def test_replay_csv_with_uneven_spacing(tmp_path):
     t = np.concatenate([np.linspace(0, 0.5, 37), np.linspace(0.52, 1.0, 11)])
     u = 0.05 * np.sin(3 * t)
-    inp = tmp_path / "in.csv"
-    np.savetxt(inp, np.column_stack([t, u]), delimiter=",", header="t,u_m", comments="")
-    out = tmp_path / "out.csv"
-    r = sim("--input", str(inp), "--out", str(out), "--dt", "0.001")
+    inp = tmp_path / 'in.csv'
+    np.savetxt(inp, np.column_stack([t, u]), delimiter=',', header='t,u_m', comments='')
+    out = tmp_path / 'out.csv'
+    r = sim('--input', str(inp), '--out', str(out), '--dt', '0.001')
     assert r.returncode == 0, r.stderr
-    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    data = np.loadtxt(out, delimiter=',', skiprows=1)
     assert data.shape[0] == 1001
     # u_m is the linear interpolation of the samples onto the dt grid
     assert np.allclose(data[:, 1], np.interp(data[:, 0], t, u), atol=1e-15)
 
 
 def _bad(tmp_path, *args):
-    out = tmp_path / "out.csv"
-    r = sim(*args, "--out", str(out))
+    out = tmp_path / 'out.csv'
+    r = sim(*args, '--out', str(out))
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
-    assert not out.exists() and not [p for p in os.listdir(tmp_path) if p.startswith(".damper_sim_")]
+    assert len(lines) == 1 and 'Traceback' not in r.stderr, r.stderr
+    assert not out.exists() and not [
+        p for p in os.listdir(tmp_path) if p.startswith('.damper_sim_')
+    ]
     return lines[0]
 
 
 def test_bad_inputs_exit_2_with_one_line(tmp_path):
-    assert "unknown case" in _bad(tmp_path, "--case", "7")
-    assert "parameter file not found" in _bad(tmp_path, "--case", "1", "--params", str(tmp_path / "x.yaml"))
-    bad_yaml = tmp_path / "bad.yaml"
-    bad_yaml.write_text("damper_node:\n  ros__parameters:\n    K_u: 25240\n")
-    line = _bad(tmp_path, "--case", "1", "--params", str(bad_yaml))
+    assert 'unknown case' in _bad(tmp_path, '--case', '7')
+    assert 'parameter file not found' in _bad(
+        tmp_path, '--case', '1', '--params', str(tmp_path / 'x.yaml')
+    )
+    bad_yaml = tmp_path / 'bad.yaml'
+    bad_yaml.write_text('damper_node:\n  ros__parameters:\n    K_u: 25240\n')
+    line = _bad(tmp_path, '--case', '1', '--params', str(bad_yaml))
     assert str(bad_yaml) in line and "'K_u' = 25240" in line
-    oor = tmp_path / "oor.yaml"
-    oor.write_text("damper_node:\n  ros__parameters:\n    C_d: 1.5\n")
-    assert "'C_d' = 1.5 is out of range; allowed range (0, 1]" in _bad(tmp_path, "--case", "1", "--params", str(oor))
-    malformed = tmp_path / "m.yaml"
-    malformed.write_text("damper_node: [\n")
-    assert "not valid YAML" in _bad(tmp_path, "--case", "1", "--params", str(malformed))
-    assert "'dt' = -1.0 is out of range" in _bad(tmp_path, "--case", "1", "--dt", "-1")
-    assert "unknown parameter 'nope'" in _bad(tmp_path, "--case", "1", "--set", "nope=1")
+    oor = tmp_path / 'oor.yaml'
+    oor.write_text('damper_node:\n  ros__parameters:\n    C_d: 1.5\n')
+    assert "'C_d' = 1.5 is out of range; allowed range (0, 1]" in _bad(
+        tmp_path, '--case', '1', '--params', str(oor)
+    )
+    malformed = tmp_path / 'm.yaml'
+    malformed.write_text('damper_node: [\n')
+    assert 'not valid YAML' in _bad(tmp_path, '--case', '1', '--params', str(malformed))
+    assert "'dt' = -1.0 is out of range" in _bad(tmp_path, '--case', '1', '--dt', '-1')
+    assert "unknown parameter 'nope'" in _bad(tmp_path, '--case', '1', '--set', 'nope=1')
 
 
-@pytest.mark.parametrize("body,expect", [
-    ("time,u_m\n0,0\n1,1\n", "missing column t"),
-    ("t,x\n0,0\n1,1\n", "missing column u_m"),
-    ("t,u_m\n0,0\n0.5,0.1\n0.5,0.2\n", "row 4: time t=0.5 s does not increase"),
-    ("t,u_m\n0,0\n0.5,nan\n", "row 3: non-finite value"),
-    ("t,u_m\n0,0\n0.5,inf\n", "row 3: non-finite value"),
-    ("t,u_m\n0,0\n0.5,abc\n", "row 3: expected numbers"),
-    ("t,u_m\n0,0\n", "need at least 2 samples"),
-    ("", "empty file"),
-])
+@pytest.mark.parametrize(
+    'body,expect',
+    [
+        ('time,u_m\n0,0\n1,1\n', 'missing column t'),
+        ('t,x\n0,0\n1,1\n', 'missing column u_m'),
+        ('t,u_m\n0,0\n0.5,0.1\n0.5,0.2\n', 'row 4: time t=0.5 s does not increase'),
+        ('t,u_m\n0,0\n0.5,nan\n', 'row 3: non-finite value'),
+        ('t,u_m\n0,0\n0.5,inf\n', 'row 3: non-finite value'),
+        ('t,u_m\n0,0\n0.5,abc\n', 'row 3: expected numbers'),
+        ('t,u_m\n0,0\n', 'need at least 2 samples'),
+        ('', 'empty file'),
+    ],
+)
 def test_bad_csv_exit_2_naming_file_and_row(tmp_path, body, expect):
-    inp = tmp_path / "in.csv"
+    inp = tmp_path / 'in.csv'
     inp.write_text(body)
-    line = _bad(tmp_path, "--input", str(inp))
+    line = _bad(tmp_path, '--input', str(inp))
     assert str(inp) in line and expect in line, line

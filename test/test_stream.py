@@ -44,8 +44,11 @@ class Driver:
 
     def __init__(self, **settings):
         self.logs = []
-        self.st = LiveStepper(ModelParams(), NodeSettings(**settings),
-                              log=lambda level, msg: self.logs.append((level, msg)))
+        self.st = LiveStepper(
+            ModelParams(),
+            NodeSettings(**settings),
+            log=lambda level, msg: self.logs.append((level, msg)),
+        )
         self.F = []
         self.mark = self.st.counters.copy()
 

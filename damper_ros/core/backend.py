@@ -66,7 +66,9 @@ def _make(name: str) -> Backend:
         return Backend('python', python_loop, python_main_coefficients, python_half_end)
     kernel = _compiled_module()
     if kernel is None:
-        raise ValueError("backend 'c': the compiled kernel is not built (no C compiler at install)")
+        raise ValueError(
+            "backend 'c': the compiled kernel is not built (no C compiler at install)"
+        )
     loop, make = kernel.loop, LoopResult._make
 
     def c_loop(*args):

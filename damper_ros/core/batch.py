@@ -25,7 +25,7 @@ import numpy as np
 from .model import coefficients, PROJ_CLOSED, PROJ_OPEN
 from .params import ModelParams
 
-__all__ = ["BatchDamper"]
+__all__ = ['BatchDamper']
 
 
 class BatchDamper:
@@ -38,11 +38,11 @@ class BatchDamper:
 
     def __init__(self, params: Sequence[ModelParams], u_m0: np.ndarray | float = 0.0) -> None:
         if not params:
-            raise ValueError("BatchDamper needs at least one parameter set")
+            raise ValueError('BatchDamper needs at least one parameter set')
         coefs = [coefficients(p) for p in params]
         dts = {c.dt for c in coefs}
         if len(dts) != 1:
-            raise ValueError(f"all dampers of a batch share one dt; got {sorted(dts)}")
+            raise ValueError(f'all dampers of a batch share one dt; got {sorted(dts)}')
         self.params = list(params)
         self.dt = dts.pop()
         self.N = len(params)
@@ -53,21 +53,71 @@ class BatchDamper:
         sub = ('K', 'two_M_dt', 'a', 'a2', 'c4', 'C', 'Ct', 'rel_lo', 'rel_hi')
         ku = rows([[getattr(c.kern_u, f) for f in sub] for c in coefs])
         kl = rows([[getattr(c.kern_l, f) for f in sub] for c in coefs])
-        (self._Ku, self._tMu, self._au, self._a2u, self._c4u, self._Cu, self._Ctu, self._lou,
-         self._hiu) = ku
-        (self._Kl, self._tMl, self._al, self._a2l, self._c4l, self._Cl, self._Ctl, self._lol,
-         self._hil) = kl
+        (
+            self._Ku,
+            self._tMu,
+            self._au,
+            self._a2u,
+            self._c4u,
+            self._Cu,
+            self._Ctu,
+            self._lou,
+            self._hiu,
+        ) = ku
+        (
+            self._Kl,
+            self._tMl,
+            self._al,
+            self._a2l,
+            self._c4l,
+            self._Cl,
+            self._Ctl,
+            self._lol,
+            self._hil,
+        ) = kl
         k0 = coefs[0]  # the projection codes are the same for every valid geometry
         self._code_u = (k0.kern_u.code_lo, k0.kern_u.code_hi)
         self._code_l = (k0.kern_l.code_lo, k0.kern_l.code_hi)
         km = rows([c.main_flat for c in coefs])  # MainKernel: each channel, S_lock, A2, k_dyn
-        (self._t0u, self._su, self._tmu, self._gu, self._c1u, self._c2u, self._nu, self._eu_pos,
-         self._eu_neg, self._t0l, self._sl, self._tml, self._gl, self._c1l, self._c2l, self._nl,
-         self._el_pos, self._el_neg, self._S_lock, self._A2, self._k_dyn) = km
+        (
+            self._t0u,
+            self._su,
+            self._tmu,
+            self._gu,
+            self._c1u,
+            self._c2u,
+            self._nu,
+            self._eu_pos,
+            self._eu_neg,
+            self._t0l,
+            self._sl,
+            self._tml,
+            self._gl,
+            self._c1l,
+            self._c2l,
+            self._nl,
+            self._el_pos,
+            self._el_neg,
+            self._S_lock,
+            self._A2,
+            self._k_dyn,
+        ) = km
         self._hKu, self._hKl = 0.5 * self._Ku, 0.5 * self._Kl
         dt = self.dt  # pre-scaled coefficients of _sub: -a/2, a^2/4, 4C~/4, C dt, C~ dt
-        self._pre_u = (-0.5 * self._au, 0.25 * self._a2u, 0.25 * self._c4u, self._Cu * dt, self._Ctu * dt)
-        self._pre_l = (-0.5 * self._al, 0.25 * self._a2l, 0.25 * self._c4l, self._Cl * dt, self._Ctl * dt)
+        self._pre_u = (
+            -0.5 * self._au,
+            0.25 * self._a2u,
+            0.25 * self._c4u,
+            self._Cu * dt,
+            self._Ctu * dt,
+        )
+        self._pre_l = (
+            -0.5 * self._al,
+            0.25 * self._a2l,
+            0.25 * self._c4l,
+            self._Cl * dt,
+            self._Ctl * dt,
+        )
         self._deu, self._del = self._eu_pos - self._eu_neg, self._el_pos - self._el_neg
         self._Mu = col([c.upper.M for c in coefs])
         self._Ml = col([c.lower.M for c in coefs])
@@ -87,8 +137,22 @@ class BatchDamper:
         self._n_llo, self._n_lhi = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
         self.lock_steps = np.zeros(N, dtype=np.int64)
         self.n = 0
-        (self._f, self._b, self._t1, self._t2, self._t3, self._U1, self._S, self._F,
-         self._tu, self._tl, self._gu_b, self._gl_b, self._phu, self._phl) = np.zeros((14, N))
+        (
+            self._f,
+            self._b,
+            self._t1,
+            self._t2,
+            self._t3,
+            self._U1,
+            self._S,
+            self._F,
+            self._tu,
+            self._tl,
+            self._gu_b,
+            self._gl_b,
+            self._phu,
+            self._phl,
+        ) = np.zeros((14, N))
         self._below, self._above = np.zeros(N, dtype=bool), np.zeros(N, dtype=bool)
         self.E0_u, self.E0_l = self.energies()
 
@@ -96,7 +160,9 @@ class BatchDamper:
     # The arithmetic below is Damper.advance's, element by element, written with
     # in-place numpy operations on preallocated buffers: at N = 10,000 the
     # temporaries of the plain expressions cost more than the arithmetic.
-    def _sub(self, U, V, U1, uh, ue, K, tM, nha, qa2, qc4, Cdt, Ctdt, lo, hi, hK, D, W, P, n_lo, n_hi) -> None:
+    def _sub(
+        self, U, V, U1, uh, ue, K, tM, nha, qa2, qc4, Cdt, Ctdt, lo, hi, hK, D, W, P, n_lo, n_hi
+    ) -> None:
         """(3.4) by Theorem 1, ledger (3.5) and projection (4.1) for one sub-piston of every damper.
 
         Updates ``U`` (m), ``V`` (m/s), ``D``, ``W``, ``P`` (J) and the counters in place.
@@ -123,7 +189,9 @@ class BatchDamper:
         Vb = t1
         np.multiply(Vb, 2.0, out=t2)  # V_{n+1} = 2 Vb - V_n, m/s
         np.subtract(t2, V, out=V)
-        np.multiply(Vb, dt, out=t2)  # U1 = U_n + Vb dt, m (into U; kept in U1 only if a bound is met)
+        np.multiply(
+            Vb, dt, out=t2
+        )  # U1 = U_n + Vb dt, m (into U; kept in U1 only if a bound is met)
         U += t2
         np.abs(Vb, out=t2)  # D += (C + C~|Vb|) Vb^2 dt, J
         t2 *= Ctdt
@@ -154,18 +222,51 @@ class BatchDamper:
             t2 *= hK
             P += t2
 
-    def step(self, u_half: np.ndarray, u_end: np.ndarray,
-             v_end: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+    def step(
+        self, u_half: np.ndarray, u_end: np.ndarray, v_end: Optional[np.ndarray] = None
+    ) -> Optional[np.ndarray]:
         """One ``dt`` for every damper (inputs in m, shape ``(N,)``).
 
         With ``v_end`` (m/s), returns F_d (2.9) at the end of the step, N, shape
         ``(N,)`` (an array reused by the next step: copy it to keep it).  Without
         it, the force is not evaluated (call :meth:`force` when an output is due).
         """
-        self._sub(self.U_u, self.V_u, self._U1, u_half, u_end, self._Ku, self._tMu, *self._pre_u, self._lou,
-                  self._hiu, self._hKu, self.D_u, self.W_u, self.P_u, self._n_ulo, self._n_uhi)
-        self._sub(self.U_l, self.V_l, self._U1, u_half, u_end, self._Kl, self._tMl, *self._pre_l, self._lol,
-                  self._hil, self._hKl, self.D_l, self.W_l, self.P_l, self._n_llo, self._n_lhi)
+        self._sub(
+            self.U_u,
+            self.V_u,
+            self._U1,
+            u_half,
+            u_end,
+            self._Ku,
+            self._tMu,
+            *self._pre_u,
+            self._lou,
+            self._hiu,
+            self._hKu,
+            self.D_u,
+            self.W_u,
+            self.P_u,
+            self._n_ulo,
+            self._n_uhi,
+        )
+        self._sub(
+            self.U_l,
+            self.V_l,
+            self._U1,
+            u_half,
+            u_end,
+            self._Kl,
+            self._tMl,
+            *self._pre_l,
+            self._lol,
+            self._hil,
+            self._hKl,
+            self.D_l,
+            self.W_l,
+            self.P_l,
+            self._n_llo,
+            self._n_lhi,
+        )
         np.copyto(self.u_m, u_end)
         self.n += 1
         return None if v_end is None else self.force(v_end)
@@ -189,8 +290,12 @@ class BatchDamper:
         """F_d (2.9) at the current state for main-piston velocities ``v`` (m/s), N."""
         tu, tl, gu, gl, phu, phl = self._tu, self._tl, self._gu_b, self._gl_b, self._phu, self._phl
         t1, t2, t3, S, out, pos = self._t1, self._t2, self._t3, self._S, self._F, self._below
-        self._gap(self.U_u, self._t0u, self._su, self._tmu, self._gu, self._c1u, self._c2u, tu, gu, phu)
-        self._gap(self.U_l, self._t0l, self._sl, self._tml, self._gl, self._c1l, self._c2l, tl, gl, phl)
+        self._gap(
+            self.U_u, self._t0u, self._su, self._tmu, self._gu, self._c1u, self._c2u, tu, gu, phu
+        )
+        self._gap(
+            self.U_l, self._t0l, self._sl, self._tml, self._gl, self._c1l, self._c2l, tl, gl, phl
+        )
         np.multiply(self._nu, phu, out=S)  # S = n_u phi_u + n_l phi_l
         np.multiply(self._nl, phl, out=t1)
         S += t1
@@ -238,8 +343,10 @@ class BatchDamper:
     # -- reporting ----------------------------------------------------------------
     def energies(self) -> tuple[np.ndarray, np.ndarray]:
         """``(E_u, E_l)`` of (3.5), J, shape ``(N,)``."""
-        return (0.5 * self._Mu * self.V_u * self.V_u + self._hKu * self.U_u * self.U_u,
-                0.5 * self._Ml * self.V_l * self.V_l + self._hKl * self.U_l * self.U_l)
+        return (
+            0.5 * self._Mu * self.V_u * self.V_u + self._hKu * self.U_u * self.U_u,
+            0.5 * self._Ml * self.V_l * self.V_l + self._hKl * self.U_l * self.U_l,
+        )
 
     def residuals(self) -> tuple[np.ndarray, np.ndarray]:
         """``E + D - W - E0`` per sub-piston, J (equals ``P`` up to rounding)."""
@@ -250,6 +357,16 @@ class BatchDamper:
     def proj(self) -> dict[tuple[str, int], np.ndarray]:
         """Projection counts per damper, keyed ``(side, PROJ_CLOSED | PROJ_OPEN)``."""
         (ulo, uhi), (llo, lhi) = self._code_u, self._code_l
-        out = {("u", ulo): self._n_ulo, ("u", uhi): self._n_uhi, ("l", llo): self._n_llo, ("l", lhi): self._n_lhi}
-        assert set(out) == {("u", PROJ_CLOSED), ("u", PROJ_OPEN), ("l", PROJ_CLOSED), ("l", PROJ_OPEN)}
+        out = {
+            ('u', ulo): self._n_ulo,
+            ('u', uhi): self._n_uhi,
+            ('l', llo): self._n_llo,
+            ('l', lhi): self._n_lhi,
+        }
+        assert set(out) == {
+            ('u', PROJ_CLOSED),
+            ('u', PROJ_OPEN),
+            ('l', PROJ_CLOSED),
+            ('l', PROJ_OPEN),
+        }
         return out

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
-__all__ = ["Case", "CASES"]
+__all__ = ['Case', 'CASES']
 
 _F = 0.2  # Hz, the input frequency of Cases 2 and 3
 
@@ -24,15 +24,28 @@ class Case:
 
 
 CASES: dict[int, Case] = {
-    1: Case(1, "linearly increasing input velocity: u_m = 0.02 t^2",
-            lambda t: 0.02 * t * t, lambda t: 0.04 * t, 10.0,
-            dict(u_u0=0.0, v_u0=0.0, u_l0=0.0, v_l0=0.0)),
-    2: Case(2, "oscillating input: u_m = (1 - cos(2 pi f t))/2, f = 0.2 Hz",
-            lambda t: 0.5 * (1.0 - math.cos(2.0 * math.pi * _F * t)),
-            lambda t: math.pi * _F * math.sin(2.0 * math.pi * _F * t), 6.0,
-            dict(u_u0=0.0, v_u0=0.0, u_l0=0.0, v_l0=0.0)),
-    3: Case(3, "small oscillating input: u_m = (1 - cos(2 pi f t))/10, f = 0.2 Hz",
-            lambda t: 0.1 * (1.0 - math.cos(2.0 * math.pi * _F * t)),
-            lambda t: math.pi * _F / 5.0 * math.sin(2.0 * math.pi * _F * t), 6.0,
-            dict(u_u0=0.0001, v_u0=0.0, u_l0=-0.00011, v_l0=0.0)),
+    1: Case(
+        1,
+        'linearly increasing input velocity: u_m = 0.02 t^2',
+        lambda t: 0.02 * t * t,
+        lambda t: 0.04 * t,
+        10.0,
+        dict(u_u0=0.0, v_u0=0.0, u_l0=0.0, v_l0=0.0),
+    ),
+    2: Case(
+        2,
+        'oscillating input: u_m = (1 - cos(2 pi f t))/2, f = 0.2 Hz',
+        lambda t: 0.5 * (1.0 - math.cos(2.0 * math.pi * _F * t)),
+        lambda t: math.pi * _F * math.sin(2.0 * math.pi * _F * t),
+        6.0,
+        dict(u_u0=0.0, v_u0=0.0, u_l0=0.0, v_l0=0.0),
+    ),
+    3: Case(
+        3,
+        'small oscillating input: u_m = (1 - cos(2 pi f t))/10, f = 0.2 Hz',
+        lambda t: 0.1 * (1.0 - math.cos(2.0 * math.pi * _F * t)),
+        lambda t: math.pi * _F / 5.0 * math.sin(2.0 * math.pi * _F * t),
+        6.0,
+        dict(u_u0=0.0001, v_u0=0.0, u_l0=-0.00011, v_l0=0.0),
+    ),
 }

@@ -24,7 +24,9 @@ from .backend import Backend, get_backend
 __all__ = ['PiecewiseLinearInput', 'python_half_end']
 
 
-def python_half_end(ts: list, us: list, t_ns: int, dt_ns: int, n: int) -> tuple[list[float], list[float]]:
+def python_half_end(
+    ts: list, us: list, t_ns: int, dt_ns: int, n: int
+) -> tuple[list[float], list[float]]:
     """:meth:`PiecewiseLinearInput.half_end` on knots ``ts`` (int ns) and values ``us`` (m), in Python.
 
     Times doubled and taken relative to ``2 t_ns``: small exact integers (the kernel's
@@ -55,8 +57,6 @@ def python_half_end(ts: list, us: list, t_ns: int, dt_ns: int, n: int) -> tuple[
     return half, end
 
 
-
-
 class PiecewiseLinearInput:
     """``u_m(t)`` through samples ``(t_k, u_k)`` (integer nanoseconds, metres).
 
@@ -83,7 +83,7 @@ class PiecewiseLinearInput:
             if t_ns == self._t[-1]:
                 self._u[-1] = u
                 return
-            raise ValueError(f"sample time {t_ns} ns is before the last one ({self._t[-1]} ns)")
+            raise ValueError(f'sample time {t_ns} ns is before the last one ({self._t[-1]} ns)')
         self._t.append(t_ns)
         self._u.append(u)
         if len(self._t) > self._keep:

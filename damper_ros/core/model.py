@@ -48,11 +48,31 @@ from .backend import Backend, get_backend
 from .params import ModelParams
 
 __all__ = [
-    'ChannelGeometry', 'ChannelKernel', 'Damper', 'DamperCoefficients', 'Ledger', 'LoopResult',
-    'LoopState', 'MainKernel', 'PROJ_CLOSED', 'PROJ_NONE', 'PROJ_OPEN', 'StepReport',
-    'SubPistonCoefficients', 'SubPistonKernel', 'coefficients', 'damper_force',
-    'integrate_subpiston', 'main_terms', 'midpoint_step', 'phi', 'project',
-    'python_loop', 'python_main_coefficients', 'subpiston_coefficients', 'theorem1_step',
+    'ChannelGeometry',
+    'ChannelKernel',
+    'Damper',
+    'DamperCoefficients',
+    'Ledger',
+    'LoopResult',
+    'LoopState',
+    'MainKernel',
+    'PROJ_CLOSED',
+    'PROJ_NONE',
+    'PROJ_OPEN',
+    'StepReport',
+    'SubPistonCoefficients',
+    'SubPistonKernel',
+    'coefficients',
+    'damper_force',
+    'integrate_subpiston',
+    'main_terms',
+    'midpoint_step',
+    'phi',
+    'project',
+    'python_loop',
+    'python_main_coefficients',
+    'subpiston_coefficients',
+    'theorem1_step',
 ]
 
 #: Projection codes: none, gap held at 0 (closed), gap held at min(R_0, R_1) (open).
@@ -62,6 +82,7 @@ PROJ_NONE, PROJ_CLOSED, PROJ_OPEN = 0, -1, 1
 # ---------------------------------------------------------------------------
 # Coefficients
 # ---------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class SubPistonCoefficients:
@@ -159,8 +180,9 @@ class DamperCoefficients:
     main_flat: tuple  # main.flat(), for the compiled kernel
 
 
-def subpiston_coefficients(mu: float, rho: float, C_d: float, L_s: float, A_s: float,
-                           n_s: int, r_s: float) -> tuple[float, float]:
+def subpiston_coefficients(
+    mu: float, rho: float, C_d: float, L_s: float, A_s: float, n_s: int, r_s: float
+) -> tuple[float, float]:
     """``(C, C~)`` of a sub-piston with ``n_s`` tubes of radius ``r_s`` and length ``L_s``, (2.1).
 
     Returns N s/m and N s^2/m^2.
@@ -179,14 +201,24 @@ def _channel(n: int, R0: float, R1: float, t0: float, mu: float, L_m: float) -> 
         lo, hi, c_lo, c_hi = rel_closed, rel_open, PROJ_CLOSED, PROJ_OPEN
     else:
         lo, hi, c_lo, c_hi = rel_open, rel_closed, PROJ_OPEN, PROJ_CLOSED
-    return ChannelGeometry(n=n, R0=R0, R1=R1, t0=t0, slope=slope, t_max=t_max,
-                           g=math.pi * (R1 - R0) / (6.0 * mu * L_m),  # (2.5)
-                           rel_lo=lo, rel_hi=hi, code_lo=c_lo, code_hi=c_hi)
+    return ChannelGeometry(
+        n=n,
+        R0=R0,
+        R1=R1,
+        t0=t0,
+        slope=slope,
+        t_max=t_max,
+        g=math.pi * (R1 - R0) / (6.0 * mu * L_m),  # (2.5)
+        rel_lo=lo,
+        rel_hi=hi,
+        code_lo=c_lo,
+        code_hi=c_hi,
+    )
 
 
-
-def sub_kernel(sp: SubPistonCoefficients, dt: float,
-               ch: Optional[ChannelGeometry] = None) -> SubPistonKernel:
+def sub_kernel(
+    sp: SubPistonCoefficients, dt: float, ch: Optional[ChannelGeometry] = None
+) -> SubPistonKernel:
     """Return the constants of Theorem 1's root for one sub-piston (no bounds without ``ch``)."""
     two_M_dt = 2.0 * sp.M / dt
     a = two_M_dt + 0.5 * sp.K * dt + sp.C  # N s/m
@@ -199,8 +231,17 @@ def sub_kernel(sp: SubPistonCoefficients, dt: float,
 
 def channel_kernel(ch: ChannelGeometry) -> ChannelKernel:
     """Return the constants of (2.5) and the exit areas of one channel."""
-    return ChannelKernel(ch.t0, ch.slope, ch.t_max, ch.g, 2.0 * (ch.R1 - ch.R0), 2.0 * ch.R0,
-                         float(ch.n), 2.0 * ch.R0, 2.0 * ch.R1)
+    return ChannelKernel(
+        ch.t0,
+        ch.slope,
+        ch.t_max,
+        ch.g,
+        2.0 * (ch.R1 - ch.R0),
+        2.0 * ch.R0,
+        float(ch.n),
+        2.0 * ch.R0,
+        2.0 * ch.R1,
+    )
 
 
 def coefficients(p: ModelParams) -> DamperCoefficients:
@@ -212,22 +253,35 @@ def coefficients(p: ModelParams) -> DamperCoefficients:
     lower = SubPistonCoefficients(p.M_l, p.K_l, C_l, Ct_l)
     ch_u = _channel(p.n_u, p.R_u0, p.R_u1, p.t_u0, p.mu, p.L_m)
     ch_l = _channel(p.n_l, p.R_l0, p.R_l1, p.t_l0, p.mu, p.L_m)
-    main = MainKernel(channel_kernel(ch_u), channel_kernel(ch_l),
-                      S_lock=p.A_m**2 / p.C_m_max,  # m^3/(Pa s)
-                      A2=p.A_m**2,
-                      k_dyn=p.rho * p.A_m**3 / (2.0 * p.C_d**2) / math.pi**2)  # (2.11)
-    return DamperCoefficients(upper=upper, lower=lower, ch_u=ch_u, ch_l=ch_l, A_m=p.A_m, dt=dt,
-                              kern_u=sub_kernel(upper, dt, ch_u),
-                              kern_l=sub_kernel(lower, dt, ch_l),
-                              main=main, main_flat=main.flat())
+    main = MainKernel(
+        channel_kernel(ch_u),
+        channel_kernel(ch_l),
+        S_lock=p.A_m**2 / p.C_m_max,  # m^3/(Pa s)
+        A2=p.A_m**2,
+        k_dyn=p.rho * p.A_m**3 / (2.0 * p.C_d**2) / math.pi**2,
+    )  # (2.11)
+    return DamperCoefficients(
+        upper=upper,
+        lower=lower,
+        ch_u=ch_u,
+        ch_l=ch_l,
+        A_m=p.A_m,
+        dt=dt,
+        kern_u=sub_kernel(upper, dt, ch_u),
+        kern_l=sub_kernel(lower, dt, ch_l),
+        main=main,
+        main_flat=main.flat(),
+    )
 
 
 # ---------------------------------------------------------------------------
 # The formulas, each once
 # ---------------------------------------------------------------------------
 
-def theorem1_step(k: SubPistonKernel, U: float, V: float, f: float,
-                  dt: float) -> tuple[float, float, float]:
+
+def theorem1_step(
+    k: SubPistonKernel, U: float, V: float, f: float, dt: float
+) -> tuple[float, float, float]:
     """One step of (3.4) for ``M u'' + C u' + C~|u'|u' + K u = f``; return ``(U1, V1, Vbar)``.
 
     ``Vbar = (V_n + V_{n+1})/2`` is the unique root of ``C~|Vbar|Vbar + a Vbar + b = 0``
@@ -240,8 +294,9 @@ def theorem1_step(k: SubPistonKernel, U: float, V: float, f: float,
     return U + Vb * dt, 2.0 * Vb - V, Vb
 
 
-def midpoint_step(U: float, V: float, f: float, M: float, K: float, C: float, Ct: float,
-                  dt: float) -> tuple[float, float, float]:
+def midpoint_step(
+    U: float, V: float, f: float, M: float, K: float, C: float, Ct: float, dt: float
+) -> tuple[float, float, float]:
     """Run :func:`theorem1_step` with the constants of M (kg), K (N/m), C (N s/m), C~ (N s^2/m^2)."""
     return theorem1_step(sub_kernel(SubPistonCoefficients(M, K, C, Ct), dt), U, V, f, dt)
 
@@ -299,8 +354,9 @@ def main_terms(m: MainKernel, rel_u: float, rel_l: float, pos: bool) -> tuple[fl
     return S, m.k_dyn * (m.u.n * qu * qu * ph_u + m.l.n * ql * ql * ph_l) / (S * S * S), locked
 
 
-def python_main_coefficients(m: tuple, rel_u: float,
-                             rel_l: float) -> tuple[float, float, float, bool]:
+def python_main_coefficients(
+    m: tuple, rel_u: float, rel_l: float
+) -> tuple[float, float, float, bool]:
     """``(C_m, C~_m for V_m >= 0, C~_m for V_m < 0, locked)``; ``m`` a flat MainKernel."""
     mk = m if isinstance(m, MainKernel) else _unflatten(m)
     S, Ct_pos, locked = main_terms(mk, rel_u, rel_l, True)
@@ -312,15 +368,33 @@ def _unflatten(flat: tuple) -> MainKernel:
     return MainKernel(ChannelKernel(*flat[:9]), ChannelKernel(*flat[9:18]), *flat[18:])
 
 
-def damper_force(C_m: float, Ct_m: float, v_m: float, ku: SubPistonKernel, V_u: float,
-                 kl: SubPistonKernel, V_l: float) -> float:
+def damper_force(
+    C_m: float,
+    Ct_m: float,
+    v_m: float,
+    ku: SubPistonKernel,
+    V_u: float,
+    kl: SubPistonKernel,
+    V_l: float,
+) -> float:
     """F_d (2.9), N: the main piston at ``v_m`` plus both sub-pistons at ``V_u``, ``V_l`` (m/s)."""
-    return ((C_m + Ct_m * abs(v_m)) * v_m + (ku.C + ku.Ct * abs(V_u)) * V_u
-            + (kl.C + kl.Ct * abs(V_l)) * V_l)
+    return (
+        (C_m + Ct_m * abs(v_m)) * v_m
+        + (ku.C + ku.Ct * abs(V_u)) * V_u
+        + (kl.C + kl.Ct * abs(V_l)) * V_l
+    )
 
 
-def integrate_subpiston(M: float, K: float, C: float, Ct: float, dt: float, U0: float, V0: float,
-                        f_half: Sequence[float]) -> tuple[list[float], list[float]]:
+def integrate_subpiston(
+    M: float,
+    K: float,
+    C: float,
+    Ct: float,
+    dt: float,
+    U0: float,
+    V0: float,
+    f_half: Sequence[float],
+) -> tuple[list[float], list[float]]:
     """(3.1) alone, no projection: ``len(f_half)`` steps of (3.4) from ``(U0, V0)``.
 
     ``f_half[n] = f((n + 1/2) dt)`` in N.  Returns ``U_1..U_N`` (m) and ``V_1..V_N`` (m/s).
@@ -338,6 +412,7 @@ def integrate_subpiston(M: float, K: float, C: float, Ct: float, dt: float, U0: 
 # ---------------------------------------------------------------------------
 # The stepping loop (reference; compiled as _kernel.loop)
 # ---------------------------------------------------------------------------
+
 
 class LoopState(NamedTuple):
     """The state the loop carries; the 12 items the C loop reads, in order."""
@@ -358,13 +433,32 @@ class LoopState(NamedTuple):
 
 #: The loop's result: the new state (the fields of LoopState), then the last step's projection
 #: codes and the call's counts (projections at each bound, locked steps).
-LoopResult = NamedTuple('LoopResult', [*LoopState.__annotations__.items(), ('proj_u', int),
-                                       ('proj_l', int), ('n_ulo', int), ('n_uhi', int),
-                                       ('n_llo', int), ('n_lhi', int), ('n_lock', int)])
+LoopResult = NamedTuple(
+    'LoopResult',
+    [
+        *LoopState.__annotations__.items(),
+        ('proj_u', int),
+        ('proj_l', int),
+        ('n_ulo', int),
+        ('n_uhi', int),
+        ('n_llo', int),
+        ('n_lhi', int),
+        ('n_lock', int),
+    ],
+)
 
 
-def _sub_step(k: SubPistonKernel, U: float, V: float, D: float, W: float, P: float, uh: float,
-              ue: float, dt: float) -> tuple:
+def _sub_step(
+    k: SubPistonKernel,
+    U: float,
+    V: float,
+    D: float,
+    W: float,
+    P: float,
+    uh: float,
+    ue: float,
+    dt: float,
+) -> tuple:
     """One sub-piston, one step: (3.4), the ledger (3.5) and the projection (4.1)."""
     f = k.K * uh  # f_{n+1/2} = K u_m, N
     U1, V, Vb = theorem1_step(k, U, V, f, dt)
@@ -375,9 +469,17 @@ def _sub_step(k: SubPistonKernel, U: float, V: float, D: float, W: float, P: flo
     return U, V, D + dD, W + dW, P, code
 
 
-def python_loop(ku: SubPistonKernel, kl: SubPistonKernel, main: tuple, dt: float, state: tuple,
-                u_half: Sequence[float], u_end: Sequence[float], v_end: Optional[Sequence[float]],
-                forces: Optional[list]) -> LoopResult:
+def python_loop(
+    ku: SubPistonKernel,
+    kl: SubPistonKernel,
+    main: tuple,
+    dt: float,
+    state: tuple,
+    u_half: Sequence[float],
+    u_end: Sequence[float],
+    v_end: Optional[Sequence[float]],
+    forces: Optional[list],
+) -> LoopResult:
     """Step ``min(len(u_half), len(u_end))`` times; append F_d of each step to ``forces`` if given.
 
     ``u_half[i]``, ``u_end[i]``: u_m (m) at the middle and end of step i; ``v_end[i]``
@@ -402,13 +504,15 @@ def python_loop(ku: SubPistonKernel, kl: SubPistonKernel, main: tuple, dt: float
         n_lock += locked
         if with_force:
             forces.append(damper_force(mk.A2 / S, Ct_m, v, ku, Vu, kl, Vl))
-    return LoopResult(Uu, Vu, Ul, Vl, Du, Wu, Pu, Dl, Wl, Pl, n, ue, pu, pl,
-                      n_ulo, n_uhi, n_llo, n_lhi, n_lock)
+    return LoopResult(
+        Uu, Vu, Ul, Vl, Du, Wu, Pu, Dl, Wl, Pl, n, ue, pu, pl, n_ulo, n_uhi, n_llo, n_lhi, n_lock
+    )
 
 
 # ---------------------------------------------------------------------------
 # The stepper
 # ---------------------------------------------------------------------------
+
 
 class StepReport(NamedTuple):
     """What happened in one step: projection codes per sub-piston, and the lock state after it."""
@@ -439,7 +543,6 @@ class Ledger:
         return self.E + self.D - self.W - self.E0
 
 
-
 class Damper:
     """The damper stepper: state, steps of ``dt``, the force and the energy ledgers.
 
@@ -457,8 +560,9 @@ class Damper:
     the loops that run (:func:`damper_ros.core.backend.get_backend`).
     """
 
-    def __init__(self, params: ModelParams, u_m0: float = 0.0,
-                 backend: Optional[str | Backend] = None) -> None:
+    def __init__(
+        self, params: ModelParams, u_m0: float = 0.0, backend: Optional[str | Backend] = None
+    ) -> None:
         self.backend = backend if isinstance(backend, Backend) else get_backend(backend)
         self.params = params
         self.coef = coefficients(params)
@@ -493,8 +597,12 @@ class Damper:
         self.u_m = float(u_m0)
         self.U_u, self.V_u = self.u_m + p.u_u0, p.v_u0
         self.U_l, self.V_l = self.u_m + p.u_l0, p.v_l0
-        self.proj_counts = {("u", PROJ_CLOSED): 0, ("u", PROJ_OPEN): 0,
-                            ("l", PROJ_CLOSED): 0, ("l", PROJ_OPEN): 0}
+        self.proj_counts = {
+            ('u', PROJ_CLOSED): 0,
+            ('u', PROJ_OPEN): 0,
+            ('l', PROJ_CLOSED): 0,
+            ('l', PROJ_OPEN): 0,
+        }
         self.lock_steps = 0
         self.ledger_u = Ledger()
         self.ledger_l = Ledger()
@@ -514,8 +622,10 @@ class Damper:
         self._update_main()
 
     def _rebase_ledgers(self) -> None:
-        for led, sp, U, V in ((self.ledger_u, self.coef.upper, self.U_u, self.V_u),
-                              (self.ledger_l, self.coef.lower, self.U_l, self.V_l)):
+        for led, sp, U, V in (
+            (self.ledger_u, self.coef.upper, self.U_u, self.V_u),
+            (self.ledger_l, self.coef.lower, self.U_l, self.V_l),
+        ):
             led.E0 = led.E = 0.5 * sp.M * V * V + 0.5 * sp.K * U * U  # (3.5), J
             led.D = led.W = led.P = 0.0
 
@@ -547,8 +657,9 @@ class Damper:
         """Advance by ``len(u_end)`` steps (u_m at each step's middle and end, m); report the last."""
         return self._run(u_half, u_end, None, None)
 
-    def advance_with_forces(self, u_half: Sequence[float], u_end: Sequence[float],
-                            v_end: Sequence[float]) -> tuple[StepReport, list[float]]:
+    def advance_with_forces(
+        self, u_half: Sequence[float], u_end: Sequence[float], v_end: Sequence[float]
+    ) -> tuple[StepReport, list[float]]:
         """Advance as :meth:`advance`; also return F_d (2.9) at the end of every step, N.
 
         ``v_end[i]`` (m/s) is v_m at the end of step i.
@@ -560,10 +671,29 @@ class Damper:
         c = self.coef
         lu, ll = self.ledger_u, self.ledger_l
         r = self.backend.loop(
-            c.kern_u, c.kern_l, c.main_flat, c.dt,
-            (self.U_u, self.V_u, self.U_l, self.V_l, lu.D, lu.W, lu.P, ll.D, ll.W, ll.P,
-             self.n, self.u_m),
-            u_half, u_end, v_end, forces)
+            c.kern_u,
+            c.kern_l,
+            c.main_flat,
+            c.dt,
+            (
+                self.U_u,
+                self.V_u,
+                self.U_l,
+                self.V_l,
+                lu.D,
+                lu.W,
+                lu.P,
+                ll.D,
+                ll.W,
+                ll.P,
+                self.n,
+                self.u_m,
+            ),
+            u_half,
+            u_end,
+            v_end,
+            forces,
+        )
         self.n, self.u_m = r.n, r.u_m
         self.U_u, self.V_u, self.U_l, self.V_l = r.U_u, r.V_u, r.U_l, r.V_l
         lu.D, lu.W, lu.P, ll.D, ll.W, ll.P = r.D_u, r.W_u, r.P_u, r.D_l, r.W_l, r.P_l
@@ -582,7 +712,8 @@ class Damper:
     def _update_main(self) -> bool:
         """Main-piston coefficients at the current gaps; return the lock state."""
         self.C_m, self.Ct_m_pos, self.Ct_m_neg, self.locked = self.backend.main_coefficients(
-            self.coef.main_flat, self.U_u - self.u_m, self.U_l - self.u_m)
+            self.coef.main_flat, self.U_u - self.u_m, self.U_l - self.u_m
+        )
         return self.locked
 
     def force(self, v_m: float) -> float:
@@ -591,5 +722,6 @@ class Damper:
         Sign: that of the velocities (positive while extending), as (2.9) is printed.
         """
         Ct_m = self.Ct_m_pos if v_m >= 0.0 else self.Ct_m_neg
-        return damper_force(self.C_m, Ct_m, v_m, self.coef.kern_u, self.V_u, self.coef.kern_l,
-                            self.V_l)
+        return damper_force(
+            self.C_m, Ct_m, v_m, self.coef.kern_u, self.V_u, self.coef.kern_l, self.V_l
+        )

@@ -21,23 +21,23 @@ from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
 __all__ = [
-    "Spec",
-    "ModelParams",
-    "NodeSettings",
-    "SPECS",
-    "MODEL_SPECS",
-    "NODE_SPECS",
-    "NODE_NAME",
-    "ParameterFileError",
-    "validate",
-    "validate_value",
-    "load_parameter_file",
-    "default_parameter_file",
-    "markdown_table",
+    'Spec',
+    'ModelParams',
+    'NodeSettings',
+    'SPECS',
+    'MODEL_SPECS',
+    'NODE_SPECS',
+    'NODE_NAME',
+    'ParameterFileError',
+    'validate',
+    'validate_value',
+    'load_parameter_file',
+    'default_parameter_file',
+    'markdown_table',
 ]
 
 #: The node name the parameter file is keyed by (also accepted: ``/**``).
-NODE_NAME = "damper_node"
+NODE_NAME = 'damper_node'
 
 _INF = math.inf
 
@@ -67,15 +67,15 @@ class Spec:
     def range_text(self) -> str:
         """The allowed range as text, e.g. ``(0, inf) kg`` or ``one of reliable, sensor_data``."""
         if self.kind is str:
-            return "one of " + ", ".join(self.choices)
-        lo = "-inf" if self.lo == -_INF else _num(self.lo)
-        hi = "inf" if self.hi == _INF else _num(self.hi)
-        left = "(" if (self.lo_open or self.lo == -_INF) else "["
-        right = ")" if (self.hi_open or self.hi == _INF) else "]"
-        text = f"{left}{lo}, {hi}{right}"
+            return 'one of ' + ', '.join(self.choices)
+        lo = '-inf' if self.lo == -_INF else _num(self.lo)
+        hi = 'inf' if self.hi == _INF else _num(self.hi)
+        left = '(' if (self.lo_open or self.lo == -_INF) else '['
+        right = ')' if (self.hi_open or self.hi == _INF) else ']'
+        text = f'{left}{lo}, {hi}{right}'
         if self.kind is int:
-            text = "integer in " + text
-        return f"{text} {self.unit}".rstrip() if self.unit != "1" else text
+            text = 'integer in ' + text
+        return f'{text} {self.unit}'.rstrip() if self.unit != '1' else text
 
     @property
     def closed_range(self) -> bool:
@@ -97,27 +97,27 @@ class Spec:
         if self.kind is float:
             # bool is an int subclass; an int is refused for a double, as ROS 2 does.
             if isinstance(value, bool) or not isinstance(value, float):
-                hint = f" (write {float(value)!r})" if _is_int(value) else ""
+                hint = f' (write {float(value)!r})' if _is_int(value) else ''
                 raise ValueError(
                     f"parameter '{self.name}' = {value!r} has type {_type_name(value)}; "
-                    f"expected a double{hint}; allowed range {self.range_text()}"
+                    f'expected a double{hint}; allowed range {self.range_text()}'
                 )
             if not math.isfinite(value):
                 raise ValueError(
                     f"parameter '{self.name}' = {value!r} is not finite; "
-                    f"allowed range {self.range_text()}"
+                    f'allowed range {self.range_text()}'
                 )
         elif self.kind is int:
             if not _is_int(value):
                 raise ValueError(
                     f"parameter '{self.name}' = {value!r} has type {_type_name(value)}; "
-                    f"expected an integer; allowed range {self.range_text()}"
+                    f'expected an integer; allowed range {self.range_text()}'
                 )
         elif self.kind is str:
             if not isinstance(value, str) or value not in self.choices:
                 raise ValueError(
                     f"parameter '{self.name}' = {value!r} is not allowed; "
-                    f"allowed: {self.range_text()}"
+                    f'allowed: {self.range_text()}'
                 )
             return value
         lo_bad = value <= self.lo if self.lo_open else value < self.lo
@@ -125,7 +125,7 @@ class Spec:
         if lo_bad or hi_bad:
             raise ValueError(
                 f"parameter '{self.name}' = {value!r} is out of range; "
-                f"allowed range {self.range_text()}"
+                f'allowed range {self.range_text()}'
             )
         return value
 
@@ -139,7 +139,7 @@ def _is_int(value: Any) -> bool:
 
 
 def _type_name(value: Any) -> str:
-    return {bool: "bool", int: "integer", float: "double", str: "string"}.get(
+    return {bool: 'bool', int: 'integer', float: 'double', str: 'string'}.get(
         type(value), type(value).__name__
     )
 
@@ -148,8 +148,9 @@ def _p(default: Any, unit: str, description: str, group: str, **kw: Any) -> Any:
     """A dataclass field whose metadata is the parameter's :class:`Spec` (name filled in later)."""
     return field(
         default=default,
-        metadata={"spec": dict(default=default, unit=unit, description=description,
-                               group=group, **kw)},
+        metadata={
+            'spec': dict(default=default, unit=unit, description=description, group=group, **kw)
+        },
     )
 
 
@@ -166,58 +167,137 @@ class ModelParams:
     """
 
     # -- oil ----------------------------------------------------------------
-    rho: float = _p(0.835, "kg/m^3", "oil density rho (Table 1 prints 0.835; real damper oil is about 835)",
-                    "model", **_NONNEG)
-    mu: float = _p(0.0266, "Pa s", "oil dynamic viscosity mu", "model", **_POS)
-    C_d: float = _p(0.7, "1", "orifice flow coefficient C_d, (2.1)-(2.2)", "model",
-                    lo=0.0, hi=1.0, lo_open=True)
+    rho: float = _p(
+        0.835,
+        'kg/m^3',
+        'oil density rho (Table 1 prints 0.835; real damper oil is about 835)',
+        'model',
+        **_NONNEG,
+    )
+    mu: float = _p(0.0266, 'Pa s', 'oil dynamic viscosity mu', 'model', **_POS)
+    C_d: float = _p(
+        0.7,
+        '1',
+        'orifice flow coefficient C_d, (2.1)-(2.2)',
+        'model',
+        lo=0.0,
+        hi=1.0,
+        lo_open=True,
+    )
     # -- main piston --------------------------------------------------------
-    L_m: float = _p(0.01, "m", "main-piston thickness L_m (Table 1 L)", "model", **_POS)
-    A_m: float = _p(0.0016982271788061327, "m^2", "main-piston area A_m = (0.0465)^2 pi/4", "model", **_POS)
-    n_u: int = _p(2, "1", "tapered main-piston channels controlled by the upper sub-piston", "model", **_COUNT)
-    n_l: int = _p(2, "1", "tapered main-piston channels controlled by the lower sub-piston", "model", **_COUNT)
-    R_u0: float = _p(0.00155, "m", "upper channel radius at the piston bottom R_u0 (x~=0)", "model", **_POS)
-    R_u1: float = _p(0.0023, "m", "upper channel radius at the piston top R_u1 (x~=L_m); > R_u0", "model", **_POS)
-    R_l0: float = _p(0.00275, "m", "lower channel radius at the piston bottom R_l0 (x~=0)", "model", **_POS)
-    R_l1: float = _p(0.002, "m", "lower channel radius at the piston top R_l1 (x~=L_m); < R_l0", "model", **_POS)
-    t_u0: float = _p(0.00018, "m", "nominal upper channel gap t_u0, (2.12); <= min(R_u0, R_u1)", "model", **_NONNEG)
-    t_l0: float = _p(0.00018, "m", "nominal lower channel gap t_l0, (2.12); <= min(R_l0, R_l1)", "model", **_NONNEG)
-    C_m_max: float = _p(1.0e7, "N s/m", "hydraulic-lock cap on the main-piston viscous coefficient C_m (2.10) "
-                        "when both channels close", "model", **_POS)
+    L_m: float = _p(0.01, 'm', 'main-piston thickness L_m (Table 1 L)', 'model', **_POS)
+    A_m: float = _p(
+        0.0016982271788061327, 'm^2', 'main-piston area A_m = (0.0465)^2 pi/4', 'model', **_POS
+    )
+    n_u: int = _p(
+        2,
+        '1',
+        'tapered main-piston channels controlled by the upper sub-piston',
+        'model',
+        **_COUNT,
+    )
+    n_l: int = _p(
+        2,
+        '1',
+        'tapered main-piston channels controlled by the lower sub-piston',
+        'model',
+        **_COUNT,
+    )
+    R_u0: float = _p(
+        0.00155, 'm', 'upper channel radius at the piston bottom R_u0 (x~=0)', 'model', **_POS
+    )
+    R_u1: float = _p(
+        0.0023,
+        'm',
+        'upper channel radius at the piston top R_u1 (x~=L_m); > R_u0',
+        'model',
+        **_POS,
+    )
+    R_l0: float = _p(
+        0.00275, 'm', 'lower channel radius at the piston bottom R_l0 (x~=0)', 'model', **_POS
+    )
+    R_l1: float = _p(
+        0.002, 'm', 'lower channel radius at the piston top R_l1 (x~=L_m); < R_l0', 'model', **_POS
+    )
+    t_u0: float = _p(
+        0.00018,
+        'm',
+        'nominal upper channel gap t_u0, (2.12); <= min(R_u0, R_u1)',
+        'model',
+        **_NONNEG,
+    )
+    t_l0: float = _p(
+        0.00018,
+        'm',
+        'nominal lower channel gap t_l0, (2.12); <= min(R_l0, R_l1)',
+        'model',
+        **_NONNEG,
+    )
+    C_m_max: float = _p(
+        1.0e7,
+        'N s/m',
+        'hydraulic-lock cap on the main-piston viscous coefficient C_m (2.10) '
+        'when both channels close',
+        'model',
+        **_POS,
+    )
     # -- upper sub-piston ---------------------------------------------------
-    M_u: float = _p(0.04, "kg", "upper sub-piston mass M_u, (2.7)", "model", **_POS)
-    K_u: float = _p(25240.0, "N/m", "upper spring stiffness K_u, (2.7)", "model", **_POS)
-    A_u: float = _p(0.0016982271788061327, "m^2", "upper sub-piston area A_u, (2.1)", "model", **_POS)
-    L_u: float = _p(0.001, "m", "upper sub-piston thickness L_u (tube length), (2.1)", "model", **_POS)
-    r_u: float = _p(0.0001, "m", "upper sub-piston tube radius r_u, (2.1)", "model", **_POS)
-    n_s_u: int = _p(16, "1", "tube channels in the upper sub-piston (Table 1 n_s), (2.1)", "model", **_COUNT)
+    M_u: float = _p(0.04, 'kg', 'upper sub-piston mass M_u, (2.7)', 'model', **_POS)
+    K_u: float = _p(25240.0, 'N/m', 'upper spring stiffness K_u, (2.7)', 'model', **_POS)
+    A_u: float = _p(
+        0.0016982271788061327, 'm^2', 'upper sub-piston area A_u, (2.1)', 'model', **_POS
+    )
+    L_u: float = _p(
+        0.001, 'm', 'upper sub-piston thickness L_u (tube length), (2.1)', 'model', **_POS
+    )
+    r_u: float = _p(0.0001, 'm', 'upper sub-piston tube radius r_u, (2.1)', 'model', **_POS)
+    n_s_u: int = _p(
+        16, '1', 'tube channels in the upper sub-piston (Table 1 n_s), (2.1)', 'model', **_COUNT
+    )
     # -- lower sub-piston ---------------------------------------------------
-    M_l: float = _p(0.04, "kg", "lower sub-piston mass M_l, (2.8)", "model", **_POS)
-    K_l: float = _p(25240.0, "N/m", "lower spring stiffness K_l, (2.8)", "model", **_POS)
-    A_l: float = _p(0.0016982271788061327, "m^2", "lower sub-piston area A_l, (2.1)", "model", **_POS)
-    L_l: float = _p(0.001, "m", "lower sub-piston thickness L_l (tube length), (2.1)", "model", **_POS)
-    r_l: float = _p(0.0001, "m", "lower sub-piston tube radius r_l, (2.1)", "model", **_POS)
-    n_s_l: int = _p(16, "1", "tube channels in the lower sub-piston (Table 1 n_s), (2.1)", "model", **_COUNT)
+    M_l: float = _p(0.04, 'kg', 'lower sub-piston mass M_l, (2.8)', 'model', **_POS)
+    K_l: float = _p(25240.0, 'N/m', 'lower spring stiffness K_l, (2.8)', 'model', **_POS)
+    A_l: float = _p(
+        0.0016982271788061327, 'm^2', 'lower sub-piston area A_l, (2.1)', 'model', **_POS
+    )
+    L_l: float = _p(
+        0.001, 'm', 'lower sub-piston thickness L_l (tube length), (2.1)', 'model', **_POS
+    )
+    r_l: float = _p(0.0001, 'm', 'lower sub-piston tube radius r_l, (2.1)', 'model', **_POS)
+    n_s_l: int = _p(
+        16, '1', 'tube channels in the lower sub-piston (Table 1 n_s), (2.1)', 'model', **_COUNT
+    )
     # -- initial values (relative to u_m at the start) -----------------------
-    u_u0: float = _p(0.0, "m", "initial upper sub-piston displacement relative to u_m at the start", "initial")
-    v_u0: float = _p(0.0, "m/s", "initial upper sub-piston velocity", "initial")
-    u_l0: float = _p(0.0, "m", "initial lower sub-piston displacement relative to u_m at the start", "initial")
-    v_l0: float = _p(0.0, "m/s", "initial lower sub-piston velocity", "initial")
+    u_u0: float = _p(
+        0.0, 'm', 'initial upper sub-piston displacement relative to u_m at the start', 'initial'
+    )
+    v_u0: float = _p(0.0, 'm/s', 'initial upper sub-piston velocity', 'initial')
+    u_l0: float = _p(
+        0.0, 'm', 'initial lower sub-piston displacement relative to u_m at the start', 'initial'
+    )
+    v_l0: float = _p(0.0, 'm/s', 'initial lower sub-piston velocity', 'initial')
     # -- numerics -------------------------------------------------------------
-    dt: float = _p(1.0e-4, "s", "time step of the midpoint scheme (3.4); rounded to whole nanoseconds",
-                   "numerics", lo=1.0e-7, hi=0.1, read_only=True)
+    dt: float = _p(
+        1.0e-4,
+        's',
+        'time step of the midpoint scheme (3.4); rounded to whole nanoseconds',
+        'numerics',
+        lo=1.0e-7,
+        hi=0.1,
+        read_only=True,
+    )
 
     def __post_init__(self) -> None:
         validate(self)
 
     # -- helpers ------------------------------------------------------------
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> "ModelParams":
+    def from_mapping(cls, values: Mapping[str, Any]) -> 'ModelParams':
         """Build from a name->value mapping; names that are not model parameters are ignored."""
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in values.items() if k in names})
 
-    def replace(self, **changes: Any) -> "ModelParams":
+    def replace(self, **changes: Any) -> 'ModelParams':
         """A copy with some values changed (validated)."""
         return ModelParams.from_mapping({**self.as_dict(), **changes})
 
@@ -234,37 +314,95 @@ class ModelParams:
 class NodeSettings:
     """Settings of ``damper_node`` that are not part of the model."""
 
-    publish_rate: float = _p(1000.0, "Hz", "timer rate: the model is advanced and force/energies published "
-                             "once per tick", "node", lo=1.0, hi=20000.0, read_only=True)
-    max_substeps: int = _p(100, "1", "cap on model steps per tick; beyond it the tick is an overrun and "
-                           "the rest is carried (the model lags); a lag beyond input_timeout + "
-                           "max_substeps dt is dropped by a translation", "node", lo=1, hi=1_000_000)
-    input_timeout: float = _p(0.1, "s", "input older than this is stale: u_m is held and diagnostics WARN",
-                              "node", lo=0.0, lo_open=True, hi=3600.0)
-    input_qos: str = _p("reliable", "", "QoS of the displacement subscription", "node",
-                        choices=("reliable", "sensor_data"), read_only=True)
-    input_depth: int = _p(10000, "1", "history depth of the displacement subscription (samples kept while "
-                          "the node is descheduled; only the latest one per tick is used)", "node",
-                          lo=1, hi=100_000, read_only=True)
-    max_displacement: float = _p(2.0, "m", "samples with abs(u_m) beyond this are rejected", "node", **_POS)
-    max_velocity: float = _p(20.0, "m/s", "samples implying a speed beyond this are rejected", "node", **_POS)
-    executor: str = _p("events", "", "executor used by main(): events (rclpy.experimental.EventsExecutor, "
-                       "driven by a spin_once loop) or single_threaded", "node",
-                       choices=("single_threaded", "events"), read_only=True)
-    step_on: str = _p("timer", "", "what advances the model: timer (a tick at publish_rate) or input "
-                      "(every accepted sample steps by its own elapsed time and publishes at once)", "node",
-                      choices=("timer", "input"), read_only=True)
-    diagnostics_period: float = _p(1.0, "s", "period of the /diagnostics status", "node",
-                                   lo=0.01, hi=60.0, read_only=True)
-    energy_every: int = _p(1, "1", "publish energy/upper and energy/lower with every Nth force (1: with "
-                           "every one); force is published every tick", "node", lo=1, hi=1_000_000)
+    publish_rate: float = _p(
+        1000.0,
+        'Hz',
+        'timer rate: the model is advanced and force/energies published once per tick',
+        'node',
+        lo=1.0,
+        hi=20000.0,
+        read_only=True,
+    )
+    max_substeps: int = _p(
+        100,
+        '1',
+        'cap on model steps per tick; beyond it the tick is an overrun and '
+        'the rest is carried (the model lags); a lag beyond input_timeout + '
+        'max_substeps dt is dropped by a translation',
+        'node',
+        lo=1,
+        hi=1_000_000,
+    )
+    input_timeout: float = _p(
+        0.1,
+        's',
+        'input older than this is stale: u_m is held and diagnostics WARN',
+        'node',
+        lo=0.0,
+        lo_open=True,
+        hi=3600.0,
+    )
+    input_qos: str = _p(
+        'reliable',
+        '',
+        'QoS of the displacement subscription',
+        'node',
+        choices=('reliable', 'sensor_data'),
+        read_only=True,
+    )
+    input_depth: int = _p(
+        10000,
+        '1',
+        'history depth of the displacement subscription (samples kept while '
+        'the node is descheduled; only the latest one per tick is used)',
+        'node',
+        lo=1,
+        hi=100_000,
+        read_only=True,
+    )
+    max_displacement: float = _p(
+        2.0, 'm', 'samples with abs(u_m) beyond this are rejected', 'node', **_POS
+    )
+    max_velocity: float = _p(
+        20.0, 'm/s', 'samples implying a speed beyond this are rejected', 'node', **_POS
+    )
+    executor: str = _p(
+        'events',
+        '',
+        'executor used by main(): events (rclpy.experimental.EventsExecutor, '
+        'driven by a spin_once loop) or single_threaded',
+        'node',
+        choices=('single_threaded', 'events'),
+        read_only=True,
+    )
+    step_on: str = _p(
+        'timer',
+        '',
+        'what advances the model: timer (a tick at publish_rate) or input '
+        '(every accepted sample steps by its own elapsed time and publishes at once)',
+        'node',
+        choices=('timer', 'input'),
+        read_only=True,
+    )
+    diagnostics_period: float = _p(
+        1.0, 's', 'period of the /diagnostics status', 'node', lo=0.01, hi=60.0, read_only=True
+    )
+    energy_every: int = _p(
+        1,
+        '1',
+        'publish energy/upper and energy/lower with every Nth force (1: with '
+        'every one); force is published every tick',
+        'node',
+        lo=1,
+        hi=1_000_000,
+    )
 
     def __post_init__(self) -> None:
         for spec in NODE_SPECS:
             spec.check(getattr(self, spec.name))
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> "NodeSettings":
+    def from_mapping(cls, values: Mapping[str, Any]) -> 'NodeSettings':
         names = {f.name for f in fields(cls)}
         return cls(**{k: v for k, v in values.items() if k in names})
 
@@ -272,8 +410,10 @@ class NodeSettings:
 def _specs(cls: type) -> tuple[Spec, ...]:
     out = []
     for f in fields(cls):
-        meta = dict(f.metadata["spec"])
-        kind = {"float": float, "int": int, "str": str}[f.type] if isinstance(f.type, str) else f.type
+        meta = dict(f.metadata['spec'])
+        kind = (
+            {'float': float, 'int': int, 'str': str}[f.type] if isinstance(f.type, str) else f.type
+        )
         out.append(Spec(name=f.name, kind=kind, **meta))
     return tuple(out)
 
@@ -289,6 +429,7 @@ SPECS: dict[str, Spec] = {s.name: s for s in MODEL_SPECS + NODE_SPECS}
 # ---------------------------------------------------------------------------
 # Validation
 # ---------------------------------------------------------------------------
+
 
 def validate_value(name: str, value: Any) -> Any:
     """Check one value against its spec; raise ValueError naming parameter, value and range."""
@@ -309,41 +450,52 @@ def validate(p: ModelParams) -> None:
         spec.check(getattr(p, spec.name))
     # The paper's geometry (Section 2.2): the upper channel widens upward, the lower one narrows.
     if not p.R_u1 > p.R_u0:
-        raise ValueError(f"parameter 'R_u1' = {p.R_u1!r} is out of range; allowed range "
-                         f"(R_u0, inf) = ({p.R_u0!r}, inf) m (the paper's geometry needs R_u1 > R_u0)")
+        raise ValueError(
+            f"parameter 'R_u1' = {p.R_u1!r} is out of range; allowed range "
+            f"(R_u0, inf) = ({p.R_u0!r}, inf) m (the paper's geometry needs R_u1 > R_u0)"
+        )
     if not p.R_l1 < p.R_l0:
-        raise ValueError(f"parameter 'R_l1' = {p.R_l1!r} is out of range; allowed range "
-                         f"(0, R_l0) = (0, {p.R_l0!r}) m (the paper's geometry needs R_l1 < R_l0)")
+        raise ValueError(
+            f"parameter 'R_l1' = {p.R_l1!r} is out of range; allowed range "
+            f"(0, R_l0) = (0, {p.R_l0!r}) m (the paper's geometry needs R_l1 < R_l0)"
+        )
     # The domain of the tapered-channel formulas (2.5): 0 <= t <= min(R_0, R_1).
-    for side in ("u", "l"):
-        R0, R1 = getattr(p, f"R_{side}0"), getattr(p, f"R_{side}1")
+    for side in ('u', 'l'):
+        R0, R1 = getattr(p, f'R_{side}0'), getattr(p, f'R_{side}1')
         t_max = min(R0, R1)
-        t0 = getattr(p, f"t_{side}0")
+        t0 = getattr(p, f't_{side}0')
         if t0 > t_max:
-            raise ValueError(f"parameter 't_{side}0' = {t0!r} is out of range; allowed range "
-                             f"[0, min(R_{side}0, R_{side}1)] = [0, {t_max!r}] m")
+            raise ValueError(
+                f"parameter 't_{side}0' = {t0!r} is out of range; allowed range "
+                f'[0, min(R_{side}0, R_{side}1)] = [0, {t_max!r}] m'
+            )
         # initial gap, (2.12), with the initial relative displacement
-        u0 = getattr(p, f"u_{side}0")
+        u0 = getattr(p, f'u_{side}0')
         gap = t0 + (R1 - R0) / p.L_m * u0
         if not (0.0 <= gap <= t_max):
             lo_u, hi_u = sorted(((0.0 - t0) * p.L_m / (R1 - R0), (t_max - t0) * p.L_m / (R1 - R0)))
-            raise ValueError(f"parameter 'u_{side}0' = {u0!r} is out of range; allowed range "
-                             f"[{lo_u!r}, {hi_u!r}] m (it puts the initial gap t_{side} = {gap!r} m "
-                             f"outside [0, {t_max!r}] m)")
+            raise ValueError(
+                f"parameter 'u_{side}0' = {u0!r} is out of range; allowed range "
+                f'[{lo_u!r}, {hi_u!r}] m (it puts the initial gap t_{side} = {gap!r} m '
+                f'outside [0, {t_max!r}] m)'
+            )
 
 
 def validate_settings(p: ModelParams, s: NodeSettings) -> None:
     """Rules that relate node settings to the model (raise ValueError)."""
     need = math.ceil(round(1e9 / s.publish_rate) / p.dt_ns - 1e-9)
     if s.max_substeps < need:
-        raise ValueError(f"parameter 'max_substeps' = {s.max_substeps!r} is out of range; allowed range "
-                         f"[{need}, 1000000] (one tick at publish_rate = {s.publish_rate!r} Hz needs "
-                         f"{need} steps of dt = {p.dt!r} s)")
+        raise ValueError(
+            f"parameter 'max_substeps' = {s.max_substeps!r} is out of range; allowed range "
+            f'[{need}, 1000000] (one tick at publish_rate = {s.publish_rate!r} Hz needs '
+            f'{need} steps of dt = {p.dt!r} s)'
+        )
 
 
 # ---------------------------------------------------------------------------
 # The ROS 2 parameter file
 # ---------------------------------------------------------------------------
+
 
 class ParameterFileError(ValueError):
     """A parameter file that cannot be used; the message names the file and the problem."""
@@ -352,11 +504,13 @@ class ParameterFileError(ValueError):
 def default_parameter_file() -> str:
     """Path of the package's ``config/damper.yaml`` (source tree, or the installed share dir)."""
     package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # damper_ros/
-    candidates = [os.path.join(os.path.dirname(package), "config", "damper.yaml")]
+    candidates = [os.path.join(os.path.dirname(package), 'config', 'damper.yaml')]
     try:  # installed in a ROS workspace
         from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
 
-        candidates.append(os.path.join(get_package_share_directory("damper_ros"), "config", "damper.yaml"))
+        candidates.append(
+            os.path.join(get_package_share_directory('damper_ros'), 'config', 'damper.yaml')
+        )
     except Exception:  # noqa: BLE001 - ament_index missing or package not installed
         pass
     for path in candidates:
@@ -375,15 +529,15 @@ def _loader_class() -> type:
         pass
 
     _Loader.add_implicit_resolver(
-        "tag:yaml.org,2002:float",
-        re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-        list("-+0123456789"),
+        'tag:yaml.org,2002:float',
+        re.compile(r'^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'),
+        list('-+0123456789'),
     )
     return _Loader
 
 
 def _node_keys(node_name: str) -> tuple[str, ...]:
-    return ("/**", node_name, "/" + node_name)
+    return ('/**', node_name, '/' + node_name)
 
 
 def load_parameter_file(path: str, node_name: str = NODE_NAME) -> dict[str, Any]:
@@ -398,75 +552,82 @@ def load_parameter_file(path: str, node_name: str = NODE_NAME) -> dict[str, Any]
     import yaml  # noqa: PLC0415 - only the loader needs PyYAML
 
     try:
-        with open(path, encoding="utf-8") as fh:
+        with open(path, encoding='utf-8') as fh:
             doc = yaml.load(fh, Loader=_loader_class())  # noqa: S506 - a SafeLoader subclass
     except FileNotFoundError:
-        raise ParameterFileError(f"{path}: parameter file not found") from None
+        raise ParameterFileError(f'{path}: parameter file not found') from None
     except OSError as exc:
-        raise ParameterFileError(f"{path}: cannot read parameter file: {exc.strerror}") from None
+        raise ParameterFileError(f'{path}: cannot read parameter file: {exc.strerror}') from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ParameterFileError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+        mark = getattr(exc, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        raise ParameterFileError(
+            f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}"
+        ) from None
     if not isinstance(doc, dict):
         raise ParameterFileError(f"{path}: expected a mapping '<node name>: ros__parameters: ...'")
     keys = [k for k in _node_keys(node_name) if k in doc]
     if not keys:
         raise ParameterFileError(
             f"{path}: no section for node '{node_name}' (expected a top-level key "
-            f"'{node_name}:' or '/**:'; found {', '.join(map(repr, doc)) or 'none'})")
+            f"'{node_name}:' or '/**:'; found {', '.join(map(repr, doc)) or 'none'})"
+        )
     values: dict[str, Any] = {}
     for key in keys:
         section = doc[key]
-        if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
+        if not isinstance(section, dict) or not isinstance(section.get('ros__parameters'), dict):
             raise ParameterFileError(f"{path}: section '{key}' has no 'ros__parameters:' mapping")
-        for name, value in section["ros__parameters"].items():
-            if name in ("use_sim_time",):
+        for name, value in section['ros__parameters'].items():
+            if name in ('use_sim_time',):
                 continue
             if name not in SPECS:
                 raise ParameterFileError(f"{path}: unknown parameter '{name}' in section '{key}'")
             try:
                 values[name] = SPECS[name].check(value)
             except ValueError as exc:
-                raise ParameterFileError(f"{path}: {exc}") from None
+                raise ParameterFileError(f'{path}: {exc}') from None
     try:
         model = ModelParams.from_mapping(values)
         validate_settings(model, NodeSettings.from_mapping(values))
     except ValueError as exc:
-        raise ParameterFileError(f"{path}: {exc}") from None
+        raise ParameterFileError(f'{path}: {exc}') from None
     return values
 
 
 def markdown_table() -> str:
     """The parameter reference as a Markdown table (used for docs/PARAMETERS.md)."""
-    rows = ["| name | type | default | unit | allowed | description |",
-            "|---|---|---|---|---|---|"]
+    rows = [
+        '| name | type | default | unit | allowed | description |',
+        '|---|---|---|---|---|---|',
+    ]
     for s in SPECS.values():
-        kind = {float: "double", int: "integer", str: "string"}[s.kind]
-        ro = " (read-only)" if s.read_only else ""
-        rows.append(f"| `{s.name}` | {kind} | `{s.default!r}` | {s.unit if s.unit != '1' else '-'} "
-                    f"| {s.range_text()} | {s.description}{ro} |")
-    return "\n".join(rows) + "\n"
+        kind = {float: 'double', int: 'integer', str: 'string'}[s.kind]
+        ro = ' (read-only)' if s.read_only else ''
+        rows.append(
+            f"| `{s.name}` | {kind} | `{s.default!r}` | {s.unit if s.unit != '1' else '-'} "
+            f'| {s.range_text()} | {s.description}{ro} |'
+        )
+    return '\n'.join(rows) + '\n'
 
 
 def yaml_text(node_name: str = NODE_NAME) -> str:
     """A complete parameter file with every default (used to write config/damper.yaml)."""
-    lines = [f"{node_name}:", "  ros__parameters:"]
+    lines = [f'{node_name}:', '  ros__parameters:']
     group = None
     for s in SPECS.values():
         if s.group != group:
             group = s.group
-            lines.append(f"    # --- {group} ---")
+            lines.append(f'    # --- {group} ---')
         value = f'"{s.default}"' if s.kind is str else repr(s.default)
-        unit = f" [{s.unit}]" if s.unit not in ("", "1") else ""
-        lines.append(f"    {s.name}: {value}  # {s.description}{unit}")
-    return "\n".join(lines) + "\n"
+        unit = f' [{s.unit}]' if s.unit not in ('', '1') else ''
+        lines.append(f'    {s.name}: {value}  # {s.description}{unit}')
+    return '\n'.join(lines) + '\n'
 
 
-if __name__ == "__main__":  # pragma: no cover - doc generator
+if __name__ == '__main__':  # pragma: no cover - doc generator
     import sys
 
-    if "--yaml" in sys.argv:
+    if '--yaml' in sys.argv:
         sys.stdout.write(yaml_text())
     else:
         sys.stdout.write(markdown_table())

@@ -15,12 +15,41 @@ from .model import Damper, PROJ_CLOSED, PROJ_OPEN, StepReport
 from .params import ModelParams, NodeSettings
 from .stream import LiveStepper
 
-__all__ = ["COLUMNS", "GRID_COLUMNS", "Run", "GridRun", "run_function", "run_samples", "run_grid", "Summary",
-           "summarize"]
+__all__ = [
+    'COLUMNS',
+    'GRID_COLUMNS',
+    'Run',
+    'GridRun',
+    'run_function',
+    'run_samples',
+    'run_grid',
+    'Summary',
+    'summarize',
+]
 
 #: The columns of a run, in the order ``damper_sim --out`` writes them (SI units).
-COLUMNS = ("t", "u_m", "v_m", "u_u", "v_u", "u_l", "v_l", "t_u", "t_l", "F_d",
-           "E_u", "E_l", "D_u", "D_l", "W_u", "W_l", "res_u", "res_l", "proj_u", "proj_l")
+COLUMNS = (
+    't',
+    'u_m',
+    'v_m',
+    'u_u',
+    'v_u',
+    'u_l',
+    'v_l',
+    't_u',
+    't_l',
+    'F_d',
+    'E_u',
+    'E_l',
+    'D_u',
+    'D_l',
+    'W_u',
+    'W_l',
+    'res_u',
+    'res_l',
+    'proj_u',
+    'proj_l',
+)
 
 
 @dataclass
@@ -35,24 +64,48 @@ class Run:
         return self.data[name]
 
     def __len__(self) -> int:
-        return len(self.data["t"])
+        return len(self.data['t'])
 
 
 def _row(d: Damper, t: float, u_m: float, v_m: float, F: float, pu: int, pl: int) -> tuple:
     lu, ll = d.ledger_u, d.ledger_l
-    return (t, u_m, v_m, d.U_u, d.V_u, d.U_l, d.V_l, d.t_u, d.t_l, F,
-            lu.E, ll.E, lu.D, ll.D, lu.W, ll.W, lu.residual, ll.residual, pu, pl)
+    return (
+        t,
+        u_m,
+        v_m,
+        d.U_u,
+        d.V_u,
+        d.U_l,
+        d.V_l,
+        d.t_u,
+        d.t_l,
+        F,
+        lu.E,
+        ll.E,
+        lu.D,
+        ll.D,
+        lu.W,
+        ll.W,
+        lu.residual,
+        ll.residual,
+        pu,
+        pl,
+    )
 
 
 def _finish(rows: list, d: Damper, pproj_u: list, pproj_l: list) -> Run:
     arr = np.array(rows, dtype=float).reshape(-1, len(COLUMNS))
     data = {name: arr[:, i] for i, name in enumerate(COLUMNS)}
-    return Run(data=data, damper=d,
-               extra={"P_u": np.array(pproj_u), "P_l": np.array(pproj_l)})
+    return Run(data=data, damper=d, extra={'P_u': np.array(pproj_u), 'P_l': np.array(pproj_l)})
 
 
-def run_function(params: ModelParams, u_m: Callable[[float], float], v_m: Callable[[float], float],
-                 T: float, progress: Optional[Callable[[float], None]] = None) -> Run:
+def run_function(
+    params: ModelParams,
+    u_m: Callable[[float], float],
+    v_m: Callable[[float], float],
+    T: float,
+    progress: Optional[Callable[[float], None]] = None,
+) -> Run:
     """Run from ``t = 0`` to the last step at or before ``T`` (s) with an analytic input.
 
     ``f_{n+1/2} = K u_m((n + 1/2) dt)``; ``F_{d,n}`` uses the analytic ``v_m(n dt)``
@@ -77,9 +130,14 @@ def run_function(params: ModelParams, u_m: Callable[[float], float], v_m: Callab
     return _finish(rows, d, P_u, P_l)
 
 
-def run_samples(params: ModelParams, t: Sequence[float], u: Sequence[float],
-                progress: Optional[Callable[[float], None]] = None,
-                settings: Optional[NodeSettings] = None, live: bool = False) -> Run:
+def run_samples(
+    params: ModelParams,
+    t: Sequence[float],
+    u: Sequence[float],
+    progress: Optional[Callable[[float], None]] = None,
+    settings: Optional[NodeSettings] = None,
+    live: bool = False,
+) -> Run:
     """Replay recorded samples ``(t_k, u_k)`` (s, m) through the live stepper, on the ``dt`` grid.
 
     The samples go through :class:`damper_ros.core.stream.LiveStepper`, the node's
@@ -104,8 +162,9 @@ def run_samples(params: ModelParams, t: Sequence[float], u: Sequence[float],
 
     def trace(model_ns: int, v_m: float, rep: StepReport) -> None:
         d = stepper.damper
-        rows.append(_row(d, (model_ns - t0) * 1e-9, d.u_m, v_m, d.force(v_m), rep.proj_u,
-                         rep.proj_l))
+        rows.append(
+            _row(d, (model_ns - t0) * 1e-9, d.u_m, v_m, d.force(v_m), rep.proj_u, rep.proj_l)
+        )
         P_u.append(d.ledger_u.P)
         P_l.append(d.ledger_l.P)
         if progress is not None and len(rows) % every == 0:
@@ -150,26 +209,42 @@ class Summary:
 
 def summarize(run: Run) -> Summary:
     d = run.damper
-    t = run["t"]
+    t = run['t']
     counts, first, res = {}, {}, {}
-    for side in ("u", "l"):
-        proj = run[f"proj_{side}"]
-        for code, label in ((PROJ_CLOSED, "closed (t=0)"), (PROJ_OPEN, "open (t=min R)")):
+    for side in ('u', 'l'):
+        proj = run[f'proj_{side}']
+        for code, label in ((PROJ_CLOSED, 'closed (t=0)'), (PROJ_OPEN, 'open (t=min R)')):
             hits = np.flatnonzero(proj == code)
             counts[(side, label)] = int(hits.size)
             first[(side, label)] = float(t[hits[0]]) if hits.size else None
         any_hit = np.flatnonzero(proj != 0)
         stop = int(any_hit[0]) if any_hit.size else len(t)
-        res[side] = float(np.max(np.abs(run[f"res_{side}"][:stop]))) if stop else 0.0
-    return Summary(steps=len(t) - 1, F_min=float(np.min(run["F_d"])), F_max=float(np.max(run["F_d"])),
-                   proj_counts=counts, proj_first_t=first, max_res_before_proj=res,
-                   lock_steps=d.lock_steps,
-                   E_max={s: float(np.max(run[f"E_{s}"])) for s in ("u", "l")})
+        res[side] = float(np.max(np.abs(run[f'res_{side}'][:stop]))) if stop else 0.0
+    return Summary(
+        steps=len(t) - 1,
+        F_min=float(np.min(run['F_d'])),
+        F_max=float(np.max(run['F_d'])),
+        proj_counts=counts,
+        proj_first_t=first,
+        max_res_before_proj=res,
+        lock_steps=d.lock_steps,
+        E_max={s: float(np.max(run[f'E_{s}'])) for s in ('u', 'l')},
+    )
 
 
 #: Columns of a parameter-grid summary, after the grid's own parameter columns.
-GRID_COLUMNS = ("F_min", "F_max", "E_u_max", "E_l_max", "proj_u_closed", "proj_u_open",
-                "proj_l_closed", "proj_l_open", "lock_steps", "max_abs_res_minus_P")
+GRID_COLUMNS = (
+    'F_min',
+    'F_max',
+    'E_u_max',
+    'E_l_max',
+    'proj_u_closed',
+    'proj_u_open',
+    'proj_l_closed',
+    'proj_l_open',
+    'lock_steps',
+    'max_abs_res_minus_P',
+)
 
 
 @dataclass
@@ -183,9 +258,14 @@ class GridRun:
     summary: dict[str, np.ndarray]  # GRID_COLUMNS, each shape (N,)
 
 
-def run_grid(params: Sequence[ModelParams], u_m: Callable[[float], float], v_m: Callable[[float], float],
-             T: float, every: int = 10,
-             progress: Optional[Callable[[float], None]] = None) -> GridRun:
+def run_grid(
+    params: Sequence[ModelParams],
+    u_m: Callable[[float], float],
+    v_m: Callable[[float], float],
+    T: float,
+    every: int = 10,
+    progress: Optional[Callable[[float], None]] = None,
+) -> GridRun:
     """Every parameter set of ``params`` on the same analytic input, in lockstep, to ``T`` (s).
 
     F_d is evaluated every ``every`` steps (and at t = 0); the summary's F and E
@@ -217,10 +297,15 @@ def run_grid(params: Sequence[ModelParams], u_m: Callable[[float], float], v_m: 
     res_u, res_l = b.residuals()
     proj = b.proj
     summary = {
-        "F_min": F_all.min(axis=0), "F_max": F_all.max(axis=0), "E_u_max": E_max_u, "E_l_max": E_max_l,
-        "proj_u_closed": proj[("u", PROJ_CLOSED)], "proj_u_open": proj[("u", PROJ_OPEN)],
-        "proj_l_closed": proj[("l", PROJ_CLOSED)], "proj_l_open": proj[("l", PROJ_OPEN)],
-        "lock_steps": b.lock_steps.copy(),
-        "max_abs_res_minus_P": np.maximum(np.abs(res_u - b.P_u), np.abs(res_l - b.P_l)),
+        'F_min': F_all.min(axis=0),
+        'F_max': F_all.max(axis=0),
+        'E_u_max': E_max_u,
+        'E_l_max': E_max_l,
+        'proj_u_closed': proj[('u', PROJ_CLOSED)],
+        'proj_u_open': proj[('u', PROJ_OPEN)],
+        'proj_l_closed': proj[('l', PROJ_CLOSED)],
+        'proj_l_open': proj[('l', PROJ_OPEN)],
+        'lock_steps': b.lock_steps.copy(),
+        'max_abs_res_minus_P': np.maximum(np.abs(res_u - b.P_u), np.abs(res_l - b.P_l)),
     }
     return GridRun(list(params), np.array(outs_t), np.array(outs_v), F_all, summary)

@@ -54,8 +54,15 @@ from .inputs import PiecewiseLinearInput
 from .model import Damper, PROJ_CLOSED, PROJ_OPEN, StepReport
 from .params import ModelParams, NodeSettings
 
-__all__ = ['Health', 'LiveStepper', 'Output', 'StreamCounters', 'TraceFn', 'Verdict',
-           'advance_along']
+__all__ = [
+    'Health',
+    'LiveStepper',
+    'Output',
+    'StreamCounters',
+    'TraceFn',
+    'Verdict',
+    'advance_along',
+]
 
 #: Knots kept on the input line; it is trimmed to the model's time after every step, so it
 #: grows only while the model lags (a memory bound, never reached in normal operation).
@@ -116,8 +123,12 @@ class StreamCounters:
 
     def minus(self, mark: 'StreamCounters') -> 'StreamCounters':
         """Return the counts since the snapshot ``mark``."""
-        return StreamCounters(**{f.name: getattr(self, f.name) - getattr(mark, f.name)
-                                 for f in dataclasses.fields(self)})
+        return StreamCounters(
+            **{
+                f.name: getattr(self, f.name) - getattr(mark, f.name)
+                for f in dataclasses.fields(self)
+            }
+        )
 
     @property
     def rejected(self) -> int:
@@ -133,8 +144,9 @@ class Health(NamedTuple):
     messages: list
 
 
-def advance_along(d: Damper, track: PiecewiseLinearInput, model_ns: int, n: int,
-                  dt_ns: int) -> tuple[StepReport, float]:
+def advance_along(
+    d: Damper, track: PiecewiseLinearInput, model_ns: int, n: int, dt_ns: int
+) -> tuple[StepReport, float]:
     """Step ``d`` ``n`` times from ``model_ns`` along ``track``; return the report and v_m.
 
     ``u_m`` at each half and end time comes from the piecewise-linear input;
@@ -163,9 +175,15 @@ class LiveStepper:
     every sample is a knot.  ``trace`` is called after every single step.
     """
 
-    def __init__(self, params: ModelParams, settings: NodeSettings, live: bool = True,
-                 log: Optional[LogFn] = None, trace: Optional[TraceFn] = None,
-                 backend: Optional[str] = None) -> None:
+    def __init__(
+        self,
+        params: ModelParams,
+        settings: NodeSettings,
+        live: bool = True,
+        log: Optional[LogFn] = None,
+        trace: Optional[TraceFn] = None,
+        backend: Optional[str] = None,
+    ) -> None:
         self.params = params
         self.damper = Damper(params, backend=backend)
         self.counters = StreamCounters()
@@ -195,13 +213,17 @@ class LiveStepper:
         if self.live:
             timeout_ns = int(settings.input_timeout * 1e9)
             self._rules = _Rules(
-                timeout_ns=timeout_ns, tick_s=1.0 / settings.publish_rate,
-                max_u=settings.max_displacement, max_v=settings.max_velocity,
+                timeout_ns=timeout_ns,
+                tick_s=1.0 / settings.publish_rate,
+                max_u=settings.max_displacement,
+                max_v=settings.max_velocity,
                 cap=settings.max_substeps,
-                carry_limit=(timeout_ns + settings.max_substeps * dt_ns) // dt_ns)
+                carry_limit=(timeout_ns + settings.max_substeps * dt_ns) // dt_ns,
+            )
         else:
-            self._rules = _Rules(math.inf, 1.0 / settings.publish_rate, math.inf, math.inf,
-                                 math.inf, math.inf)
+            self._rules = _Rules(
+                math.inf, 1.0 / settings.publish_rate, math.inf, math.inf, math.inf, math.inf
+            )
 
     def set_params(self, params: ModelParams) -> None:
         """Use new physical parameters from the next tick or sample (or reset) on."""
@@ -277,13 +299,18 @@ class LiveStepper:
                 self._advance_to(self._track.last[0], carry=True)  # to the last knot, then wait
         return self._output()
 
-    def _step_on_input(self, now_ns: int, u: float,
-                       previous: Optional[tuple[int, float]]) -> Optional[Output]:
+    def _step_on_input(
+        self, now_ns: int, u: float, previous: Optional[tuple[int, float]]
+    ) -> Optional[Output]:
         """``step_on: input``: step the model to this sample (no backlog is ever carried)."""
         self.counters.ticks += 1
         self._apply_pending()
         restarted = self._restart_if_needed(now_ns, u)
-        if not restarted and previous is not None and now_ns - previous[0] > self._rules.timeout_ns:
+        if (
+            not restarted
+            and previous is not None
+            and now_ns - previous[0] > self._rules.timeout_ns
+        ):
             self._reanchor(u, at_ns=now_ns)  # resumed after a stale gap: translate, no impulse
             self.model_ns = now_ns
             self.v_m = 0.0
@@ -294,12 +321,18 @@ class LiveStepper:
         return self._output()
 
     def _log_stale(self, now_ns: int, t_sample: int, u: float) -> None:
-        if self.stale and self._stale_logged_ns is not None \
-                and now_ns - self._stale_logged_ns <= STALE_LOG_NS:
+        if (
+            self.stale
+            and self._stale_logged_ns is not None
+            and now_ns - self._stale_logged_ns <= STALE_LOG_NS
+        ):
             return
         self._stale_logged_ns = now_ns
-        self._log(WARN, f'input stale for {(now_ns - t_sample) * 1e-9:.3g} s (> input_timeout = '
-                        f'{self.settings.input_timeout:g} s): holding u_m = {u:.6g} m')
+        self._log(
+            WARN,
+            f'input stale for {(now_ns - t_sample) * 1e-9:.3g} s (> input_timeout = '
+            f'{self.settings.input_timeout:g} s): holding u_m = {u:.6g} m',
+        )
 
     def _anchor(self, now_ns: int, u: float) -> None:
         """(Re)start the model at rest relative to ``u``, at time ``now_ns``."""
@@ -365,7 +398,9 @@ class LiveStepper:
                 self.model_ns += n * dt_ns
             else:
                 for _ in range(n):
-                    rep, self.v_m = advance_along(self.damper, self._track, self.model_ns, 1, dt_ns)
+                    rep, self.v_m = advance_along(
+                        self.damper, self._track, self.model_ns, 1, dt_ns
+                    )
                     self.model_ns += dt_ns
                     self._trace(self.model_ns, self.v_m, rep)
             self._track.trim(self.model_ns)
@@ -415,8 +450,10 @@ class LiveStepper:
             msgs.append(f'{period.rejected} samples rejected')
         if period.dropped_steps:
             level = max(level, WARN)
-            msgs.append(f'{period.dropped_steps} model steps dropped (the node fell behind by '
-                        f'more than input_timeout + max_substeps dt)')
+            msgs.append(
+                f'{period.dropped_steps} model steps dropped (the node fell behind by '
+                'more than input_timeout + max_substeps dt)'
+            )
         lag = self.lag_ns(now_ns)
         if lag is not None and lag > self._rules.cap * self._dt_ns:
             level = max(level, WARN)
@@ -432,5 +469,9 @@ class LiveStepper:
     def projections(self) -> dict[str, int]:
         """Projection counts since the last anchor, by side and bound."""
         pc = self.damper.proj_counts
-        return {'proj_upper_closed': pc[('u', PROJ_CLOSED)], 'proj_upper_open': pc[('u', PROJ_OPEN)],
-                'proj_lower_closed': pc[('l', PROJ_CLOSED)], 'proj_lower_open': pc[('l', PROJ_OPEN)]}
+        return {
+            'proj_upper_closed': pc[('u', PROJ_CLOSED)],
+            'proj_upper_open': pc[('u', PROJ_OPEN)],
+            'proj_lower_closed': pc[('l', PROJ_CLOSED)],
+            'proj_lower_open': pc[('l', PROJ_OPEN)],
+        }

@@ -25,8 +25,15 @@ from ..core.stream import LiveStepper, StreamCounters, WARN
 __all__ = ['build_status']
 
 
-def build_status(name: str, stepper: LiveStepper, now_ns: int, period: StreamCounters,
-                 span_s: float, topic: str, publishers: int) -> DiagnosticStatus:
+def build_status(
+    name: str,
+    stepper: LiveStepper,
+    now_ns: int,
+    period: StreamCounters,
+    span_s: float,
+    topic: str,
+    publishers: int,
+) -> DiagnosticStatus:
     """Return the status at ``now_ns``: ``period`` holds the counts of the last ``span_s``."""
     health = stepper.health(now_ns, period)
     level, msgs = health.level, list(health.messages)
@@ -36,7 +43,7 @@ def build_status(name: str, stepper: LiveStepper, now_ns: int, period: StreamCou
         level = max(level, WARN)
         msgs.append(f'{publishers} publishers on {topic}: their samples interleave')
     s, d = stepper.counters, stepper.damper
-    rate = (lambda count: count / span_s if span_s > 0 else 0.0)  # noqa: E731
+    rate = lambda count: count / span_s if span_s > 0 else 0.0  # noqa: E731
     latest = stepper.latest
     age = (now_ns - latest[0]) * 1e-9 if latest is not None else math.nan
     lag = stepper.lag_ns(now_ns)
@@ -75,7 +82,11 @@ def build_status(name: str, stepper: LiveStepper, now_ns: int, period: StreamCou
         'clock_jumps': str(s.clock_jumps),
         'model_faults': str(s.model_faults),
     }
-    status = DiagnosticStatus(level=bytes([level]), name=name, message='; '.join(msgs or ['running']),
-                              hardware_id='damper_ros')
+    status = DiagnosticStatus(
+        level=bytes([level]),
+        name=name,
+        message='; '.join(msgs or ['running']),
+        hardware_id='damper_ros',
+    )
     status.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
     return status

@@ -18,7 +18,12 @@ from typing import Any, Optional
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -35,19 +40,24 @@ from .spin import spin, StopRequest
 from ..core.params import ModelParams, NODE_NAME, NodeSettings, Spec, SPECS, validate_settings
 from ..core.stream import ERROR, LiveStepper, Output, WARN
 
-__all__ = ["DamperNode", "ParameterStartupError", "main"]
+__all__ = ['DamperNode', 'ParameterStartupError', 'main']
+
 
 class ParameterStartupError(RuntimeError):
     """The parameters given at start-up are refused; the message names parameter, value and range."""
 
 
 def _descriptor(spec: Spec) -> ParameterDescriptor:
-    unit = f" [{spec.unit}]" if spec.unit not in ("", "1") else ""
-    d = ParameterDescriptor(description=f"{spec.description}{unit}",
-                            additional_constraints=f"allowed: {spec.range_text()}",
-                            read_only=spec.read_only)
+    unit = f' [{spec.unit}]' if spec.unit not in ('', '1') else ''
+    d = ParameterDescriptor(
+        description=f'{spec.description}{unit}',
+        additional_constraints=f'allowed: {spec.range_text()}',
+        read_only=spec.read_only,
+    )
     if spec.closed_range and spec.kind is float:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi))]
+        d.floating_point_range = [
+            FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi))
+        ]
     elif spec.closed_range and spec.kind is int:
         d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
     return d
@@ -67,8 +77,10 @@ class DamperNode(Node):
             try:
                 self.declare_parameter(spec.name, spec.default, _descriptor(spec))
             except ParameterException as exc:  # refused by our callback, or by rclpy (type, range)
-                raise ParameterStartupError(self._refusal or (
-                    f"parameter '{spec.name}': {exc}; allowed: {spec.range_text()}")) from None
+                raise ParameterStartupError(
+                    self._refusal
+                    or (f"parameter '{spec.name}': {exc}; allowed: {spec.range_text()}")
+                ) from None
         self._declaring = False
         values = self._values()
         try:
@@ -84,10 +96,14 @@ class DamperNode(Node):
         self._last_diag_ns: Optional[int] = None
 
         # reliable (default) or sensor-data style best effort; the depth is ours either way
-        reliability = (ReliabilityPolicy.BEST_EFFORT if settings.input_qos == 'sensor_data'
-                       else ReliabilityPolicy.RELIABLE)
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=settings.input_depth,
-                         reliability=reliability)
+        reliability = (
+            ReliabilityPolicy.BEST_EFFORT
+            if settings.input_qos == 'sensor_data'
+            else ReliabilityPolicy.RELIABLE
+        )
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=settings.input_depth, reliability=reliability
+        )
         self.sub = self.create_subscription(Float64, 'displacement', self._on_displacement, qos)
         self.pub_force = self.create_publisher(Float64, 'force', 10)
         self.pub_e_u = self.create_publisher(Float64, 'energy/upper', 10)
@@ -95,23 +111,31 @@ class DamperNode(Node):
         # without rclpy's default QoS-event handlers: each one is a waitable that the
         # SingleThreadedExecutor visits on every spin
         self.pub_diag = self.create_publisher(
-            DiagnosticArray, '/diagnostics', 10,
-            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+            DiagnosticArray,
+            '/diagnostics',
+            10,
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False),
+        )
         self.srv_reset = self.create_service(Trigger, '~/reset', self._on_reset)
         self._msg_force, self._msg_e_u, self._msg_e_l = Float64(), Float64(), Float64()
         input_mode = self.stepper.input_mode
         # timer mode: a tick at publish_rate steps and publishes; input mode: every sample does
-        self.timer = None if input_mode else self.create_timer(1.0 / settings.publish_rate,
-                                                                self._on_tick)
+        self.timer = (
+            None if input_mode else self.create_timer(1.0 / settings.publish_rate, self._on_tick)
+        )
         # diagnostics: from the tick in timer mode (one timer less in the executor's wait
         # set), from their own timer in input mode
         self._diag_period_ns = int(settings.diagnostics_period * 1e9)
         self._next_diag_ns: Optional[int] = None  # the first tick publishes at once
-        self.diag_timer = (self.create_timer(settings.diagnostics_period,
-                                             self._publish_diagnostics) if input_mode else None)
+        self.diag_timer = (
+            self.create_timer(settings.diagnostics_period, self._publish_diagnostics)
+            if input_mode
+            else None
+        )
         self.get_logger().info(
             f'damper model ready: dt = {params.dt:g} s, publish_rate = '
-            f"{settings.publish_rate:g} Hz, waiting for '{self.sub.topic_name}'")
+            f'{settings.publish_rate:g} Hz, waiting for \'{self.sub.topic_name}\''
+        )
 
     # -- parameters ------------------------------------------------------------------
     def _values(self) -> dict[str, Any]:
@@ -132,8 +156,9 @@ class DamperNode(Node):
             return SetParametersResult(successful=True)
         candidate = {**self._values(), **changes}
         try:
-            validate_settings(ModelParams.from_mapping(candidate),
-                              NodeSettings.from_mapping(candidate))
+            validate_settings(
+                ModelParams.from_mapping(candidate), NodeSettings.from_mapping(candidate)
+            )
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
@@ -152,8 +177,9 @@ class DamperNode(Node):
         self.stepper.update_settings(NodeSettings.from_mapping(values))
         if any(SPECS[n].group != 'node' for n in names):
             self.stepper.set_params(ModelParams.from_mapping(values))
-        self.get_logger().info('parameters changed: ' + ', '.join(
-            f'{n} = {values[n]!r}' for n in sorted(names)))
+        self.get_logger().info(
+            'parameters changed: ' + ', '.join(f'{n} = {values[n]!r}' for n in sorted(names))
+        )
 
     # -- time, input and output ------------------------------------------------------
     def now_ns(self) -> int:
@@ -187,7 +213,9 @@ class DamperNode(Node):
     def _on_tick(self) -> None:
         now = self.now_ns()
         due = self._next_diag_ns
-        if due is None or now >= due or now < due - self._diag_period_ns:  # (or the clock went back)
+        if (
+            due is None or now >= due or now < due - self._diag_period_ns
+        ):  # (or the clock went back)
             self._next_diag_ns = now + self._diag_period_ns
             self._publish_diagnostics()
         out = self.stepper.on_tick(now)
@@ -216,7 +244,8 @@ class DamperNode(Node):
             f'reset: sub-pistons to their initial values (u_u0 = {p.u_u0!r} m, v_u0 = '
             f'{p.v_u0!r} m/s, u_l0 = {p.u_l0!r} m, v_l0 = {p.v_l0!r} m/s) relative to '
             f'u_m = {u!r} m; model time, energy ledgers, projection and lock counters '
-            f'cleared; input statistics kept')
+            'cleared; input statistics kept'
+        )
         self.get_logger().info(response.message)
         return response
 
@@ -224,9 +253,15 @@ class DamperNode(Node):
         """Return the node's status: level, message and the figures a rig operator needs."""
         now = self.now_ns()
         span = (now - self._last_diag_ns) * 1e-9 if self._last_diag_ns is not None else 0.0
-        return build_status(self.get_fully_qualified_name(), self.stepper, now,
-                            self.stepper.counters.minus(self._period_mark), span,
-                            self.sub.topic_name, self.sub.get_publisher_count())
+        return build_status(
+            self.get_fully_qualified_name(),
+            self.stepper,
+            now,
+            self.stepper.counters.minus(self._period_mark),
+            span,
+            self.sub.topic_name,
+            self.sub.get_publisher_count(),
+        )
 
     def _publish_diagnostics(self) -> None:
         status = self.diagnostics()
@@ -241,28 +276,34 @@ class DamperNode(Node):
 # Entry point
 # ----------------------------------------------------------------------
 
+
 def _warn_foreign_parameter_files(argv: list[str], node: Node) -> None:
     """ROS silently ignores a parameter file section keyed by another node name: say so."""
     import yaml  # noqa: PLC0415
 
-    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == "--params-file"]
+    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == '--params-file']
     name = node.get_name()
     for path in files:
         try:
-            with open(path, encoding="utf-8") as fh:
+            with open(path, encoding='utf-8') as fh:
                 keys = list(yaml.safe_load(fh) or {})
         except (OSError, yaml.YAMLError, TypeError):
             continue  # rcl has already refused what it cannot read
-        if not any("*" in str(k) or str(k).rstrip("/").split("/")[-1] == name for k in keys):
+        if not any('*' in str(k) or str(k).rstrip('/').split('/')[-1] == name for k in keys):
             node.get_logger().warn(
                 f"parameter file {path} has no section for node '{name}' (keys: "
-                f"{', '.join(map(str, keys)) or 'none'}): ROS ignores it; defaults are used")
+                f"{', '.join(map(str, keys)) or 'none'}): ROS ignores it; defaults are used"
+            )
 
 
 def main(args: Optional[list[str]] = None) -> int:
     """``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0)."""
-    stop = StopRequest()  # first: a signal during rclpy.init or the node's start-up is honoured too
-    participant_note = participant.apply()  # before the DDS participant exists (it comes with the node)
+    stop = (
+        StopRequest()
+    )  # first: a signal during rclpy.init or the node's start-up is honoured too
+    participant_note = (
+        participant.apply()
+    )  # before the DDS participant exists (it comes with the node)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     status = 0
@@ -272,7 +313,7 @@ def main(args: Optional[list[str]] = None) -> int:
         _warn_foreign_parameter_files(sys.argv if args is None else args, node)
         spin(node, stop, node.stepper.settings.executor)
     except ParameterStartupError as exc:
-        print(f"damper_node: error: invalid parameters: {exc}", file=sys.stderr)
+        print(f'damper_node: error: invalid parameters: {exc}', file=sys.stderr)
         status = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -284,5 +325,5 @@ def main(args: Optional[list[str]] = None) -> int:
     return status
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -11,14 +11,16 @@ killed process did not have, the first sample arrives as soon as the endpoints m
 a clean exit.  A plain publisher does not see this: its samples go to the peers' unchanged
 ports.  ``damper_bench --only faults`` measures both ways against a plain publisher.
 
-What: before the participant exists (rclpy makes it with the first node), :func:`apply` picks the next id after the
+What: before the participant exists (rclpy makes it with the first node), :func:`apply` picks the
+next id after the
 one the previous damper_node start in this domain took (kept in a small state file under a
 lock), skipping ids whose ports are taken, from the upper half of the ids the domain's port
 range allows (Fast DDS hands out the lower ones first), writes a Fast DDS XML profile that
 sets only that id, and points ``FASTRTPS_DEFAULT_PROFILES_FILE`` at it.  It does nothing when
 the RMW is not Fast DDS, when the user has a Fast DDS profile of their own (their file wins),
 when ``ROS_STATIC_PEERS`` is set (Fast DDS sends a static peer's discovery to the ports of the
-first few ids only), or when ``DAMPER_ROS_PARTICIPANT_ID=auto``; ``DAMPER_ROS_PARTICIPANT_ID=<n>`` pins the id.
+first few ids only), or when ``DAMPER_ROS_PARTICIPANT_ID=auto``; ``DAMPER_ROS_PARTICIPANT_ID=<n>``
+pins the id.
 If an id's port is taken after all (a race with another process), Fast DDS itself moves on
 to the next free ports.
 
@@ -33,15 +35,15 @@ import socket
 import tempfile
 from typing import Callable, Mapping, MutableMapping, Optional
 
-__all__ = ["apply", "choose", "id_range", "ports", "ENV_CHOICE"]
+__all__ = ['apply', 'choose', 'id_range', 'ports', 'ENV_CHOICE']
 
 #: Environment variable: ``auto`` leaves the id to Fast DDS, an integer pins it.
-ENV_CHOICE = "DAMPER_ROS_PARTICIPANT_ID"
+ENV_CHOICE = 'DAMPER_ROS_PARTICIPANT_ID'
 
 # RTPS well-known port mapping (DDSI-RTPS 2.x, 9.6.1.1; Fast DDS defaults), in UDP port numbers
-PORT_BASE = 7400          # PB
-DOMAIN_GAIN = 250         # DG
-PARTICIPANT_GAIN = 2      # PG
+PORT_BASE = 7400  # PB
+DOMAIN_GAIN = 250  # DG
+PARTICIPANT_GAIN = 2  # PG
 OFFSET_META_UNICAST = 10  # d1: discovery (metatraffic) unicast
 OFFSET_USER_UNICAST = 11  # d3: user data unicast
 PORT_MAX = 65535
@@ -49,12 +51,20 @@ PORT_MAX = 65535
 MAX_ID = 119
 
 # Environment variables through which a user gives Fast DDS an XML profile of their own
-_USER_PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
-_USER_PROFILE_FILES = ("DEFAULT_FASTRTPS_PROFILES.xml", "DEFAULT_FASTDDS_PROFILES.xml")  # read from the cwd
-_FASTDDS_RMWS = ("", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")  # "" = the default RMW of Jazzy
+_USER_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+_USER_PROFILE_FILES = (
+    'DEFAULT_FASTRTPS_PROFILES.xml',
+    'DEFAULT_FASTDDS_PROFILES.xml',
+)  # read from the cwd
+_FASTDDS_RMWS = (
+    '',
+    'rmw_fastrtps_cpp',
+    'rmw_fastrtps_dynamic_cpp',
+)  # "" = the default RMW of Jazzy
 
 _PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<!-- written by damper_ros (damper_ros/participant.py): only the participant id, all else default -->
+<!-- written by damper_ros (damper_ros/participant.py): only the participant id, all else default
+-->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="damper_ros_participant_{pid}" is_default_profile="true">
     <rtps><participantID>{pid}</participantID></rtps>
@@ -84,13 +94,15 @@ def port_free(port: int) -> bool:
     """True if a UDP socket can bind ``port`` on all interfaces now (Fast DDS binds it so)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         try:
-            s.bind(("0.0.0.0", port))
+            s.bind(('0.0.0.0', port))
         except OSError:
             return False
     return True
 
 
-def choose(domain: int, previous: Optional[int], is_free: Callable[[int], bool] = port_free) -> Optional[int]:
+def choose(
+    domain: int, previous: Optional[int], is_free: Callable[[int], bool] = port_free
+) -> Optional[int]:
     """The first id after ``previous`` (cyclically in :func:`id_range`) whose two ports are free.
 
     Never ``previous`` itself unless it is the only one free; None if none is free.
@@ -107,71 +119,93 @@ def choose(domain: int, previous: Optional[int], is_free: Callable[[int], bool] 
 
 
 def _state_dir() -> str:
-    path = os.path.join(tempfile.gettempdir(), f"damper_ros_{os.getuid()}")
+    path = os.path.join(tempfile.gettempdir(), f'damper_ros_{os.getuid()}')
     os.makedirs(path, mode=0o700, exist_ok=True)
     return path
 
 
-def apply(environ: MutableMapping[str, str] = os.environ, cwd: Optional[str] = None,
-          state_dir: Optional[str] = None) -> str:
+def apply(
+    environ: MutableMapping[str, str] = os.environ,
+    cwd: Optional[str] = None,
+    state_dir: Optional[str] = None,
+) -> str:
     """Give the participant this process is about to create a fresh id; returns what was done.
 
     Sets ``FASTRTPS_DEFAULT_PROFILES_FILE`` in ``environ`` when it picks an id; the returned text
     (one line, for the log) says which id, or why the id was left to Fast DDS.
     """
-    choice = environ.get(ENV_CHOICE, "").strip()
+    choice = environ.get(ENV_CHOICE, '').strip()
     why = _left_alone(environ, cwd if cwd is not None else os.getcwd(), choice)
     if why:
-        return f"participant id left to Fast DDS ({why})"
+        return f'participant id left to Fast DDS ({why})'
     try:
-        domain = int(environ.get("ROS_DOMAIN_ID", "0") or "0")
+        domain = int(environ.get('ROS_DOMAIN_ID', '0') or '0')
     except ValueError:
-        return "participant id left to Fast DDS (ROS_DOMAIN_ID is not an integer)"
+        return 'participant id left to Fast DDS (ROS_DOMAIN_ID is not an integer)'
     directory = state_dir or _state_dir()
     if choice:
         try:
             pid = int(choice)
         except ValueError:
-            return f"participant id left to Fast DDS ({ENV_CHOICE}={choice!r} is neither 'auto' nor an integer)"
+            return (
+                f"participant id left to Fast DDS ({ENV_CHOICE}={choice!r} is neither 'auto' nor"
+                ' an integer)'
+            )
         if not 0 <= pid <= _top(domain):
-            return f"participant id left to Fast DDS ({ENV_CHOICE}={pid} has no ports in domain {domain})"
-        how = f"pinned by {ENV_CHOICE}"
+            return (
+                f'participant id left to Fast DDS ({ENV_CHOICE}={pid} has no ports in domain'
+                f' {domain})'
+            )
+        how = f'pinned by {ENV_CHOICE}'
     else:
-        with open(os.path.join(directory, f"participant_domain_{domain}.lock"), "a+", encoding="ascii") as fh:
-            fcntl.flock(fh, fcntl.LOCK_EX)  # one start at a time per domain reads and advances the state
+        with open(
+            os.path.join(directory, f'participant_domain_{domain}.lock'), 'a+', encoding='ascii'
+        ) as fh:
+            fcntl.flock(
+                fh, fcntl.LOCK_EX
+            )  # one start at a time per domain reads and advances the state
             fh.seek(0)
             text = fh.read().strip()
             previous = int(text) if text.isdigit() else None
             pid = choose(domain, previous)
             if pid is None:
-                return f"participant id left to Fast DDS (no free id in {id_range(domain)} of domain {domain})"
+                return (
+                    f'participant id left to Fast DDS (no free id in {id_range(domain)} of domain'
+                    f' {domain})'
+                )
             fh.seek(0)
             fh.truncate()
             fh.write(str(pid))
-        how = "the next after the previous start's" if previous is not None else "the first of the range"
-    path = os.path.join(directory, f"fastdds_participant_{pid}.xml")
-    tmp = f"{path}.{os.getpid()}"
-    with open(tmp, "w", encoding="ascii") as fh:
+        how = (
+            "the next after the previous start's"
+            if previous is not None
+            else 'the first of the range'
+        )
+    path = os.path.join(directory, f'fastdds_participant_{pid}.xml')
+    tmp = f'{path}.{os.getpid()}'
+    with open(tmp, 'w', encoding='ascii') as fh:
         fh.write(_PROFILE.format(pid=pid))
     os.replace(tmp, path)  # atomic: a concurrent start reads a whole file
-    environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = path
-    return (f"Fast DDS participant id {pid} ({how}; a restart after a crash must not take the killed "
-            f"process's ports; {ENV_CHOICE}=auto turns this off)")
+    environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = path
+    return (
+        f'Fast DDS participant id {pid} ({how}; a restart after a crash must not take the killed '
+        f'process\'s ports; {ENV_CHOICE}=auto turns this off)'
+    )
 
 
 def _left_alone(environ: Mapping[str, str], cwd: str, choice: str) -> str:
     """Why the id is not ours to choose, or '' if it is."""
-    if choice.lower() == "auto":
-        return f"{ENV_CHOICE}=auto"
-    rmw = environ.get("RMW_IMPLEMENTATION", "")
+    if choice.lower() == 'auto':
+        return f'{ENV_CHOICE}=auto'
+    rmw = environ.get('RMW_IMPLEMENTATION', '')
     if rmw not in _FASTDDS_RMWS:
-        return f"RMW_IMPLEMENTATION={rmw}"
-    if environ.get("ROS_STATIC_PEERS"):
-        return "ROS_STATIC_PEERS is set: static peers look for the ids Fast DDS hands out first"
+        return f'RMW_IMPLEMENTATION={rmw}'
+    if environ.get('ROS_STATIC_PEERS'):
+        return 'ROS_STATIC_PEERS is set: static peers look for the ids Fast DDS hands out first'
     for var in _USER_PROFILE_VARS:
         if environ.get(var):
-            return f"{var} is set: your profile decides"
+            return f'{var} is set: your profile decides'
     for name in _USER_PROFILE_FILES:
         if os.path.exists(os.path.join(cwd, name)):
-            return f"{name} in the working directory decides"
-    return ""
+            return f'{name} in the working directory decides'
+    return ''

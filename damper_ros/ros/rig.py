@@ -26,19 +26,19 @@ from std_msgs.msg import Float64
 
 from ..core.cases import CASES
 
-__all__ = ["RigNode", "main"]
+__all__ = ['RigNode', 'main']
 
 
 class RigNode(Node):
     """Publishes ``u_m(t)`` of a case, ``t`` on the monotonic clock from the start of :meth:`run`."""
 
     def __init__(self, case: int, rate: float, duration: Optional[float] = None) -> None:
-        super().__init__("damper_rig")
+        super().__init__('damper_rig')
         self.case = CASES[case]
         self.rate = rate
         self.duration = self.case.T if duration is None else duration
         # a deep reliable history, so a descheduled reader does not lose samples at high rates
-        self.pub = self.create_publisher(Float64, "displacement", 10000)
+        self.pub = self.create_publisher(Float64, 'displacement', 10000)
         self.sent = 0
 
     def wait_for_subscribers(self, node_names: list[str], timeout: float) -> bool:
@@ -55,7 +55,9 @@ class RigNode(Node):
         msg = Float64()
         period = 1.0 / self.rate
         start = time.monotonic()
-        self.get_logger().info(f"publishing Case {self.case.number} at {self.rate:g} Hz for {self.duration:g} s")
+        self.get_logger().info(
+            f'publishing Case {self.case.number} at {self.rate:g} Hz for {self.duration:g} s'
+        )
         k = 0
         while self.context.ok():
             t = k * period
@@ -77,29 +79,38 @@ class RigNode(Node):
 
 def main(args: Optional[list[str]] = None) -> int:
     argv = sys.argv[1:] if args is None else args
-    own_args = rclpy.utilities.remove_ros_args(["damper_rig", *argv])[1:]
-    ap = argparse.ArgumentParser(prog="damper_rig", description=__doc__.splitlines()[0])
-    ap.add_argument("--case", type=int, default=2, choices=sorted(CASES))
-    ap.add_argument("--rate", type=float, default=1000.0, help="samples per second (default 1000)")
-    ap.add_argument("--duration", type=float, default=None, help="seconds (default: the case's T)")
-    ap.add_argument("--wait-for", default="damper_node",
-                    help="comma-separated subscriber node names to wait for ('' = any subscriber)")
-    ap.add_argument("--wait-timeout", type=float, default=20.0, help="seconds to wait for it")
-    ap.add_argument("--settle", type=float, default=0.3,
-                    help="seconds to wait after that, for discovery to settle on both sides")
+    own_args = rclpy.utilities.remove_ros_args(['damper_rig', *argv])[1:]
+    ap = argparse.ArgumentParser(prog='damper_rig', description=__doc__.splitlines()[0])
+    ap.add_argument('--case', type=int, default=2, choices=sorted(CASES))
+    ap.add_argument('--rate', type=float, default=1000.0, help='samples per second (default 1000)')
+    ap.add_argument('--duration', type=float, default=None, help="seconds (default: the case's T)")
+    ap.add_argument(
+        '--wait-for',
+        default='damper_node',
+        help="comma-separated subscriber node names to wait for ('' = any subscriber)",
+    )
+    ap.add_argument('--wait-timeout', type=float, default=20.0, help='seconds to wait for it')
+    ap.add_argument(
+        '--settle',
+        type=float,
+        default=0.3,
+        help='seconds to wait after that, for discovery to settle on both sides',
+    )
     opts = ap.parse_args(own_args)
-    rclpy.init(args=["damper_rig", *argv])
+    rclpy.init(args=['damper_rig', *argv])
     node = None
     try:
         node = RigNode(opts.case, opts.rate, opts.duration)
-        names = [n for n in opts.wait_for.split(",") if n]
+        names = [n for n in opts.wait_for.split(',') if n]
         if not node.wait_for_subscribers(names, opts.wait_timeout):
             if node.context.ok():
-                node.get_logger().warn(f"no subscriber '{opts.wait_for}' after {opts.wait_timeout:g} s; "
-                                       "publishing anyway")
+                node.get_logger().warn(
+                    f"no subscriber '{opts.wait_for}' after {opts.wait_timeout:g} s; "
+                    'publishing anyway'
+                )
         time.sleep(opts.settle)
         node.run()
-        node.get_logger().info(f"done: {node.sent} samples published")
+        node.get_logger().info(f'done: {node.sent} samples published')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -109,5 +120,5 @@ def main(args: Optional[list[str]] = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

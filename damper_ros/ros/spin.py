@@ -21,6 +21,7 @@ import signal
 from typing import Any
 
 from rclpy.executors import SingleThreadedExecutor
+
 # rclpy exports no public name for the error a shut-down context raises inside spin_once
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -39,7 +40,9 @@ class StopRequest:
 
     def __init__(self) -> None:
         self.requested = False
-        self._old = {sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+        self._old = {
+            sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)
+        }
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.requested = True
@@ -56,7 +59,7 @@ def spin(node: Node, stop: StopRequest, executor_name: str) -> None:
     seen to run no callbacks and ignore signals with these Jazzy wheels, while
     ``spin_once`` works; the same loop serves the SingleThreadedExecutor.
     """
-    if executor_name == "events":
+    if executor_name == 'events':
         from rclpy.experimental import EventsExecutor  # noqa: PLC0415
 
         executor = EventsExecutor(context=node.context)

@@ -34,25 +34,29 @@ from ..core.cases import CASES
 from ..core.params import ModelParams, default_parameter_file, load_parameter_file
 from ..core.simulate import run_function
 
-__all__ = ["main"]
+__all__ = ['main']
 
-_LEVEL = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
+_LEVEL = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
 
 class Listener(Node):
     """Records what the node and the rig publish, with receive times."""
 
     def __init__(self) -> None:
-        super().__init__("damper_demo_listener")
+        super().__init__('damper_demo_listener')
         self.u: list[tuple[float, float]] = []
         self.F: list[tuple[float, float]] = []
-        self.E_u = self.E_l = float("nan")
-        self.level = "-"
-        self.create_subscription(Float64, "displacement", lambda m: self.u.append((self._t(), m.data)), 100)
-        self.create_subscription(Float64, "force", lambda m: self.F.append((self._t(), m.data)), 100)
-        self.create_subscription(Float64, "energy/upper", self._on_eu, 100)
-        self.create_subscription(Float64, "energy/lower", self._on_el, 100)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.E_u = self.E_l = float('nan')
+        self.level = '-'
+        self.create_subscription(
+            Float64, 'displacement', lambda m: self.u.append((self._t(), m.data)), 100
+        )
+        self.create_subscription(
+            Float64, 'force', lambda m: self.F.append((self._t(), m.data)), 100
+        )
+        self.create_subscription(Float64, 'energy/upper', self._on_eu, 100)
+        self.create_subscription(Float64, 'energy/lower', self._on_el, 100)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
 
     def _t(self) -> float:
         return time.monotonic()
@@ -65,7 +69,7 @@ class Listener(Node):
 
     def _on_diag(self, m: DiagnosticArray) -> None:
         for s in m.status:
-            if s.hardware_id == "damper_ros":
+            if s.hardware_id == 'damper_ros':
                 self.level = f"{_LEVEL.get(ord(s.level), '?')}: {s.message}"
 
 
@@ -83,7 +87,7 @@ def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
 def _plot(listener: Listener, case_no: int, params: ModelParams, path: str, rate: float) -> None:
     import matplotlib  # noqa: PLC0415
 
-    matplotlib.use("Agg")
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     tu = np.array([x[0] for x in listener.u])
@@ -94,16 +98,16 @@ def _plot(listener: Listener, case_no: int, params: ModelParams, path: str, rate
     # v_m from the received displacement by sample index (the rig samples at a fixed rate;
     # arrival times carry the transport's jitter), at the sample last received before each force
     v = np.gradient(uu) * rate
-    v_at_F = v[np.clip(np.searchsorted(tu, tF, side="right") - 1, 0, len(v) - 1)]
+    v_at_F = v[np.clip(np.searchsorted(tu, tF, side='right') - 1, 0, len(v) - 1)]
     case = CASES[case_no]
     ref = run_function(params.replace(**case.initial), case.u_m, case.v_m, case.T)
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
-    ax[0].plot(tF - t0, FF, lw=1, label="damper_node (live, over DDS)")
-    ax[0].plot(ref["t"], ref["F_d"], lw=1, ls="--", label="damper_sim (offline)")
-    ax[0].set(xlabel="t [s]", ylabel="F_d [N]", title=f"Case {case_no}: damper force against time")
-    ax[1].plot(v_at_F, FF, lw=1, label="damper_node (live)")
-    ax[1].plot(ref["v_m"], ref["F_d"], lw=1, ls="--", label="damper_sim (offline)")
-    ax[1].set(xlabel="v_m [m/s]", ylabel="F_d [N]", title="hysteresis loop: F_d against v_m")
+    ax[0].plot(tF - t0, FF, lw=1, label='damper_node (live, over DDS)')
+    ax[0].plot(ref['t'], ref['F_d'], lw=1, ls='--', label='damper_sim (offline)')
+    ax[0].set(xlabel='t [s]', ylabel='F_d [N]', title=f'Case {case_no}: damper force against time')
+    ax[1].plot(v_at_F, FF, lw=1, label='damper_node (live)')
+    ax[1].plot(ref['v_m'], ref['F_d'], lw=1, ls='--', label='damper_sim (offline)')
+    ax[1].set(xlabel='v_m [m/s]', ylabel='F_d [N]', title='hysteresis loop: F_d against v_m')
     for a in ax:
         a.grid(True, alpha=0.3)
         a.legend()
@@ -115,19 +119,29 @@ def _plot(listener: Listener, case_no: int, params: ModelParams, path: str, rate
 
 def main(args: Optional[list[str]] = None) -> int:
     argv = sys.argv[1:] if args is None else args
-    ap = argparse.ArgumentParser(prog="damper_demo", description="damper_node against a built-in rig, live.")
-    ap.add_argument("--case", type=int, default=2, choices=sorted(CASES))
-    ap.add_argument("--params", default=None, help="parameter file (default: the package's config/damper.yaml)")
-    ap.add_argument("--duration", type=float, default=None, help="seconds (default: the case's T)")
-    ap.add_argument("--rate", type=float, default=1000.0, help="rig samples per second (default 1000)")
-    ap.add_argument("--plot", default="out/damper_demo.png", help="PNG to write (default out/damper_demo.png)")
+    ap = argparse.ArgumentParser(
+        prog='damper_demo', description='damper_node against a built-in rig, live.'
+    )
+    ap.add_argument('--case', type=int, default=2, choices=sorted(CASES))
+    ap.add_argument(
+        '--params', default=None, help="parameter file (default: the package's config/damper.yaml)"
+    )
+    ap.add_argument('--duration', type=float, default=None, help="seconds (default: the case's T)")
+    ap.add_argument(
+        '--rate', type=float, default=1000.0, help='rig samples per second (default 1000)'
+    )
+    ap.add_argument(
+        '--plot', default='out/damper_demo.png', help='PNG to write (default out/damper_demo.png)'
+    )
     opts = ap.parse_args(argv)
     params_file = opts.params or default_parameter_file()
     params = ModelParams.from_mapping(load_parameter_file(params_file))
     duration = CASES[opts.case].T if opts.duration is None else opts.duration
 
     py = sys.executable
-    node_proc = subprocess.Popen([py, "-m", "damper_ros.ros.node", "--ros-args", "--params-file", params_file])
+    node_proc = subprocess.Popen(
+        [py, '-m', 'damper_ros.ros.node', '--ros-args', '--params-file', params_file]
+    )
     rclpy.init()
     listener = Listener()
     executor = EventsExecutor()  # four 1 kHz subscriptions: the cheaper executor
@@ -137,19 +151,36 @@ def main(args: Optional[list[str]] = None) -> int:
     try:
         # start the rig once the node is up (its force publisher is visible)
         deadline = time.monotonic() + 20.0
-        while rclpy.ok() and not listener.get_publishers_info_by_topic("force"):
+        while rclpy.ok() and not listener.get_publishers_info_by_topic('force'):
             if node_proc.poll() is not None:
-                print(f"damper_demo: damper_node exited with status {node_proc.returncode}", file=sys.stderr)
+                print(
+                    f'damper_demo: damper_node exited with status {node_proc.returncode}',
+                    file=sys.stderr,
+                )
                 return 1
             if time.monotonic() > deadline:
-                print("damper_demo: damper_node did not come up within 20 s", file=sys.stderr)
+                print('damper_demo: damper_node did not come up within 20 s', file=sys.stderr)
                 return 1
             executor.spin_once(timeout_sec=0.1)
-        rig_proc = subprocess.Popen([py, "-m", "damper_ros.ros.rig", "--case", str(opts.case),
-                                     "--rate", repr(opts.rate), "--duration", repr(duration),
-                                     "--wait-for", "damper_node,damper_demo_listener"])
-        print(f"damper_demo: Case {opts.case} for {duration:g} s; watch with "
-              f"'ros2 topic echo /force' in a ROS install")
+        rig_proc = subprocess.Popen(
+            [
+                py,
+                '-m',
+                'damper_ros.ros.rig',
+                '--case',
+                str(opts.case),
+                '--rate',
+                repr(opts.rate),
+                '--duration',
+                repr(duration),
+                '--wait-for',
+                'damper_node,damper_demo_listener',
+            ]
+        )
+        print(
+            f'damper_demo: Case {opts.case} for {duration:g} s; watch with '
+            '\'ros2 topic echo /force\' in a ROS install'
+        )
         next_line = time.monotonic() + 0.5
         while rclpy.ok() and rig_proc.poll() is None:
             executor.spin_once(timeout_sec=0.05)
@@ -157,35 +188,44 @@ def main(args: Optional[list[str]] = None) -> int:
                 next_line += 0.5
                 if listener.u and listener.F:
                     t = listener.F[-1][0] - listener.u[0][0]
-                    print(f"t = {t:6.2f} s  u_m = {listener.u[-1][1]:+.4f} m  F_d = {listener.F[-1][1]:+9.2f} N"
-                          f"  E_u = {listener.E_u:10.3f} J  E_l = {listener.E_l:10.3f} J  [{listener.level}]",
-                          flush=True)
+                    print(
+                        f't = {t:6.2f} s  u_m = {listener.u[-1][1]:+.4f} m  F_d ='
+                        f' {listener.F[-1][1]:+9.2f} N  E_u = {listener.E_u:10.3f} J  E_l ='
+                        f' {listener.E_l:10.3f} J  [{listener.level}]',
+                        flush=True,
+                    )
                 else:
-                    print("waiting for the stream ...", flush=True)
+                    print('waiting for the stream ...', flush=True)
         end = time.monotonic() + 0.2
         while time.monotonic() < end:  # the last forces in flight
             executor.spin_once(timeout_sec=0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
-        print("damper_demo: interrupted")
+        print('damper_demo: interrupted')
     finally:
         if rig_proc is not None:
             _stop(rig_proc)
         node_status = _stop(node_proc)
         if node_status != 0:
-            print(f"damper_demo: damper_node exited with status {node_status}", file=sys.stderr)
+            print(f'damper_demo: damper_node exited with status {node_status}', file=sys.stderr)
             status = 1
         listener.destroy_node()
         rclpy.try_shutdown()
     if len(listener.F) < 10 or len(listener.u) < 10:
-        print(f"damper_demo: too little data to plot ({len(listener.u)} samples, {len(listener.F)} forces)",
-              file=sys.stderr)
+        print(
+            f'damper_demo: too little data to plot ({len(listener.u)} samples,'
+            f' {len(listener.F)} forces)',
+            file=sys.stderr,
+        )
         return 1
     _plot(listener, opts.case, params, opts.plot, rate=opts.rate)
     F = np.array([x[1] for x in listener.F])
-    print(f"damper_demo: the listener received {len(listener.u)} samples and {len(F)} forces, F_d in "
-          f"[{F.min():.1f}, {F.max():.1f}] N, all finite: {bool(np.isfinite(F).all())}; wrote {opts.plot}")
+    print(
+        f'damper_demo: the listener received {len(listener.u)} samples and {len(F)} forces, F_d in'
+        f' [{F.min():.1f}, {F.max():.1f}] N, all finite: {bool(np.isfinite(F).all())}; wrote'
+        f' {opts.plot}'
+    )
     return status
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -25,10 +25,16 @@ from typing import Optional, Sequence
 import numpy as np
 
 from ..core.cases import CASES
-from ..core.params import SPECS, ModelParams, ParameterFileError, default_parameter_file, load_parameter_file
+from ..core.params import (
+    SPECS,
+    ModelParams,
+    ParameterFileError,
+    default_parameter_file,
+    load_parameter_file,
+)
 from ..core.simulate import COLUMNS, Run, run_function, run_samples, summarize
 
-__all__ = ["main", "read_input_csv", "write_csv"]
+__all__ = ['main', 'read_input_csv', 'write_csv']
 
 
 class InputError(ValueError):
@@ -39,6 +45,7 @@ class InputError(ValueError):
 # Input and output files
 # ---------------------------------------------------------------------------
 
+
 def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
     """Read a recorded displacement: a CSV with a header holding columns ``t`` (s) and ``u_m`` (m).
 
@@ -46,20 +53,22 @@ def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
     column, an unparsable or non-finite value, or a time that does not increase.
     """
     try:
-        fh = open(path, newline="", encoding="utf-8")
+        fh = open(path, newline='', encoding='utf-8')
     except OSError as exc:
-        raise InputError(f"{path}: cannot read input CSV: {exc.strerror}") from None
+        raise InputError(f'{path}: cannot read input CSV: {exc.strerror}') from None
     with fh:
         reader = csv.reader(fh)
         header = next(reader, None)
         if header is None:
-            raise InputError(f"{path}: empty file; expected a header with columns t,u_m")
+            raise InputError(f'{path}: empty file; expected a header with columns t,u_m')
         header = [h.strip() for h in header]
-        missing = [c for c in ("t", "u_m") if c not in header]
+        missing = [c for c in ('t', 'u_m') if c not in header]
         if missing:
-            raise InputError(f"{path}: missing column {', '.join(missing)} in header "
-                             f"{','.join(header)!r}; expected columns t,u_m")
-        it, iu = header.index("t"), header.index("u_m")
+            raise InputError(
+                f"{path}: missing column {', '.join(missing)} in header "
+                f"{','.join(header)!r}; expected columns t,u_m"
+            )
+        it, iu = header.index('t'), header.index('u_m')
         ts: list[float] = []
         us: list[float] = []
         for row_no, row in enumerate(reader, start=2):
@@ -68,18 +77,24 @@ def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
             try:
                 t, u = float(row[it]), float(row[iu])
             except (ValueError, IndexError):
-                raise InputError(f"{path}: row {row_no}: expected numbers in columns t,u_m, "
-                                 f"got {','.join(row)!r}") from None
+                raise InputError(
+                    f'{path}: row {row_no}: expected numbers in columns t,u_m, '
+                    f'got {",".join(row)!r}'
+                ) from None
             if not (math.isfinite(t) and math.isfinite(u)):
-                raise InputError(f"{path}: row {row_no}: non-finite value (t={row[it]!r}, "
-                                 f"u_m={row[iu]!r}); expected finite numbers")
+                raise InputError(
+                    f'{path}: row {row_no}: non-finite value (t={row[it]!r}, '
+                    f'u_m={row[iu]!r}); expected finite numbers'
+                )
             if ts and t <= ts[-1]:
-                raise InputError(f"{path}: row {row_no}: time t={t!r} s does not increase "
-                                 f"(previous row has t={ts[-1]!r} s)")
+                raise InputError(
+                    f'{path}: row {row_no}: time t={t!r} s does not increase '
+                    f'(previous row has t={ts[-1]!r} s)'
+                )
             ts.append(t)
             us.append(u)
     if len(ts) < 2:
-        raise InputError(f"{path}: need at least 2 samples, found {len(ts)}")
+        raise InputError(f'{path}: need at least 2 samples, found {len(ts)}')
     return np.array(ts), np.array(us)
 
 
@@ -88,8 +103,8 @@ def _atomic(path: str):
     """Yield a temporary path next to ``path``; on success it replaces ``path``, else it is removed."""
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
-        raise InputError(f"{path}: output folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=".damper_sim_", suffix=os.path.splitext(path)[1], dir=folder)
+        raise InputError(f'{path}: output folder {folder} does not exist')
+    fd, tmp = tempfile.mkstemp(prefix='.damper_sim_', suffix=os.path.splitext(path)[1], dir=folder)
     os.close(fd)
     try:
         yield tmp
@@ -103,8 +118,8 @@ def write_csv(run: Run, path: str) -> None:
     """Write every column of :data:`COLUMNS` to ``path`` (atomically: all or nothing)."""
     with _atomic(path) as tmp:
         arr = np.column_stack([run[c] for c in COLUMNS])
-        fmt = ["%.17g"] * (len(COLUMNS) - 2) + ["%d", "%d"]
-        np.savetxt(tmp, arr, delimiter=",", header=",".join(COLUMNS), comments="", fmt=fmt)
+        fmt = ['%.17g'] * (len(COLUMNS) - 2) + ['%d', '%d']
+        np.savetxt(tmp, arr, delimiter=',', header=','.join(COLUMNS), comments='', fmt=fmt)
 
 
 def _save(fig, tmp: str, title: str) -> None:
@@ -119,23 +134,25 @@ def write_plot(run: Run, path: str, title: str) -> None:
     """F_d against t, F_d against v_m, the sub-piston energies and the gaps against t (Figures 8-11)."""
     import matplotlib  # noqa: PLC0415 - plots are optional
 
-    matplotlib.use("Agg")
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     with _atomic(path) as tmp:
         fig, ax = plt.subplots(2, 2, figsize=(11, 7.5), constrained_layout=True)
-        t = run["t"]
-        ax[0, 0].plot(t, run["F_d"], lw=1)
-        ax[0, 0].set(xlabel="t [s]", ylabel="F_d [N]", title="damper force against time")
-        ax[0, 1].plot(run["v_m"], run["F_d"], lw=1)
-        ax[0, 1].set(xlabel="v_m = du_m/dt [m/s]", ylabel="F_d [N]", title="damper force against velocity")
-        ax[1, 0].plot(t, run["E_u"], lw=1, label="E_u (upper)")
-        ax[1, 0].plot(t, run["E_l"], lw=1, label="E_l (lower)", ls="--")
-        ax[1, 0].set(xlabel="t [s]", ylabel="E [J]", title="sub-piston energies (3.5)")
+        t = run['t']
+        ax[0, 0].plot(t, run['F_d'], lw=1)
+        ax[0, 0].set(xlabel='t [s]', ylabel='F_d [N]', title='damper force against time')
+        ax[0, 1].plot(run['v_m'], run['F_d'], lw=1)
+        ax[0, 1].set(
+            xlabel='v_m = du_m/dt [m/s]', ylabel='F_d [N]', title='damper force against velocity'
+        )
+        ax[1, 0].plot(t, run['E_u'], lw=1, label='E_u (upper)')
+        ax[1, 0].plot(t, run['E_l'], lw=1, label='E_l (lower)', ls='--')
+        ax[1, 0].set(xlabel='t [s]', ylabel='E [J]', title='sub-piston energies (3.5)')
         ax[1, 0].legend()
-        ax[1, 1].plot(t, run["t_u"] * 1e3, lw=1, label="t_u (upper)")
-        ax[1, 1].plot(t, run["t_l"] * 1e3, lw=1, label="t_l (lower)")
-        ax[1, 1].set(xlabel="t [s]", ylabel="gap [mm]", title="channel gaps (2.12)")
+        ax[1, 1].plot(t, run['t_u'] * 1e3, lw=1, label='t_u (upper)')
+        ax[1, 1].plot(t, run['t_l'] * 1e3, lw=1, label='t_l (lower)')
+        ax[1, 1].set(xlabel='t [s]', ylabel='gap [mm]', title='channel gaps (2.12)')
         ax[1, 1].legend()
         for a in ax.flat:
             a.grid(True, alpha=0.3)
@@ -145,6 +162,7 @@ def write_plot(run: Run, path: str, title: str) -> None:
 # ---------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------
+
 
 class _Progress:
     """A progress bar on stderr, shown once a run has taken more than a couple of seconds."""
@@ -171,78 +189,108 @@ class _Progress:
 def _parse_set(items: Sequence[str]) -> dict:
     out = {}
     for item in items:
-        name, sep, text = item.partition("=")
+        name, sep, text = item.partition('=')
         name = name.strip()
         if not sep:
-            raise InputError(f"--set {item!r}: expected NAME=VALUE")
+            raise InputError(f'--set {item!r}: expected NAME=VALUE')
         if name not in SPECS:
             raise InputError(f"--set {item!r}: unknown parameter '{name}'")
         kind = SPECS[name].kind
         try:
             value = kind(text)
         except ValueError:
-            raise InputError(f"--set {item!r}: parameter '{name}' expects a "
-                             f"{ {float: 'double', int: 'integer', str: 'string'}[kind] }") from None
+            raise InputError(
+                f"--set {item!r}: parameter '{name}' expects a "
+                f"{ {float: 'double', int: 'integer', str: 'string'}[kind] }"
+            ) from None
         try:
             out[name] = SPECS[name].check(value)
         except ValueError as exc:
-            raise InputError(f"--set: {exc}") from None
+            raise InputError(f'--set: {exc}') from None
     return out
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
-        prog="damper_sim",
-        description="Offline simulation of the sub-piston damper (Watanabe & Yoshikawa 2024).")
+        prog='damper_sim',
+        description='Offline simulation of the sub-piston damper (Watanabe & Yoshikawa 2024).',
+    )
     src = ap.add_mutually_exclusive_group(required=True)
-    src.add_argument("--case", type=int, metavar="N", help="the paper's Section 4 case: 1, 2 or 3")
-    src.add_argument("--input", metavar="FILE.csv", help="replay a recorded displacement (columns t,u_m)")
-    ap.add_argument("--params", metavar="FILE.yaml", default=None,
-                    help="ROS 2 parameter file (default: the package's config/damper.yaml)")
-    ap.add_argument("--dt", type=float, default=None, help="time step in s (overrides the file)")
-    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                    help="override one parameter (repeatable), e.g. --set rho=835.0")
-    ap.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
-                    help="run the grid of all combinations of these values (repeatable) in lockstep; "
-                         "--out then writes one summary row per parameter set (needs --case)")
-    ap.add_argument("--every", type=int, default=10, metavar="K",
-                    help="with --grid: evaluate F_d every K steps (default 10: 1 kHz at dt = 1e-4)")
-    ap.add_argument("--out", metavar="OUT.csv", help="write every step: " + ",".join(COLUMNS))
-    ap.add_argument("--plot", metavar="OUT.png", help="write F_d(t), F_d(v_m), energies and gaps")
-    ap.add_argument("--quiet", action="store_true", help="no summary and no progress bar")
+    src.add_argument('--case', type=int, metavar='N', help="the paper's Section 4 case: 1, 2 or 3")
+    src.add_argument(
+        '--input', metavar='FILE.csv', help='replay a recorded displacement (columns t,u_m)'
+    )
+    ap.add_argument(
+        '--params',
+        metavar='FILE.yaml',
+        default=None,
+        help="ROS 2 parameter file (default: the package's config/damper.yaml)",
+    )
+    ap.add_argument('--dt', type=float, default=None, help='time step in s (overrides the file)')
+    ap.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='NAME=VALUE',
+        help='override one parameter (repeatable), e.g. --set rho=835.0',
+    )
+    ap.add_argument(
+        '--grid',
+        action='append',
+        default=[],
+        metavar='NAME=V1,V2,...',
+        help=(
+            'run the grid of all combinations of these values (repeatable) in lockstep; '
+            '--out then writes one summary row per parameter set (needs --case)'
+        ),
+    )
+    ap.add_argument(
+        '--every',
+        type=int,
+        default=10,
+        metavar='K',
+        help='with --grid: evaluate F_d every K steps (default 10: 1 kHz at dt = 1e-4)',
+    )
+    ap.add_argument('--out', metavar='OUT.csv', help='write every step: ' + ','.join(COLUMNS))
+    ap.add_argument('--plot', metavar='OUT.png', help='write F_d(t), F_d(v_m), energies and gaps')
+    ap.add_argument('--quiet', action='store_true', help='no summary and no progress bar')
     return ap
 
 
 def _format_summary(run: Run, label: str, elapsed: float) -> str:
     s = summarize(run)
-    side_name = {"u": "upper", "l": "lower"}
-    lines = [f"damper_sim: {label}",
-             f"  steps: {s.steps} of dt = {run.damper.coef.dt:g} s in {elapsed:.2f} s wall",
-             f"  F_d range: [{s.F_min:.6g}, {s.F_max:.6g}] N",
-             f"  max energy: E_u = {s.E_max['u']:.6g} J, E_l = {s.E_max['l']:.6g} J"]
+    side_name = {'u': 'upper', 'l': 'lower'}
+    lines = [
+        f'damper_sim: {label}',
+        f'  steps: {s.steps} of dt = {run.damper.coef.dt:g} s in {elapsed:.2f} s wall',
+        f'  F_d range: [{s.F_min:.6g}, {s.F_max:.6g}] N',
+        f"  max energy: E_u = {s.E_max['u']:.6g} J, E_l = {s.E_max['l']:.6g} J",
+    ]
     for (side, label_b), count in s.proj_counts.items():
         first = s.proj_first_t[(side, label_b)]
-        when = f", first at t = {first:.4f} s" if first is not None else ""
-        lines.append(f"  projections, {side_name[side]} gap held {label_b}: {count} steps{when}")
-    for side in ("u", "l"):
-        lines.append(f"  max |energy residual| before the first {side_name[side]} projection: "
-                     f"{s.max_res_before_proj[side]:.3g} J")
-    lines.append(f"  hydraulic lock (both channels closed): {s.lock_steps} steps")
-    return "\n".join(lines)
+        when = f', first at t = {first:.4f} s' if first is not None else ''
+        lines.append(f'  projections, {side_name[side]} gap held {label_b}: {count} steps{when}')
+    for side in ('u', 'l'):
+        lines.append(
+            f'  max |energy residual| before the first {side_name[side]} projection: '
+            f'{s.max_res_before_proj[side]:.3g} J'
+        )
+    lines.append(f'  hydraulic lock (both channels closed): {s.lock_steps} steps')
+    return '\n'.join(lines)
 
 
 def _parse_grid(items: Sequence[str]) -> dict[str, list]:
     grid: dict[str, list] = {}
     for item in items:
-        name, sep, text = item.partition("=")
+        name, sep, text = item.partition('=')
         name = name.strip()
         if not sep or not text.strip():
-            raise InputError(f"--grid {item!r}: expected NAME=V1,V2,...")
+            raise InputError(f'--grid {item!r}: expected NAME=V1,V2,...')
         if name not in SPECS:
             raise InputError(f"--grid {item!r}: unknown parameter '{name}'")
         values = []
-        for part in text.split(","):
-            one = _parse_set([f"{name}={part.strip()}"])
+        for part in text.split(','):
+            one = _parse_set([f'{name}={part.strip()}'])
             values.append(one[name])
         grid[name] = values
     return grid
@@ -255,7 +303,7 @@ def _run_grid_cli(args, values: dict, path: str, case, label: str) -> int:
 
     grid = _parse_grid(args.grid)
     if args.every < 1:
-        raise InputError(f"--every {args.every}: expected a whole number >= 1")
+        raise InputError(f'--every {args.every}: expected a whole number >= 1')
     names = list(grid)
     combos = list(itertools.product(*grid.values()))
     params = []
@@ -263,7 +311,7 @@ def _run_grid_cli(args, values: dict, path: str, case, label: str) -> int:
         try:
             params.append(ModelParams.from_mapping({**values, **dict(zip(names, combo))}))
         except ValueError as exc:
-            raise InputError(f"--grid combination {dict(zip(names, combo))}: {exc}") from None
+            raise InputError(f'--grid combination {dict(zip(names, combo))}: {exc}') from None
     progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
     start = time.monotonic()
     run = run_grid(params, case.u_m, case.v_m, case.T, every=args.every, progress=progress)
@@ -273,44 +321,55 @@ def _run_grid_cli(args, values: dict, path: str, case, label: str) -> int:
         with _atomic(args.out) as tmp:
             cols = [np.array([c[i] for c in combos], dtype=float) for i in range(len(names))]
             cols += [run.summary[k].astype(float) for k in GRID_COLUMNS]
-            fmt = ["%.17g"] * len(names) + ["%.17g"] * 4 + ["%d"] * 5 + ["%.3g"]
-            np.savetxt(tmp, np.column_stack(cols), delimiter=",", header=",".join(names + list(GRID_COLUMNS)),
-                       comments="", fmt=fmt)
+            fmt = ['%.17g'] * len(names) + ['%.17g'] * 4 + ['%d'] * 5 + ['%.3g']
+            np.savetxt(
+                tmp,
+                np.column_stack(cols),
+                delimiter=',',
+                header=','.join(names + list(GRID_COLUMNS)),
+                comments='',
+                fmt=fmt,
+            )
     if args.plot:
         _write_grid_plot(run, names, combos, args.plot, label)
     if not args.quiet:
-        print(f"damper_sim: {label}; grid of {len(combos)} parameter sets ({' x '.join(names)}) "
-              f"in {elapsed:.2f} s wall, F_d every {args.every} steps")
+        print(
+            f"damper_sim: {label}; grid of {len(combos)} parameter sets ({' x '.join(names)}) "
+            f'in {elapsed:.2f} s wall, F_d every {args.every} steps'
+        )
         for combo, i in zip(combos, range(len(combos))):
-            desc = ", ".join(f"{n}={v!r}" for n, v in zip(names, combo))
+            desc = ', '.join(f'{n}={v!r}' for n, v in zip(names, combo))
             s = run.summary
-            print(f"  {desc}: F_d in [{s['F_min'][i]:.6g}, {s['F_max'][i]:.6g}] N, projections "
-                  f"u {s['proj_u_closed'][i]}/{s['proj_u_open'][i]}, l {s['proj_l_closed'][i]}/{s['proj_l_open'][i]}"
-                  f" (closed/open), lock {s['lock_steps'][i]}")
-        for what, where in (("csv", args.out), ("plot", args.plot)):
+            print(
+                f"  {desc}: F_d in [{s['F_min'][i]:.6g}, {s['F_max'][i]:.6g}] N, projections u"
+                f" {s['proj_u_closed'][i]}/{s['proj_u_open'][i]}, l"
+                f" {s['proj_l_closed'][i]}/{s['proj_l_open'][i]} (closed/open), lock"
+                f" {s['lock_steps'][i]}"
+            )
+        for what, where in (('csv', args.out), ('plot', args.plot)):
             if where:
-                print(f"  wrote {what}: {where}")
+                print(f'  wrote {what}: {where}')
     return 0
 
 
 def _write_grid_plot(run, names, combos, path: str, title: str) -> None:
     import matplotlib  # noqa: PLC0415
 
-    matplotlib.use("Agg")
+    matplotlib.use('Agg')
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     with _atomic(path) as tmp:
         fig, ax = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
         for i, combo in enumerate(combos[:12]):
-            lab = ", ".join(f"{n}={v:g}" for n, v in zip(names, combo))
+            lab = ', '.join(f'{n}={v:g}' for n, v in zip(names, combo))
             ax[0].plot(run.t, run.F[:, i], lw=1, label=lab)
             ax[1].plot(run.v_m, run.F[:, i], lw=1, label=lab)
-        ax[0].set(xlabel="t [s]", ylabel="F_d [N]", title="damper force against time")
-        ax[1].set(xlabel="v_m [m/s]", ylabel="F_d [N]", title="damper force against velocity")
+        ax[0].set(xlabel='t [s]', ylabel='F_d [N]', title='damper force against time')
+        ax[1].set(xlabel='v_m [m/s]', ylabel='F_d [N]', title='damper force against velocity')
         for a in ax:
             a.grid(True, alpha=0.3)
         ax[1].legend(fontsize=7)
-        _save(fig, tmp, title + (f" (first 12 of {len(combos)})" if len(combos) > 12 else ""))
+        _save(fig, tmp, title + (f' (first 12 of {len(combos)})' if len(combos) > 12 else ''))
 
 
 def run_cli(argv: Optional[Sequence[str]] = None) -> int:
@@ -322,25 +381,28 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
         raise InputError(str(exc)) from None
     values.update(_parse_set(args.set))
     if args.dt is not None:
-        values["dt"] = args.dt
+        values['dt'] = args.dt
     if args.case is not None:
         if args.case not in CASES:
-            raise InputError(f"--case {args.case}: unknown case; expected one of "
-                             f"{', '.join(map(str, CASES))}")
+            raise InputError(
+                f'--case {args.case}: unknown case; expected one of {", ".join(map(str, CASES))}'
+            )
         case = CASES[args.case]
         values.update(case.initial)
-        label = f"Case {case.number}, {case.title}, T = {case.T:g} s"
+        label = f'Case {case.number}, {case.title}, T = {case.T:g} s'
     else:
         ts, us = read_input_csv(args.input)
-        label = f"replay of {args.input} ({len(ts)} samples, {ts[-1] - ts[0]:g} s)"
+        label = f'replay of {args.input} ({len(ts)} samples, {ts[-1] - ts[0]:g} s)'
     if args.grid:
         if args.case is None:
-            raise InputError("--grid: needs --case (a grid runs every parameter set on the same analytic input)")
+            raise InputError(
+                '--grid: needs --case (a grid runs every parameter set on the same analytic input)'
+            )
         return _run_grid_cli(args, values, path, case, label)
     try:
         params = ModelParams.from_mapping(values)
     except ValueError as exc:
-        raise InputError(f"{path}: {exc}") from None
+        raise InputError(f'{path}: {exc}') from None
     progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
     start = time.monotonic()
     if args.case is not None:
@@ -355,9 +417,9 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
         write_plot(run, args.plot, label)
     if not args.quiet:
         print(_format_summary(run, label, elapsed))
-        for what, where in (("csv", args.out), ("plot", args.plot)):
+        for what, where in (('csv', args.out), ('plot', args.plot)):
             if where:
-                print(f"  wrote {what}: {where}")
+                print(f'  wrote {what}: {where}')
     return 0
 
 
@@ -366,12 +428,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     try:
         return run_cli(argv)
     except InputError as exc:
-        print(f"damper_sim: error: {exc}", file=sys.stderr)
+        print(f'damper_sim: error: {exc}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("damper_sim: interrupted", file=sys.stderr)
+        print('damper_sim: interrupted', file=sys.stderr)
         return 130
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())
