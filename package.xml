@@ -12,7 +12,7 @@
   <maintainer email="damper-ros@example.com">damper_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- the optional C kernel (damper_ros/_kernel.c); without it the Python loops run -->
+  <!-- the optional C kernel (damper_ros/core/_kernel.c); without it the Python loops run -->
   <build_depend>python3-dev</build_depend>
 
   <exec_depend>rclpy</exec_depend>

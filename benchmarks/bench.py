@@ -1,9 +1,9 @@
-"""``damper_bench``: benchmarks against the peers a user would pick instead; writes BENCHMARKS.md.
+"""``bash scripts/bench.sh``: benchmarks against the peers a user would pick instead; writes BENCHMARKS.md.
 
-    damper_bench                 # everything, a few minutes
-    damper_bench --quick         # the same tables on small sizes, under a minute
-    damper_bench --only model    # one section: model, ivp, batch, node, faults
-    damper_bench --soak 600      # the soak of RELIABILITY.md (node at 1 kHz, 5 kHz input)
+    scripts/bench.sh                 # everything, a few minutes
+    scripts/bench.sh --quick         # the same tables on small sizes, under a minute
+    scripts/bench.sh --only model    # one section: model, ivp, batch, node, faults
+    scripts/bench.sh --soak 600      # the soak of RELIABILITY.md (node at 1 kHz, 5 kHz input)
 
 Every ratio is measured side by side in one run; absolute figures on a shared
 2-core machine are only indicative.  Each table gives the median and the spread
@@ -1461,7 +1461,7 @@ def bench_faults(quick: bool, env: dict) -> Table:
             ' process gets the killed one\'s participant id and ports from Fast DDS, and the'
             ' probe, which still holds the killed participant, reaches a reader there only seconds'
             ' later (the relay\'s and the `auto` row); damper_node takes the next id of its own'
-            ' (damper_ros/participant.py).'
+            ' (damper_ros/ros/participant.py).'
         ),
         (
             'target: damper_node streams again within 1 s of the plain publisher; SIGINT and'
@@ -1637,7 +1637,7 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
                 tables.append(bench_faults(quick, env))
     finally:
         release_domain(lock)
-    cmd = 'damper_bench ' + ' '.join(sys.argv[1:]) if sys.argv[1:] else 'damper_bench'
+    cmd = 'bash scripts/bench.sh ' + ' '.join(sys.argv[1:]) if sys.argv[1:] else 'bash scripts/bench.sh'
     head = [
         '# Benchmarks',
         '',
@@ -1663,7 +1663,7 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog='damper_bench', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog='scripts/bench.sh', description=__doc__.splitlines()[0])
     ap.add_argument('--quick', action='store_true', help='small sizes: under a minute')
     ap.add_argument(
         '--only', action='append', choices=SECTIONS, help='run only this section (repeatable)'
@@ -1693,7 +1693,7 @@ def main(args: Optional[list[str]] = None) -> int:
             table, ok = bench_soak(opts.soak, env)
         finally:
             release_domain(lock)
-        cmd = 'damper_bench ' + ' '.join(sys.argv[1:] if args is None else args)
+        cmd = 'bash scripts/bench.sh ' + ' '.join(sys.argv[1:] if args is None else args)
         text = (
             f"Written by `{cmd}` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}.\n\n"
             + '\n'.join(f'- {line}' for line in machine_info())

@@ -25,7 +25,7 @@ from damper_ros.core.simulate import run_function, run_samples
 
 TABLE1 = ModelParams()
 A = 0.0465**2 * math.pi / 4  # Table 1, m^2
-# The misprint hypothesis of MODEL-NOTES: tube radius 1 mm, real oil density; no projection in
+# The misprint hypothesis of docs/MODEL.md: tube radius 1 mm, real oil density; no projection in
 # Case 3.
 SOFT = dict(r_u=1e-3, r_l=1e-3, rho=835.0)
 
@@ -114,7 +114,7 @@ def test_subpiston_coefficients_table1():
     for sp in (c.upper, c.lower):
         assert sp.C == pytest.approx(C_paper, rel=1e-13)
         assert sp.Ct == pytest.approx(Ct_paper, rel=1e-13)
-        assert sp.C / sp.K == pytest.approx(4.84, rel=1e-2)  # MODEL-NOTES: lag time ~4.8 s
+        assert sp.C / sp.K == pytest.approx(4.84, rel=1e-2)  # docs/MODEL.md: lag time ~4.8 s
 
 
 def phi_paper(R0, R1, t, mu=0.0266, L=0.01):
@@ -294,7 +294,7 @@ def test_convergence_order_U_table1_case3():
 
 
 def test_convergence_order_V_consistent_nonstiff():
-    """V converges at order 2 for non-stiff parameters (MODEL-NOTES: not from Case 3's stiff start)."""
+    """V converges at order 2 for non-stiff parameters (docs/MODEL.md: not from Case 3's stiff start)."""
     sp = coefficients(TABLE1.replace(**SOFT)).upper
     u_m = CASES[2].u_m
     ref = _solve(sp, u_m, 1.25e-4 / 32, 1.0, 0.0, 0.0)
@@ -350,7 +350,7 @@ def test_linear_limit_against_closed_form(overrides):
 # Cases 1-3 with Table 1 as printed: the domain holds, the force is finite
 # ---------------------------------------------------------------------------
 
-# MODEL-NOTES' independent computation: first time each bound is met (s).
+# The independent computation of docs/MODEL.md: first time each bound is met (s).
 FIRST_TIMES = {
     1: {('u', PROJ_CLOSED): 0.35, ('l', PROJ_OPEN): 1.15},
     2: {('u', PROJ_CLOSED): 0.08, ('l', PROJ_OPEN): 0.25},

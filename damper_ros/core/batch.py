@@ -32,7 +32,7 @@ class BatchDamper:
     """State, ledgers and counters of N dampers as arrays of shape ``(N,)``.
 
     Attributes after each step: ``U_u, V_u, U_l, V_l`` (m, m/s), ``u_m`` (m),
-    ``D_u, W_u, P_u, D_l, W_l, P_l`` (J, see :class:`damper_ros.model.Ledger`),
+    ``D_u, W_u, P_u, D_l, W_l, P_l`` (J, see :class:`damper_ros.core.model.Ledger`),
     ``proj`` (counts per damper, keyed like ``Damper.proj_counts``), ``lock_steps``.
     """
 

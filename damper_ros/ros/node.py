@@ -7,7 +7,7 @@ of the velocity: a resistance), ``energy/upper`` and ``energy/lower`` (E of
 (3.5), J); ``/diagnostics`` about once a second; service ``~/reset``.
 
 All names are relative, so ``-r __ns:=/rig/front_left`` and remaps work.
-No physics here: the step, the force and the ledger are in :mod:`damper_ros.model`.
+No physics here: the step, the force and the ledger are in :mod:`damper_ros.core.model` and :mod:`damper_ros.core.stream`.
 """
 
 from __future__ import annotations

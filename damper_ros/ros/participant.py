@@ -9,7 +9,7 @@ the rig's writer then matches the new reader as quickly as ever, but samples rea
 seconds later (seen on UDP and shared memory, reliable and best effort).  With an id that the
 killed process did not have, the first sample arrives as soon as the endpoints match, as after
 a clean exit.  A plain publisher does not see this: its samples go to the peers' unchanged
-ports.  ``damper_bench --only faults`` measures both ways against a plain publisher.
+ports.  ``bash scripts/bench.sh --only faults`` measures both ways against a plain publisher.
 
 What: before the participant exists (rclpy makes it with the first node), :func:`apply` picks the
 next id after the
@@ -63,7 +63,7 @@ _FASTDDS_RMWS = (
 )  # "" = the default RMW of Jazzy
 
 _PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<!-- written by damper_ros (damper_ros/participant.py): only the participant id, all else default
+<!-- written by damper_ros (damper_ros/ros/participant.py): only the participant id, all else default
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="damper_ros_participant_{pid}" is_default_profile="true">
