@@ -217,7 +217,7 @@ def test_diagnostics_content(harness):
         'state',
     ):
         assert key in kv, key
-    assert int(kv['proj_upper_closed']) > 0 and int(kv['proj_lower_open']) >= 0
+    assert int(kv['proj_upper_closed']) > 0  # 300 ms of Case 2 closes the upper gap
     assert kv['lock'] == 'false' and int(kv['substeps_per_tick']) == 10
     assert float(kv['tick_rate_hz']) == pytest.approx(1000.0, rel=0.02)  # per sim-time second
     assert float(kv['input_rate_hz']) == pytest.approx(1000.0, rel=0.02)

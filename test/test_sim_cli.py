@@ -110,3 +110,23 @@ def test_bad_csv_exit_2_naming_file_and_row(tmp_path, body, expect):
     inp.write_text(body)
     line = _bad(tmp_path, '--input', str(inp))
     assert str(inp) in line and expect in line, line
+
+
+def test_replay_with_live_rules_holds_a_stale_gap(tmp_path):
+    """--live: the node's rules apply to a recording with a 0.3 s gap (in-process, exit 0)."""
+    from damper_ros.tools.sim import main
+
+    t = np.concatenate([np.arange(100) * 1e-3, 0.4 + np.arange(100) * 1e-3])
+    u = np.concatenate([np.zeros(100), np.full(100, 0.02)])
+    inp = tmp_path / 'gap.csv'
+    np.savetxt(inp, np.column_stack([t, u]), delimiter=',', header='t,u_m', comments='')
+    outs = {}
+    for flag in ((), ('--live',)):
+        out = tmp_path / f'out{len(flag)}.csv'
+        assert main(['--input', str(inp), '--out', str(out), '--quiet', *flag]) == 0
+        outs[flag] = np.loadtxt(out, delimiter=',', skiprows=1)
+    plain, live = outs[()], outs[('--live',)]
+    gap = lambda d: (d[:, 0] > 0.2) & (d[:, 0] < 0.39)  # noqa: E731
+    assert np.all(plain[gap(plain), 2] > 0.05)  # v_m: a 20 mm ramp over 0.3 s without the rules
+    assert np.all(live[gap(live), 2] == 0.0)  # held with them, then one translation
+    assert np.max(np.abs(np.diff(live[:, 1]))) == pytest.approx(0.02, rel=1e-9)

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..core.cases import CASES
 from ..core.params import (
+    NodeSettings,
     SPECS,
     ModelParams,
     ParameterFileError,
@@ -253,6 +254,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument('--out', metavar='OUT.csv', help='write every step: ' + ','.join(COLUMNS))
     ap.add_argument('--plot', metavar='OUT.png', help='write F_d(t), F_d(v_m), energies and gaps')
+    ap.add_argument(
+        '--live',
+        action='store_true',
+        help='with --input: apply the node\'s live rules of the parameter file (gates, stale hold, '
+        're-anchor, drop; ticks at publish_rate in timer mode), as damper_node would',
+    )
     ap.add_argument('--quiet', action='store_true', help='no summary and no progress bar')
     return ap
 
@@ -408,7 +415,8 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
     if args.case is not None:
         run = run_function(params, case.u_m, case.v_m, case.T, progress=progress)
     else:
-        run = run_samples(params, ts, us, progress=progress)
+        settings = NodeSettings.from_mapping(values)
+        run = run_samples(params, ts, us, progress=progress, settings=settings, live=args.live)
     progress.close()
     elapsed = time.monotonic() - start
     if args.out:
