@@ -1,3 +1,18 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
 from glob import glob
 
 from setuptools import Extension, find_packages, setup
@@ -7,7 +22,8 @@ package_name = 'damper_ros'
 
 
 class OptionalBuildExt(build_ext):
-    """The C kernel is a speed-up only: without a compiler the package installs and runs in Python.
+    """
+    The C kernel is a speed-up only: without a compiler the package installs and runs in Python.
 
     A build failure, in setting up the compiler (``run``) or in compiling (``build_extension``),
     is reported and skipped.

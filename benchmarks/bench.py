@@ -1,4 +1,20 @@
-"""``bash scripts/bench.sh``: benchmarks against the peers a user would pick instead; writes BENCHMARKS.md.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+``bash scripts/bench.sh``: benchmarks against the peers a user would pick; writes BENCHMARKS.md.
 
     scripts/bench.sh                 # everything, a few minutes
     scripts/bench.sh --quick         # the same tables on small sizes, under a minute
@@ -15,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+from dataclasses import dataclass, field
 import datetime
 import importlib.metadata
 import math
@@ -26,19 +43,18 @@ import statistics
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
 from typing import Callable, Optional
 
-import numpy as np
-
 from damper_ros.core.backend import compiled_available
-from damper_ros.ros import participant
 from damper_ros.core.batch import BatchDamper
 from damper_ros.core.cases import CASES
-from .isolation import claim_domain, release_domain
-from damper_ros.core.model import Damper, coefficients, integrate_subpiston, midpoint_step, phi
+from damper_ros.core.model import coefficients, Damper, integrate_subpiston, midpoint_step, phi
 from damper_ros.core.params import ModelParams, NodeSettings
 from damper_ros.core.stream import LiveStepper
+from damper_ros.ros import participant
+import numpy as np
+
+from .isolation import claim_domain, release_domain
 
 __all__ = ['main']
 
@@ -107,7 +123,8 @@ def machine_info() -> list[str]:
 
 
 def plain_step(p: ModelParams, c, state: list, u_half: float, u_end: float, v_end: float) -> float:
-    """The same step written plainly, as a user would: the formulas as functions, called per step.
+    """
+    Step once, written plainly as a user would: the formulas as functions, called per step.
 
     ``c = coefficients(p)`` is computed once by the caller.
     ``state = [U_u, V_u, U_l, V_l]``, updated in place; returns F_d (2.9).  The peer
@@ -164,7 +181,7 @@ def bench_model(quick: bool) -> Table:
         d = Damper(p, backend=backend)
         t = time.perf_counter()
         for k in range(0, N, 10):
-            d.advance(uh[k : k + 10], ue[k : k + 10])
+            d.advance(uh[k:k+10], ue[k:k+10])
             d.force(ve[k + 9])
         return N / (time.perf_counter() - t)
 
@@ -274,12 +291,12 @@ def bench_ivp(quick: bool) -> Table:
         Us, Vs = integrate_subpiston(M, K, C, Ct, dt, U0, V0, f)
         el = time.perf_counter() - t0
         every = round(0.01 / dt)
-        U = np.concatenate([[U0], np.array(Us)[every - 1 :: every]])
-        V = np.concatenate([[V0], np.array(Vs)[every - 1 :: every]])
+        U = np.concatenate([[U0], np.array(Us)[every - 1::every]])
+        V = np.concatenate([[V0], np.array(Vs)[every - 1::every]])
         return el, np.max(np.abs(U - U_ref)), np.max(np.abs(V - V_ref))
 
     def ivp(method: str, rtol: float, t_end: float):
-        kw = dict(jac=jac) if method in ('Radau', 'BDF', 'LSODA') else {}
+        kw = {'jac': jac} if method in ('Radau', 'BDF', 'LSODA') else {}
         g = grid[grid <= t_end + 1e-12]
         t0 = time.perf_counter()
         sol = solve_ivp(
@@ -391,7 +408,7 @@ def bench_ivp(quick: bool) -> Table:
 
 
 def plain_numpy_step(c: dict, s: dict, uh, ue, v) -> np.ndarray:
-    """The same batch step written with plain numpy expressions (np.where, temporaries): the peer."""
+    """Step the batch with plain numpy expressions (np.where, temporaries): the peer."""
     dt = c['dt']
     for side in ('u', 'l'):
         K, M, C, Ct = c['K' + side], c['M' + side], c['C' + side], c['Ct' + side]
@@ -819,7 +836,7 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
         ),
         (
             f'{reps} interleaved repetitions of damper_node and the bare plumbing ({reps_aux} of'
-            ' the other rows, interleaved with the first of them); \'above the bare plumbing\' is'
+            " the other rows, interleaved with the first of them); 'above the bare plumbing' is"
             ' the median (min..max) of the paired differences, damper_node minus the bare'
             ' plumbing run next to it.'
         ),
@@ -841,14 +858,14 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
 
 
 def bench_node_callbacks(quick: bool) -> Table:
-    """The node's own Python per sample and tick, in-process (no DDS, no executor), beside the bare plumbing's."""
+    """Time the node's Python per sample and tick in-process (no DDS), beside the bare plumbing."""
+    from damper_ros.ros.node import DamperNode  # noqa: PLC0415
     import rclpy  # noqa: PLC0415
     from rclpy.parameter import Parameter  # noqa: PLC0415
     from rclpy.time import Time  # noqa: PLC0415
     from std_msgs.msg import Float64  # noqa: PLC0415
 
     from .peers import BareNode  # noqa: PLC0415
-    from damper_ros.ros.node import DamperNode  # noqa: PLC0415
 
     n, reps = (2000, 3) if quick else (10_000, 5)
     case = CASES[2]
@@ -884,7 +901,7 @@ def bench_node_callbacks(quick: bool) -> Table:
             return spent / n * 1e6
 
         def per_call(read: Callable[[], object]) -> float:
-            """us per call of a clock read"""
+            """Return the microseconds per call of a clock read."""
             t0 = time.perf_counter()
             for _ in range(n):
                 read()
@@ -958,7 +975,8 @@ class _VoidProbe(Exception):
 
 
 class _LatencyStream:
-    """The rig side of the latency probe: a 1 kHz stream of a held value with a step every ``HOLD_NS``.
+    """
+    The rig side of the latency probe: a 1 kHz stream of a held value, a step every ``HOLD_NS``.
 
     A probe is the step's first sample; the first force of the step's sign received after
     its publish answers it.  Every path's output follows the sign of the last step (the
@@ -1014,7 +1032,8 @@ class _LatencyStream:
             probe.executor.spin_once(timeout_sec=max(0, self.next_ns - time.monotonic_ns()) * 1e-9)
 
     def settle(self, sign: float, not_before_ns: int) -> bool:
-        """Hold until the next probe may be fired (see the class); ``sign``: the held step's.
+        """
+        Hold until the next probe may be fired (see the class); ``sign``: the held step's.
 
         False if that took more than 1 s.
         """
@@ -1035,7 +1054,8 @@ class _LatencyStream:
         return settled()
 
     def fire(self, sign: float) -> tuple[Optional[float], bool]:
-        """Publish a step of ``sign``; return (latency in ms or None for a miss, own stall during it).
+        """
+        Publish a step of ``sign``; return (latency in ms or None for a miss, own stall during it).
 
         Raises :class:`_VoidProbe`, publishing nothing, if the benchmark's own stream has a
         gap right before it (the process descheduled since :meth:`settle`): a step after a
@@ -1053,7 +1073,10 @@ class _LatencyStream:
         self._publish(t_pub)
         self.next_ns = t_pub + self.PERIOD_NS
         arrivals = probe.arrivals
-        answered = lambda: any(F * sign > 0.0 for _, F in arrivals)
+
+        def answered() -> bool:
+            return any(F * sign > 0.0 for _, F in arrivals)
+
         self.run(t_pub + _MISS_NS, answered)
         for _ in range(50):  # what arrived while this process was descheduled is taken before
             if answered():  # giving up (with its late arrival time): a stall of ours is no miss
@@ -1064,7 +1087,7 @@ class _LatencyStream:
 
 
 def _grid_wakeups(seconds: float) -> np.ndarray:
-    """Periods (ms) of a plain Python loop sleeping to a 1 kHz grid: the machine's own wake-up jitter."""
+    """Return the periods (ms) of a plain loop sleeping to a 1 kHz grid: the wake-up jitter."""
     stamps, due = [], time.monotonic_ns()
     end = due + int(seconds * 1e9)
     while due < end:
@@ -1079,7 +1102,7 @@ def _grid_wakeups(seconds: float) -> np.ndarray:
 def _p99_above(
     node: np.ndarray, bare: np.ndarray, resamples: int = 2000
 ) -> tuple[float, float, float]:
-    """p99(node) - p99(bare) (ms) and its 5th and 95th percentile over bootstrap resamples of the probes."""
+    """Return p99(node) - p99(bare) (ms) and its 5 % and 95 % bootstrap percentiles."""
     rng = np.random.default_rng(0)  # fixed: the interval of given data is reproducible
     diff = [
         np.percentile(rng.choice(node, node.size), 99)
@@ -1245,27 +1268,27 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     if len(bare):
         table.notes.append(
             'targets: timer mode p99 <= bare p99 + one tick'
-            f' ({np.percentile(bare, 99) + 1.0:.3f} ms, +1 ms in the \'above\' column); input mode'
+            f" ({np.percentile(bare, 99) + 1.0:.3f} ms, +1 ms in the 'above' column); input mode"
             f' p99 <= bare p99 + 0.2 ms ({np.percentile(bare, 99) + 0.2:.3f} ms).'
         )
     table.notes.append(
         'the benchmark streams displacement at 1 kHz, as a rig does: the held value, with a step'
-        f' of +-1 mm every {_LatencyStream.HOLD_NS / 1e6:g} ms; a probe is the step\'s first'
-        ' sample, and the first force of the step\'s sign after its publish answers it (each'
-        ' path\'s output follows the sign of the last step: the relay\'s force is the sample'
-        ' itself, damper_node\'s F_d keeps a residual of tens of N of that sign while the value'
+        f" of +-1 mm every {_LatencyStream.HOLD_NS / 1e6:g} ms; a probe is the step's first"
+        " sample, and the first force of the step's sign after its publish answers it (each"
+        " path's output follows the sign of the last step: the relay's force is the sample"
+        " itself, damper_node's F_d keeps a residual of tens of N of that sign while the value"
         ' is held, so a step after an irregular stretch of input, a slower line and a smaller'
         ' force, is answered as early).  A probe is fired once the previous one has settled (the'
         f' last force of its sign, at least {_LatencyStream.HOLD_NS / 1e6:g} ms since it and'
-        f' {_LatencyStream.AFTER_HIT_NS / 1e6:g} ms since its answer) and the benchmark\'s own'
-        ' stream has been regular for 5 ms; \'deferred\': probes that waited more than 1 ms'
-        ' beyond that; \'void\': probes not fired because the benchmark\'s own stream had a gap'
-        ' right before them (fired again); \'resyncs\': the output had not taken the held step\'s'
+        f" {_LatencyStream.AFTER_HIT_NS / 1e6:g} ms since its answer) and the benchmark's own"
+        " stream has been regular for 5 ms; 'deferred': probes that waited more than 1 ms"
+        " beyond that; 'void': probes not fired because the benchmark's own stream had a gap"
+        " right before them (fired again); 'resyncs': the output had not taken the held step's"
         ' sign within 1 s (the node had bridged that step by a translation), so the held value'
         f' was stepped back, unmeasured.  A probe unanswered within {_MISS_NS / 1e6:g} ms is a'
-        ' miss and counts as that long (in brackets: misses during which the benchmark\'s own'
+        " miss and counts as that long (in brackets: misses during which the benchmark's own"
         ' process was descheduled; what arrived meanwhile is taken before a probe is given up). '
-        ' \'node: re-anchors, dropped steps\': damper_node\'s own counters (its status after the'
+        " 'node: re-anchors, dropped steps': damper_node's own counters (its status after the"
         ' probes; summed over the repetitions): a gap in its input beyond input_timeout, or a lag'
         ' beyond input_timeout + max_substeps dt (the node descheduled that long), is bridged by'
         ' a translation without a velocity impulse, by design, so a step inside such a gap is not'
@@ -1274,13 +1297,13 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     table.notes.append(
         f'{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool'
         ' them.  On this VM the p99 is set by the processes being descheduled for tens of ms (the'
-        ' max column), and it moves by several ms from one repetition to the next.  \'above the'
-        ' bare hop\': the pooled p99\'s difference, with the 5th..95th percentile of that'
-        ' difference over 2000 bootstrap resamples of each path\'s probes (probes taken as'
-        ' independent; the machine\'s stalls come in clusters, so the true interval is wider). '
-        ' The last column keeps only the probes during which the benchmark\'s own process ran'
+        " max column), and it moves by several ms from one repetition to the next.  'above the"
+        " bare hop': the pooled p99's difference, with the 5th..95th percentile of that"
+        " difference over 2000 bootstrap resamples of each path's probes (probes taken as"
+        " independent; the machine's stalls come in clusters, so the true interval is wider). "
+        " The last column keeps only the probes during which the benchmark's own process ran"
         f' without a gap of more than {_OWN_STALL_NS / 1e6:g} ms between two passes of its loop'
-        ' (its own stalls inflate every path\'s figure alike); the node\'s and DDS\'s stalls'
+        " (its own stalls inflate every path's figure alike); the node's and DDS's stalls"
         ' still count there.  The targets are stated for the p99 column.'
     )
     table.notes.append(
@@ -1301,8 +1324,8 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
         f' {duration:g} s per rate)',
         ['offered rate [samples/s]', 'sent', 'received by the node', 'lost', 'rejected'],
     )
-    import rclpy  # noqa: PLC0415
     from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+    import rclpy  # noqa: PLC0415
 
     probe = _Probe()
     latest: dict[str, str] = {}
@@ -1355,7 +1378,7 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
     del rclpy
     table.notes.append(
         'the rig publishes from its own process with a sleep-paced loop (reliable QoS; depth 10000'
-        ' on the rig, the node\'s default input_depth 10000); `received` is the node\'s'
+        " on the rig, the node's default input_depth 10000); `received` is the node's"
         ' `samples_received` diagnostic.  Target: >= 10k/s (20k/s stretch).'
     )
     return table
@@ -1367,7 +1390,7 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
 
 
 def bench_faults(quick: bool, env: dict) -> Table:
-    """kill -9 and restart, against a plain rclpy publisher in the same situation; signal exit times."""
+    """Measure kill -9 and restart against a plain rclpy publisher, and the signal exit times."""
     import glob  # noqa: PLC0415
 
     reps = 2 if quick else 5
@@ -1376,7 +1399,7 @@ def bench_faults(quick: bool, env: dict) -> Table:
     shm_left = []
 
     def first_message_after_start(kind: str, run_env: dict) -> float:
-        """Start ``kind``, feed it samples, return seconds from the start to the first force received."""
+        """Start ``kind``, feed it samples; return the seconds from start to the first force."""
         probe.arrivals.clear()
         t0 = time.monotonic()
         proc = _start(_target(kind, 'events'), run_env)
@@ -1457,10 +1480,10 @@ def bench_faults(quick: bool, env: dict) -> Table:
         (
             'damper_node, like the relay, publishes only once a sample has reached it (nothing'
             ' before the first sample), so a sample must reach the restarted process; the plain'
-            ' publisher\'s samples go to the probe\'s unchanged ports.  Started again at once, a'
-            ' process gets the killed one\'s participant id and ports from Fast DDS, and the'
+            " publisher's samples go to the probe's unchanged ports.  Started again at once, a"
+            " process gets the killed one's participant id and ports from Fast DDS, and the"
             ' probe, which still holds the killed participant, reaches a reader there only seconds'
-            ' later (the relay\'s and the `auto` row); damper_node takes the next id of its own'
+            " later (the relay's and the `auto` row); damper_node takes the next id of its own"
             ' (damper_ros/ros/participant.py).'
         ),
         (
@@ -1485,7 +1508,8 @@ def _rss_kib(pid: int) -> int:
 
 
 def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[Table, bool]:
-    """damper_node (default parameters, 1 kHz) with ``input_rate`` samples/s for ``seconds``.
+    """
+    damper_node (default parameters, 1 kHz) with ``input_rate`` samples/s for ``seconds``.
 
     Returns the table and whether the hard checks held: the node ran throughout,
     no non-finite output, and every sample is accounted for.
@@ -1637,7 +1661,7 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
                 tables.append(bench_faults(quick, env))
     finally:
         release_domain(lock)
-    cmd = 'bash scripts/bench.sh ' + ' '.join(sys.argv[1:]) if sys.argv[1:] else 'bash scripts/bench.sh'
+    cmd = ' '.join(['bash scripts/bench.sh', *sys.argv[1:]])
     head = [
         '# Benchmarks',
         '',
@@ -1663,7 +1687,9 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
 
 
 def main(args: Optional[list[str]] = None) -> int:
-    ap = argparse.ArgumentParser(prog='scripts/bench.sh', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog='scripts/bench.sh', description=__doc__.strip().splitlines()[0]
+    )
     ap.add_argument('--quick', action='store_true', help='small sizes: under a minute')
     ap.add_argument(
         '--only', action='append', choices=SECTIONS, help='run only this section (repeatable)'

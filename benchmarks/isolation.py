@@ -1,4 +1,20 @@
-"""DDS isolation for tests and benchmarks: a ROS domain id no other process on this machine holds.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+DDS isolation for tests and benchmarks: a ROS domain id no other process on this machine holds.
 
 A domain id is claimed with an ``flock`` on ``/tmp/damper_ros_domain_<id>.lock``
 and held until released, so two test or benchmark runs never share a domain.

@@ -1,4 +1,20 @@
-"""Peers for the node benchmarks (``python -m benchmarks.peers bare|relay``).
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+Peers for the node benchmarks (``python -m benchmarks.peers bare|relay``).
 
 ``bare``: the plumbing of damper_node without the model: the same executor loop,
 a timer at ``--rate``, the ``displacement`` subscription (same QoS) and the three output
@@ -15,14 +31,13 @@ import argparse
 import sys
 from typing import Optional
 
+from damper_ros.core.params import NodeSettings
+from damper_ros.ros.spin import spin, StopRequest
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
-
-from damper_ros.ros.spin import spin, StopRequest
-from damper_ros.core.params import NodeSettings
 
 # damper_node's default input QoS (reliable, its default input_depth): the same subscription
 _INPUT_QOS = QoSProfile(

@@ -1,4 +1,20 @@
-"""Fixtures for launch-free node tests: a Context per test on its own DDS domain, loopback only.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+Fixtures for launch-free node tests: a Context per test on its own DDS domain, loopback only.
 
 Each test claims a ROS domain id that no other process on this machine holds
 (damper_ros.isolation: an flock per id), so two test runs never hear each other;
@@ -7,10 +23,9 @@ ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST keeps traffic on loopback.
 
 import os
 
-import pytest
-from hypothesis import settings
-
 from benchmarks.isolation import claim_domain, release_domain
+from hypothesis import settings
+import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
@@ -24,7 +39,7 @@ settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'repeatable'))
 
 @pytest.fixture
 def domain_id():
-    """A ROS domain id held by this test alone; also exported for subprocesses."""
+    """Claim a ROS domain id for this test alone; also exported for subprocesses."""
     domain, lock = claim_domain()
     old = os.environ.get('ROS_DOMAIN_ID')
     os.environ['ROS_DOMAIN_ID'] = str(domain)
@@ -40,7 +55,7 @@ def domain_id():
 
 @pytest.fixture
 def context(domain_id):
-    """An initialised rclpy Context on the test's own domain, shut down afterwards."""
+    """Initialise an rclpy Context on the test's own domain; shut it down afterwards."""
     import rclpy  # noqa: PLC0415 - the model tests need no rclpy
 
     ctx = rclpy.Context()

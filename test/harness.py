@@ -1,4 +1,20 @@
-"""A test driver for damper_node, in-process with real rclpy and DDS (no launch files).
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+A test driver for damper_node, in-process with real rclpy and DDS (no launch files).
 
 ``Harness`` builds the node under test and a driver node in one Context, spins
 a SingleThreadedExecutor with deadlines (never a bare sleep), publishes
@@ -12,14 +28,13 @@ import time
 from typing import Callable, Optional
 
 from builtin_interfaces.msg import Time
+from damper_ros.ros.node import DamperNode
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
-
-from damper_ros.ros.node import DamperNode
 
 T0_NS = 1_000_000_000_000  # sim-time origin, 1000 s
 
@@ -77,6 +92,7 @@ class Harness:
         self.executor.add_node(self.node)
         self.executor.add_node(self.driver)
         self.sim_ns = None
+        self._diag_before = 0
 
     # -- spinning -----------------------------------------------------------
     def spin_until(
@@ -88,11 +104,13 @@ class Harness:
                 raise TimeoutError(f'timed out after {timeout} s waiting for {what}')
             self.executor.spin_once(timeout_sec=0.01)
 
-    def spin_for(self, seconds: float) -> None:
-        """Keep spinning for a wall-clock span (the node's own timers run meanwhile)."""
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
+    def wait_diagnostics(self, timeout: float = 5.0) -> None:
+        """Spin until every /diagnostics message the node published has arrived."""
+        self.spin_until(
+            lambda: len(self.diag) >= self.node.diagnostics_published - self._diag_before,
+            timeout,
+            'the diagnostics in flight',
+        )
 
     def wait_for_discovery(self, timeout: float = 10.0) -> None:
         n = self.node
@@ -102,10 +120,13 @@ class Harness:
                 and n.pub_force.get_subscription_count() >= 1
                 and n.pub_e_u.get_subscription_count() >= 1
                 and n.pub_e_l.get_subscription_count() >= 1
+                and n.pub_diag.get_subscription_count() >= 1
             ),
             timeout,
             'discovery between the node and the driver',
         )
+        # diagnostics published before the driver's subscription matched never arrive
+        self._diag_before = n.diagnostics_published - len(self.diag)
         if self.sim_ns is not None or self.node.get_parameter('use_sim_time').value:
             self.spin_until(
                 lambda: self.pub_clock.get_subscription_count() >= 1, timeout, '/clock discovery'
@@ -113,7 +134,7 @@ class Harness:
 
     # -- driving -------------------------------------------------------------
     def set_clock(self, t_ns: int, expect_tick: bool = True) -> None:
-        """Publish /clock = t_ns and spin until the node's clock (and, if expected, its timer) got there."""
+        """Publish /clock = t_ns; spin until the node's clock (and timer, if expected) is there."""
         ticks = self.node.stepper.counters.ticks
         msg = Clock(clock=Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
         self.pub_clock.publish(msg)
@@ -147,7 +168,7 @@ class Harness:
             self.wait_outputs(self.node.stepper.counters.published)
 
     def lockstep_input(self, samples, period_ns: int = 1_000_000, start_ns: int = T0_NS) -> None:
-        """``step_on: input``: /clock moves to start + k period, then sample k is sent and answered."""
+        """Step on input: /clock moves to start + k period, then sample k is sent and answered."""
         for k, u in enumerate(samples):
             self.set_clock(start_ns + k * period_ns, expect_tick=False)
             self.send(u)

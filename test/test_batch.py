@@ -1,17 +1,32 @@
-"""The batch stepper against the scalar one, the grid mode of damper_sim, and a benchmark smoke run."""
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""The batch stepper against the scalar one, damper_sim's grid mode, a benchmark smoke run."""
 
 import os
 import subprocess
 import sys
-
-import numpy as np
-import pytest
 
 from damper_ros.core.batch import BatchDamper
 from damper_ros.core.cases import CASES
 from damper_ros.core.model import Damper
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_function, run_grid
+import numpy as np
+import pytest
+from test_sim_cli import sim
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -79,36 +94,13 @@ def test_grid_rows_equal_scalar_runs():
 
 def test_damper_sim_grid_command(tmp_path):
     out = tmp_path / 'grid.csv'
-    r = subprocess.run(
-        [
-            sys.executable,
-            '-m',
-            'damper_ros.tools.sim',
-            '--case',
-            '3',
-            '--grid',
-            'r_u=1e-4,1e-3',
-            '--grid',
-            'rho=0.835,835.0',
-            '--out',
-            str(out),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=120,
-    )
+    grid = ('--grid', 'r_u=1e-4,1e-3', '--grid', 'rho=0.835,835.0')
+    r = sim('--case', '3', *grid, '--out', str(out))
     assert r.returncode == 0, r.stderr
     rows = np.loadtxt(out, delimiter=',', skiprows=1)
     assert rows.shape == (4, 2 + 10)
     assert open(out).readline().startswith('r_u,rho,F_min,F_max')
-    bad = subprocess.run(
-        [sys.executable, '-m', 'damper_ros.tools.sim', '--case', '3', '--grid', 'r_u=1e-4,-1.0'],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=60,
-    )
+    bad = sim('--case', '3', '--grid', 'r_u=1e-4,-1.0')
     assert bad.returncode == 2 and "'r_u' = -1.0 is out of range" in bad.stderr
 
 

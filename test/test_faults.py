@@ -1,10 +1,25 @@
-"""Hostile input and process faults against damper_node running as its own process (real DDS).
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+Hostile input and process faults against damper_node running as its own process (real DDS).
 
 The node is started as a user starts it; the test process publishes the faults and
 watches force, energies and /diagnostics.  Every test claims its own ROS domain.
 """
 
-import glob
 import math
 import os
 import re
@@ -13,14 +28,13 @@ import subprocess
 import sys
 import time
 
-import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
-
 from test_node_process import node_command
 
 OVERRIDES = [
@@ -59,6 +73,18 @@ class Watcher:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.002)
 
+    def drain(self, quiet=0.1, timeout=5.0):
+        """Spin until no output has arrived for ``quiet`` seconds (at most ``timeout``)."""
+        end = time.monotonic() + timeout
+        seen, last = -1, time.monotonic()
+        while time.monotonic() < end:
+            n = sum(len(xs) for xs in self.outputs.values())
+            if n != seen:
+                seen, last = n, time.monotonic()
+            elif time.monotonic() - last >= quiet:
+                return
+            self.executor.spin_once(timeout_sec=0.01)
+
     def spin_until(self, cond, timeout, what):
         end = time.monotonic() + timeout
         while not cond():
@@ -89,7 +115,7 @@ def start_node(*extra):
 
 
 def participant_id(log):
-    """The Fast DDS participant id damper_node logs at start (damper_ros.participant)."""
+    """Return the Fast DDS participant id damper_node logs at start."""
     found = re.search(r'Fast DDS participant id (\d+) ', log)
     assert found, f"no participant id in the node's log: {log[-500:]}"
     return int(found.group(1))
@@ -174,7 +200,11 @@ def test_duplicates_bursts_and_20k_per_second(setup):
     burst = ramp(1000, speed=0.2, rate=100_000.0)  # 1000 samples spanning 10 ms of a 0.2 m/s ramp
     for u in burst:  # as fast as the publisher goes
         w.pub.publish(Float64(data=u))
-    w.spin(0.05)
+    w.spin_until(
+        lambda: w.diags and int(w.diags[-1][2]['samples_received']) >= 100 + len(burst),
+        5.0,
+        'the burst at the node',
+    )
     fast = ramp(10_000, start=burst[-1], speed=0.2, rate=20_000.0)
     w.stream(fast, rate=20_000.0)
     sent = 100 + len(burst) + len(fast)
@@ -232,7 +262,8 @@ def test_publisher_dies_comes_back_and_two_publishers(setup):
         w.spin_until(
             lambda: w.diags and int(w.diags[-1][2]['reanchors']) >= 1, 20.0, 'the resumed stream'
         )
-        w.spin(0.3)
+        n_resumed = len(w.outputs['force'])
+        w.spin_until(lambda: len(w.outputs['force']) >= n_resumed + 300, 5.0, '300 more forces')
         after = w.outputs['force'][n_before:]
         # Case 3 restarts at u_m = 0 from wherever it was held: a jump of up to 0.2 m, taken as a
         # translation; as motion over one tick it would be ~100 m/s and millions of N
@@ -303,13 +334,11 @@ def test_parameter_attacks_through_the_service(setup):
 def test_kill9_restart_streams_fresh(setup, tmp_path):
     proc, w = setup()
     w.stream(ramp(300))
-    shm_before = set(glob.glob('/dev/shm/fastrtps_*'))
     proc.send_signal(signal.SIGKILL)
     proc.wait(5)
     killed_id = participant_id(proc.stderr.read())
-    w.spin(0.5)  # take what the killed process had already delivered
-    left = set(glob.glob('/dev/shm/fastrtps_*')) - shm_before
-    # start again, as a user would, while the killed process's segments may still be there
+    w.drain()  # take what the killed process had already delivered
+    # start again at once, as a user would
     proc2 = start_node()
     try:
         n0 = len(w.outputs['force'])
@@ -340,4 +369,3 @@ def test_kill9_restart_streams_fresh(setup, tmp_path):
     # the restart did not take the killed process's ports (damper_ros.participant): its peers still
     # hold the killed one's locators, and a reader on them is reached only seconds later
     assert participant_id(err) != killed_id
-    del left  # segments left by the kill (reported in RELIABILITY.md) did not stop the start

@@ -1,4 +1,20 @@
-"""The compiled kernel (damper_ros/core/_kernel.c) against its Python reference: the same doubles.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The compiled kernel (damper_ros/core/_kernel.c) against its Python reference: the same doubles.
 
 The Python backend (``model.python_loop``, ``model.python_main_coefficients``,
 ``inputs.python_half_end``) is the reference that the rest
@@ -12,14 +28,13 @@ missing kernel into a failure instead of a skip.
 import os
 import random
 
-import numpy as np
-import pytest
-
 from damper_ros.core import model
 from damper_ros.core.cases import CASES
 from damper_ros.core.inputs import PiecewiseLinearInput, python_half_end
 from damper_ros.core.model import Damper, LoopResult
 from damper_ros.core.params import ModelParams
+import numpy as np
+import pytest
 
 kernel = (
     pytest.importorskip('damper_ros.core._kernel')
@@ -42,7 +57,7 @@ def _c_loop(*args):
 
 
 def _run(loop, params, u_half, u_end, v_end=None, with_force=True, chunk=10, locked_start=False):
-    """Drive a Damper through ``loop`` in chunks of ``chunk`` steps; every state after every chunk."""
+    """Drive a Damper through ``loop`` in chunks of ``chunk`` steps; return every state."""
     d = Damper(params)
     if locked_start:  # both gaps closed, moving further closed: the hydraulic lock
         d.U_u, d.U_l = d.coef.ch_u.rel_lo, d.coef.ch_l.rel_hi
@@ -58,9 +73,9 @@ def _run(loop, params, u_half, u_end, v_end=None, with_force=True, chunk=10, loc
             c.main_flat,
             c.dt,
             (d.U_u, d.V_u, d.U_l, d.V_l, lu.D, lu.W, lu.P, ll.D, ll.W, ll.P, d.n, d.u_m),
-            u_half[k : k + chunk],
-            u_end[k : k + chunk],
-            None if v_end is None else v_end[k : k + chunk],
+            u_half[k:k+chunk],
+            u_end[k:k+chunk],
+            None if v_end is None else v_end[k:k+chunk],
             forces,
         )
         (d.U_u, d.V_u, d.U_l, d.V_l, lu.D, lu.W, lu.P, ll.D, ll.W, ll.P, d.n, d.u_m) = out[:12]

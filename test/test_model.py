@@ -1,4 +1,20 @@
-"""The model core against the paper: Theorem 1, the coefficients, the energy law, convergence.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The model core against the paper: Theorem 1, the coefficients, the energy law, convergence.
 
 Independent computations are typed here from the paper's printed formulas,
 not taken from damper_ros.model.
@@ -6,28 +22,27 @@ not taken from damper_ros.model.
 
 import math
 
-import numpy as np
-import pytest
-
 from damper_ros.core.cases import CASES
 from damper_ros.core.inputs import PiecewiseLinearInput
 from damper_ros.core.model import (
-    PROJ_CLOSED,
-    PROJ_OPEN,
-    Damper,
     coefficients,
+    Damper,
     integrate_subpiston,
     midpoint_step,
     phi,
+    PROJ_CLOSED,
+    PROJ_OPEN,
 )
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_function, run_samples
+import numpy as np
+import pytest
 
 TABLE1 = ModelParams()
 A = 0.0465**2 * math.pi / 4  # Table 1, m^2
 # The misprint hypothesis of docs/MODEL.md: tube radius 1 mm, real oil density; no projection in
 # Case 3.
-SOFT = dict(r_u=1e-3, r_l=1e-3, rho=835.0)
+SOFT = {'r_u': 1e-3, 'r_l': 1e-3, 'rho': 835.0}
 
 
 # ---------------------------------------------------------------------------
@@ -294,7 +309,7 @@ def test_convergence_order_U_table1_case3():
 
 
 def test_convergence_order_V_consistent_nonstiff():
-    """V converges at order 2 for non-stiff parameters (docs/MODEL.md: not from Case 3's stiff start)."""
+    """V converges at order 2 for non-stiff parameters (not from Case 3's stiff start)."""
     sp = coefficients(TABLE1.replace(**SOFT)).upper
     u_m = CASES[2].u_m
     ref = _solve(sp, u_m, 1.25e-4 / 32, 1.0, 0.0, 0.0)
@@ -308,7 +323,7 @@ def test_convergence_order_V_consistent_nonstiff():
 
 
 def linear_oscillator_exact(M, C, K, amp, omega, u0, v0, t):
-    """Closed form of M u'' + C u' + K u = K amp (1 - cos(omega t)), u(0)=u0, u'(0)=v0."""
+    """Solve M u'' + C u' + K u = K amp (1 - cos(omega t)), u(0)=u0, u'(0)=v0, in closed form."""
     H = K / (M * (1j * omega) ** 2 + C * (1j * omega) + K)
     part = lambda tt: amp - amp * np.real(H * np.exp(1j * omega * tt))  # noqa: E731
     dpart = lambda tt: -amp * np.real(1j * omega * H * np.exp(1j * omega * tt))  # noqa: E731
@@ -325,7 +340,7 @@ def linear_oscillator_exact(M, C, K, amp, omega, u0, v0, t):
 
 
 @pytest.mark.parametrize(
-    'overrides', [dict(rho=0.0), dict(rho=0.0, r_u=1e-3, r_l=1e-3)], ids=['table1', 'soft']
+    'overrides', [{'rho': 0.0}, {'rho': 0.0, 'r_u': 1e-3, 'r_l': 1e-3}], ids=['table1', 'soft']
 )
 def test_linear_limit_against_closed_form(overrides):
     p = TABLE1.replace(**overrides)
@@ -429,7 +444,7 @@ def test_piecewise_linear_input_segments():
 
 
 def test_fused_loop_matches_the_reference_formulas_step_by_step():
-    """Damper.advance (the hot loop) against midpoint_step, the projection and (2.9)-(2.12) typed here."""
+    """Damper's loop against midpoint_step, the projection and (2.9)-(2.12) typed here."""
     c = CASES[2]
     p = TABLE1
     co = coefficients(p)
@@ -503,7 +518,8 @@ def test_piecewise_linear_trim_keeps_every_later_query():
 
 @pytest.mark.parametrize('step_s', [1e-3, 1e-4])
 def test_force_follows_the_sign_of_the_last_step_while_held(step_s):
-    """A +-1 mm square wave sampled at 1 kHz (the latency benchmark's input), Table 1.
+    """
+    A +-1 mm square wave sampled at 1 kHz (the latency benchmark's input), Table 1.
 
     On the step's segment F_d is thousands of N of the step's sign; while the value is
     then held it keeps a residual of that sign (tens of N, decaying slowly), also after

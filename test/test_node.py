@@ -1,19 +1,32 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
 """damper_node in-process with real rclpy: the central sim-time test and the node's behaviour."""
 
 import math
 
-import numpy as np
-import pytest
-from diagnostic_msgs.msg import DiagnosticStatus
-from rcl_interfaces.srv import SetParameters
-from rclpy.parameter import Parameter
-from std_srvs.srv import Trigger
-
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_samples
-
-from harness import T0_NS, Harness
+from diagnostic_msgs.msg import DiagnosticStatus
+from harness import Harness, T0_NS
+import numpy as np
+import pytest
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
@@ -42,7 +55,7 @@ def case_samples(case, n, period=1e-3):
 
 
 def test_sim_time_stream_equals_offline_simulator(harness):
-    """Lockstep /clock and displacement: the published stream equals damper_sim fed the same samples."""
+    """Lockstep /clock and displacement: the stream equals damper_sim fed the same samples."""
     h = harness()
     h.set_clock(T0_NS, expect_tick=True)  # nothing published before the first sample
     assert h.force == [] and h.node.stepper.counters.published == 0
@@ -62,7 +75,7 @@ def test_sim_time_stream_equals_offline_simulator(harness):
 
 
 def test_energy_every_decimates_the_energy_topics_only(harness):
-    """energy_every = 5: force on every tick, the energies with every 5th force, each equal to the simulator's."""
+    """With energy_every = 5: force every tick, energies with every 5th, equal to the replay's."""
     h = harness(overrides={'energy_every': 5})
     h.set_clock(T0_NS)
     samples = case_samples(2, 100)
@@ -81,7 +94,7 @@ def test_energy_every_decimates_the_energy_topics_only(harness):
 
 
 def test_input_mode_stream_equals_offline_simulator(harness):
-    """step_on: input: every sample steps by its own elapsed time and publishes at once; same numbers."""
+    """Step on input: each sample steps by its own elapsed time and publishes; same numbers."""
     h = harness(overrides={'step_on': 'input'})
     assert h.node.timer is None
     samples = case_samples(2, 300)
@@ -226,25 +239,31 @@ def test_diagnostics_content(harness):
 
 @pytest.mark.parametrize('step_on', ['timer', 'input'])
 def test_diagnostics_follow_their_period_on_the_node_clock(harness, step_on):
-    """Every diagnostics_period of ROS time (from the tick in timer mode, a timer in input mode),
-    also after /clock went back."""
+    """
+    Diagnostics come every diagnostics_period of ROS time, also after /clock went back.
+
+    From the tick in timer mode, from a timer of their own in input mode.
+    """
     h = harness(overrides={'diagnostics_period': 0.1, 'step_on': step_on})
     drive = h.lockstep if step_on == 'timer' else h.lockstep_input
     h.set_clock(T0_NS, expect_tick=False)
     drive(case_samples(2, 500))  # 0.5 s of sim time
-    h.spin_for(0.2)
+    h.wait_diagnostics()
     assert 4 <= len(h.diag) <= 7, len(h.diag)  # 0.5 s / 0.1 s, give or take the first and the last
     back = T0_NS - 10_000_000_000
     h.set_clock(back, expect_tick=False)
     n0 = len(h.diag)
     drive([0.0] * 300, start_ns=back)  # 0.3 s on the new timeline
-    h.spin_for(0.2)
+    h.wait_diagnostics()
     assert len(h.diag) - n0 >= 2
 
 
 def test_node_time_is_ros_time_with_and_without_sim_time(harness):
-    """The node's clock reading (the wall clock read directly without sim time) is ROS time, and
-    follows use_sim_time when it is switched at run time."""
+    """
+    The node's clock reading is ROS time, and follows use_sim_time switched at run time.
+
+    Without sim time the node reads the wall clock directly.
+    """
     h = harness(sim_time=False)
     n = h.node
     for _ in range(3):

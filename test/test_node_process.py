@@ -1,3 +1,18 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
 """damper_node as a user starts it: a separate process, talking to the test over real DDS."""
 
 import os
@@ -17,7 +32,7 @@ CONFIG = os.path.join(ROOT, 'config', 'damper.yaml')
 
 
 def node_command(*ros_args):
-    """The console script next to this Python (the venv path), else ``python -m``."""
+    """Return the console script next to this Python (the venv path), else ``python -m``."""
     script = os.path.join(os.path.dirname(sys.executable), 'damper_node')
     exe = (
         [script]

@@ -1,24 +1,38 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
 """The parameter registry, the validation rules and the ROS 2 parameter file loader."""
 
 import math
 import os
 import re
 
-import pytest
-import yaml
-
 from damper_ros.core.params import (
-    MODEL_SPECS,
-    NODE_NAME,
-    SPECS,
-    ModelParams,
-    NodeSettings,
-    ParameterFileError,
     load_parameter_file,
     markdown_table,
+    MODEL_SPECS,
+    ModelParams,
+    NODE_NAME,
+    NodeSettings,
+    ParameterFileError,
+    SPECS,
     validate_settings,
     yaml_text,
 )
+import pytest
+import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, 'config', 'damper.yaml')

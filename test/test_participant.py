@@ -1,4 +1,20 @@
-"""The fresh Fast DDS participant id of each damper_node start (damper_ros.participant).
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The fresh Fast DDS participant id of each damper_node start (damper_ros.participant).
 
 The choice and its guards are checked on their own; that Fast DDS really takes the id (binds
 the ports of the RTPS port mapping) is checked against a real rclpy participant.
@@ -9,9 +25,8 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
-import pytest
-
 from damper_ros.ros import participant as P
+import pytest
 
 
 def test_ports_follow_the_rtps_port_mapping():

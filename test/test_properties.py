@@ -1,12 +1,26 @@
-"""Property tests: random valid parameters and bounded random inputs keep the model in its domain."""
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""Property tests: random valid parameters and bounded inputs keep the model in its domain."""
 
 import math
 
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
 from damper_ros.core.model import Damper
 from damper_ros.core.params import MODEL_SPECS, ModelParams
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 
 pos = lambda lo, hi: st.floats(lo, hi, allow_nan=False, allow_infinity=False)  # noqa: E731
 
@@ -135,7 +149,7 @@ def test_every_validation_rule_refuses_its_bad_value(spec, kind):
 
 @st.composite
 def hostile_input(draw):
-    """u_m on the dt grid, built from segments: holds, steps, spikes, fast oscillation, ramps, limits."""
+    """Return u_m on the dt grid from holds, steps, spikes, oscillation, ramps and limits."""
     n_seg = draw(st.integers(1, 6))
     u = [draw(pos(-2.0, 2.0))]
     for _ in range(n_seg):

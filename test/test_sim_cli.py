@@ -1,37 +1,76 @@
-"""The damper_sim command: outputs, summary, and refusal of bad input (exit 2, one line)."""
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
 
+
+"""
+The damper_sim command: outputs, summary, and refusal of bad input (exit 2, one line).
+
+The command runs in-process (its ``main``, as the console script calls it); one test runs
+it as a process, for the module entry point and the exit status a shell sees.
+"""
+
+import contextlib
+import io
 import os
 import subprocess
 import sys
-
-import numpy as np
-import pytest
+from types import SimpleNamespace
 
 from damper_ros.core.simulate import COLUMNS
+from damper_ros.tools.sim import main
+import numpy as np
+import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def sim(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, '-m', 'damper_ros.tools.sim', *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd or ROOT,
-        timeout=120,
-    )
+    """Run damper_sim in-process; return its exit status, stdout and stderr."""
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    os.chdir(cwd or ROOT)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as exc:  # argparse refuses its own usage errors so
+                code = exc.code
+    finally:
+        os.chdir(here)
+    return SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+
+
+def test_the_command_runs_as_a_process_and_exits_2_on_bad_input(tmp_path):
+    ok = subprocess.run([sys.executable, '-m', 'damper_ros.tools.sim', '--case', '3', '--quiet',
+                         '--dt', '0.001'], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert ok.returncode == 0 and ok.stderr == '', ok.stderr
+    bad = subprocess.run([sys.executable, '-m', 'damper_ros.tools.sim', '--case', '9'],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
 
 
 @pytest.mark.parametrize('case', [1, 2, 3])
 def test_case_writes_csv_plot_and_summary(tmp_path, case):
     out, png = tmp_path / f'c{case}.csv', tmp_path / f'c{case}.png'
-    r = sim('--case', str(case), '--out', str(out), '--plot', str(png))
+    # dt = 1 ms: the command's outputs, not the physics (test_model runs the cases at 1e-4 s)
+    r = sim('--case', str(case), '--out', str(out), '--plot', str(png), '--dt', '0.001')
     assert r.returncode == 0, r.stderr
     with open(out) as fh:
         assert fh.readline().strip() == ','.join(COLUMNS)
     data = np.loadtxt(out, delimiter=',', skiprows=1)
     T = {1: 10.0, 2: 6.0, 3: 6.0}[case]
-    assert data.shape == (round(T / 1e-4) + 1, len(COLUMNS))
+    assert data.shape == (round(T / 1e-3) + 1, len(COLUMNS))
     assert np.isfinite(data).all()
     assert set(np.unique(data[:, -2:])) <= {-1.0, 0.0, 1.0}
     assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'

@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The stream policy (damper_ros.core.stream.LiveStepper), without ROS.
+"""
+The stream policy (damper_ros.core.stream.LiveStepper), without ROS.
 
 The node feeds the stepper the receipt time of each sample and the time of each
 tick; these tests feed the same calls directly, in the order a lockstep DDS test
@@ -22,13 +23,12 @@ produces them: sample k at ``start + k period``, then the tick at
 
 import math
 
-import numpy as np
-import pytest
-
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams, NodeSettings
 from damper_ros.core.simulate import run_samples
 from damper_ros.core.stream import ERROR, LiveStepper, OK, Verdict, WARN
+import numpy as np
+import pytest
 
 T0 = 1_000_000_000_000  # 1000 s
 MS = 1_000_000

@@ -13,7 +13,8 @@
 # limitations under the License.
 
 
-"""The model's backends: the compiled kernel or its Python reference, chosen per instance.
+"""
+The model's backends: the compiled kernel or its Python reference, chosen per instance.
 
 A backend is the three hot functions of the model: the stepping loop, the
 main-piston coefficients and the input line's half/end values.  ``'c'`` is

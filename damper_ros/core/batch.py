@@ -1,4 +1,20 @@
-"""N independent dampers stepped in lockstep with numpy (parameter sweeps, dyno characterisation).
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+N independent dampers stepped in lockstep with numpy (parameter sweeps, dyno characterisation).
 
 Each damper has its own parameters and its own input; all share one ``dt``.
 The formulas are those of :mod:`damper_ros.core.model` (Theorem 1, the ledger,
@@ -29,7 +45,8 @@ __all__ = ['BatchDamper']
 
 
 class BatchDamper:
-    """State, ledgers and counters of N dampers as arrays of shape ``(N,)``.
+    """
+    State, ledgers and counters of N dampers as arrays of shape ``(N,)``.
 
     Attributes after each step: ``U_u, V_u, U_l, V_l`` (m, m/s), ``u_m`` (m),
     ``D_u, W_u, P_u, D_l, W_l, P_l`` (J, see :class:`damper_ros.core.model.Ledger`),
@@ -125,7 +142,7 @@ class BatchDamper:
         self.reset(u_m0)
 
     def reset(self, u_m0: np.ndarray | float = 0.0) -> None:
-        """Initial state relative to ``u_m0`` (m), ledgers and counters cleared."""
+        """Set the initial state relative to ``u_m0`` (m); clear the ledgers and counters."""
         N = self.N
         self.u_m = np.broadcast_to(np.asarray(u_m0, dtype=float), (N,)).copy()
         u0, v0, l0, w0 = self._init
@@ -163,7 +180,8 @@ class BatchDamper:
     def _sub(
         self, U, V, U1, uh, ue, K, tM, nha, qa2, qc4, Cdt, Ctdt, lo, hi, hK, D, W, P, n_lo, n_hi
     ) -> None:
-        """(3.4) by Theorem 1, ledger (3.5) and projection (4.1) for one sub-piston of every damper.
+        """
+        (3.4) by Theorem 1, ledger (3.5) and projection (4.1) for one sub-piston of every damper.
 
         Updates ``U`` (m), ``V`` (m/s), ``D``, ``W``, ``P`` (J) and the counters in place.
         Coefficients are pre-scaled once (``nha = -a/2``, ``qa2 = a^2/4``, ``qc4 = C~``,
@@ -225,7 +243,8 @@ class BatchDamper:
     def step(
         self, u_half: np.ndarray, u_end: np.ndarray, v_end: Optional[np.ndarray] = None
     ) -> Optional[np.ndarray]:
-        """One ``dt`` for every damper (inputs in m, shape ``(N,)``).
+        """
+        One ``dt`` for every damper (inputs in m, shape ``(N,)``).
 
         With ``v_end`` (m/s), returns F_d (2.9) at the end of the step, N, shape
         ``(N,)`` (an array reused by the next step: copy it to keep it).  Without
@@ -272,7 +291,7 @@ class BatchDamper:
         return None if v_end is None else self.force(v_end)
 
     def _gap(self, U, t0, s, t_max, g, c1, c2, t, gout, ph) -> None:
-        """Gap (2.12) into ``t`` (clamped against rounding), ``phi/t^3`` (2.5) into ``gout``, phi into ``ph``."""
+        """Write the gap (2.12) into ``t``, ``phi/t^3`` (2.5) into ``gout`` and phi into ``ph``."""
         np.subtract(U, self.u_m, out=t)
         t *= s
         t += t0

@@ -27,7 +27,8 @@ __all__ = ['PiecewiseLinearInput', 'python_half_end']
 def python_half_end(
     ts: list, us: list, t_ns: int, dt_ns: int, n: int
 ) -> tuple[list[float], list[float]]:
-    """:meth:`PiecewiseLinearInput.half_end` on knots ``ts`` (int ns) and values ``us`` (m), in Python.
+    """
+    Run :meth:`PiecewiseLinearInput.half_end` on knots ``ts`` (int ns), values ``us`` (m).
 
     Times doubled and taken relative to ``2 t_ns``: small exact integers (the kernel's
     64-bit arithmetic gives the same), and the fraction in a segment is one correctly
@@ -58,7 +59,8 @@ def python_half_end(
 
 
 class PiecewiseLinearInput:
-    """``u_m(t)`` through samples ``(t_k, u_k)`` (integer nanoseconds, metres).
+    """
+    ``u_m(t)`` through samples ``(t_k, u_k)`` (integer nanoseconds, metres).
 
     Segment ``k`` covers ``(t_{k-1}, t_k]``: :meth:`slope` at a sample time is
     the slope of the segment that ends there (the step that ends at ``t_k``
@@ -124,7 +126,8 @@ class PiecewiseLinearInput:
         return us[k - 1] + (us[k] - us[k - 1]) * ((t_ns - t0) / (t1 - t0))
 
     def half_end(self, t_ns: int, dt_ns: int, n: int) -> tuple[list[float], list[float]]:
-        """``u_m`` at ``t + (j + 1/2) dt`` and at ``t + (j + 1) dt`` for ``j < n``: two lists, m.
+        """
+        ``u_m`` at ``t + (j + 1/2) dt`` and at ``t + (j + 1) dt`` for ``j < n``: two lists, m.
 
         The stepping's inputs in one pass.  Times are doubled and kept as integers, so
         every query time is exact however large ``t_ns`` is (wall-clock ns since 1970

@@ -13,7 +13,8 @@
 # limitations under the License.
 
 
-"""The damper model of Watanabe & Yoshikawa (2024), without ROS.
+"""
+The damper model of Watanabe & Yoshikawa (2024), without ROS.
 
 Each formula is one small function, by the paper's numbering:
 
@@ -96,7 +97,8 @@ class SubPistonCoefficients:
 
 @dataclass(frozen=True)
 class ChannelGeometry:
-    """One family of tapered main-piston channels, (2.5) and (2.12).
+    """
+    One family of tapered main-piston channels, (2.5) and (2.12).
 
     ``t = t0 + slope (u_s - u_m)`` with ``slope = (R1 - R0) / L_m``; the
     formulas hold on ``0 <= t <= t_max = min(R0, R1)``.
@@ -183,7 +185,8 @@ class DamperCoefficients:
 def subpiston_coefficients(
     mu: float, rho: float, C_d: float, L_s: float, A_s: float, n_s: int, r_s: float
 ) -> tuple[float, float]:
-    """``(C, C~)`` of a sub-piston with ``n_s`` tubes of radius ``r_s`` and length ``L_s``, (2.1).
+    """
+    ``(C, C~)`` of a sub-piston with ``n_s`` tubes of radius ``r_s`` and length ``L_s``, (2.1).
 
     Returns N s/m and N s^2/m^2.
     """
@@ -282,7 +285,8 @@ def coefficients(p: ModelParams) -> DamperCoefficients:
 def theorem1_step(
     k: SubPistonKernel, U: float, V: float, f: float, dt: float
 ) -> tuple[float, float, float]:
-    """One step of (3.4) for ``M u'' + C u' + C~|u'|u' + K u = f``; return ``(U1, V1, Vbar)``.
+    """
+    One step of (3.4) for ``M u'' + C u' + C~|u'|u' + K u = f``; return ``(U1, V1, Vbar)``.
 
     ``Vbar = (V_n + V_{n+1})/2`` is the unique root of ``C~|Vbar|Vbar + a Vbar + b = 0``
     with ``a = 2M/dt + K dt/2 + C`` and ``b = K U_n - (2M/dt) V_n - f`` (Theorem 1),
@@ -297,12 +301,12 @@ def theorem1_step(
 def midpoint_step(
     U: float, V: float, f: float, M: float, K: float, C: float, Ct: float, dt: float
 ) -> tuple[float, float, float]:
-    """Run :func:`theorem1_step` with the constants of M (kg), K (N/m), C (N s/m), C~ (N s^2/m^2)."""
+    """Step (3.4) once from M (kg), K (N/m), C (N s/m), C~ (N s^2/m^2)."""
     return theorem1_step(sub_kernel(SubPistonCoefficients(M, K, C, Ct), dt), U, V, f, dt)
 
 
 def ledger_increments(k: SubPistonKernel, Vb: float, f: float, dt: float) -> tuple[float, float]:
-    """Return one step's dissipation and input work of (3.5): ``(C Vb^2 + C~|Vb|^3) dt, Vb f dt``, J."""
+    """Return one step's dissipation and work (3.5): ``(C Vb^2 + C~|Vb|^3) dt, Vb f dt``, J."""
     return (k.C + k.Ct * abs(Vb)) * Vb * Vb * dt, Vb * f * dt
 
 
@@ -317,7 +321,8 @@ def project(k: SubPistonKernel, U1: float, u_m: float) -> tuple[float, int]:
 
 
 def channel_phi(c: ChannelKernel, rel: float) -> tuple[float, float, float]:
-    """Return the gap (2.12) ``t`` (clamped against rounding only), ``phi / t^3`` and ``phi`` (2.5).
+    """
+    Return the gap (2.12) ``t`` (clamped against rounding only), ``phi / t^3`` and ``phi`` (2.5).
 
     ``phi = pi (R1 - R0) t^3 / (6 mu L_m log(2 (R1 - R0)/(2 R0 - t) + 1))``, m^3/(Pa s),
     with ``log1p``: finite on ``0 <= t <= min(R0, R1)`` and 0 at ``t = 0``.
@@ -335,7 +340,8 @@ def phi(ch: ChannelGeometry, t: float) -> float:
 
 
 def main_terms(m: MainKernel, rel_u: float, rel_l: float, pos: bool) -> tuple[float, float, bool]:
-    """``(S, C~_m, locked)`` at relative displacements ``u_s - u_m``; C~_m for ``V_m >= 0`` if ``pos``.
+    """
+    Return ``(S, C~_m, locked)`` at ``u_s - u_m``; C~_m for ``V_m >= 0`` if ``pos``.
 
     ``S = n_u phi_u + n_l phi_l`` gives ``C_m = A_m^2 / S`` (2.10).  When both channels
     are (nearly) closed, ``S`` falls to ``S_lock = A_m^2 / C_m_max``: the damper is
@@ -395,7 +401,8 @@ def integrate_subpiston(
     V0: float,
     f_half: Sequence[float],
 ) -> tuple[list[float], list[float]]:
-    """(3.1) alone, no projection: ``len(f_half)`` steps of (3.4) from ``(U0, V0)``.
+    """
+    (3.1) alone, no projection: ``len(f_half)`` steps of (3.4) from ``(U0, V0)``.
 
     ``f_half[n] = f((n + 1/2) dt)`` in N.  Returns ``U_1..U_N`` (m) and ``V_1..V_N`` (m/s).
     """
@@ -480,7 +487,8 @@ def python_loop(
     v_end: Optional[Sequence[float]],
     forces: Optional[list],
 ) -> LoopResult:
-    """Step ``min(len(u_half), len(u_end))`` times; append F_d of each step to ``forces`` if given.
+    """
+    Step ``min(len(u_half), len(u_end))`` times; append F_d of each step to ``forces`` if given.
 
     ``u_half[i]``, ``u_end[i]``: u_m (m) at the middle and end of step i; ``v_end[i]``
     (m/s): v_m at its end.  Every step's lock state is counted.  ``main`` is the flat
@@ -524,7 +532,8 @@ class StepReport(NamedTuple):
 
 @dataclass
 class Ledger:
-    """Discrete energy law (3.5) of one sub-piston, in J.
+    """
+    Discrete energy law (3.5) of one sub-piston, in J.
 
     ``E = M/2 V^2 + K/2 U^2`` (absolute ``U``, the paper's definition);
     ``D = sum (C Vbar^2 + C~ |Vbar|^3) dt``; ``W = sum Vbar f dt``;
@@ -544,7 +553,8 @@ class Ledger:
 
 
 class Damper:
-    """The damper stepper: state, steps of ``dt``, the force and the energy ledgers.
+    """
+    The damper stepper: state, steps of ``dt``, the force and the energy ledgers.
 
     Usage::
 
@@ -570,7 +580,8 @@ class Damper:
 
     # -- parameters -----------------------------------------------------------
     def set_params(self, params: ModelParams) -> tuple[int, int]:
-        """Use new parameters from the next step on; the state is kept.
+        """
+        Use new parameters from the next step on; the state is kept.
 
         The ledgers are re-based (``E0`` := the energy under the new parameters,
         ``D = W = P = 0``) because ``E`` itself changes with ``M`` and ``K``.  A
@@ -591,7 +602,7 @@ class Damper:
 
     # -- state ----------------------------------------------------------------
     def reset(self, u_m0: float = 0.0) -> None:
-        """Initial state from the parameters, relative to ``u_m0`` (m): ``U = u_m0 + u_s0``."""
+        """Set the initial state relative to ``u_m0`` (m): ``U = u_m0 + u_s0``."""
         p = self.params
         self.n = 0
         self.u_m = float(u_m0)
@@ -610,7 +621,8 @@ class Damper:
         self._update_main()
 
     def translate(self, delta: float) -> None:
-        """Shift ``u_m`` and both sub-pistons by ``delta`` (m), keeping relative positions and velocities.
+        """
+        Shift ``u_m`` and both sub-pistons by ``delta`` (m); relative positions, velocities kept.
 
         Gaps and forces are unchanged; the ledgers are re-based since ``E`` uses
         absolute displacements.  (Used when an input stream resumes after a gap.)
@@ -646,7 +658,8 @@ class Damper:
 
     # -- stepping ---------------------------------------------------------------
     def step(self, u_half: float, u_end: float) -> StepReport:
-        """Advance both sub-pistons by one ``dt``.
+        """
+        Advance both sub-pistons by one ``dt``.
 
         ``u_half``, ``u_end``: main-piston displacement (m) at ``t_n + dt/2`` (enters
         as ``f_{n+1/2} = K u_m``) and at ``t_{n+1}`` (the projection bound and the gaps).
@@ -654,13 +667,14 @@ class Damper:
         return self.advance((u_half,), (u_end,))
 
     def advance(self, u_half: Sequence[float], u_end: Sequence[float]) -> StepReport:
-        """Advance by ``len(u_end)`` steps (u_m at each step's middle and end, m); report the last."""
+        """Advance ``len(u_end)`` steps (u_m at each middle and end, m); report the last."""
         return self._run(u_half, u_end, None, None)
 
     def advance_with_forces(
         self, u_half: Sequence[float], u_end: Sequence[float], v_end: Sequence[float]
     ) -> tuple[StepReport, list[float]]:
-        """Advance as :meth:`advance`; also return F_d (2.9) at the end of every step, N.
+        """
+        Advance as :meth:`advance`; also return F_d (2.9) at the end of every step, N.
 
         ``v_end[i]`` (m/s) is v_m at the end of step i.
         """
@@ -717,7 +731,8 @@ class Damper:
         return self.locked
 
     def force(self, v_m: float) -> float:
-        """Damper force F_d (2.9) at the current state for main-piston velocity ``v_m`` (m/s), N.
+        """
+        Damper force F_d (2.9) at the current state for main-piston velocity ``v_m`` (m/s), N.
 
         Sign: that of the velocities (positive while extending), as (2.9) is printed.
         """

@@ -1,4 +1,20 @@
-"""The one definition of every damper_ros parameter.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The one definition of every damper_ros parameter.
 
 Each parameter is declared exactly once, here, with its type, unit, default,
 allowed range and description.  The YAML loader (:func:`load_parameter_file`),
@@ -15,9 +31,9 @@ this module without ROS.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field, fields
 import math
 import os
-from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
 __all__ = [
@@ -44,7 +60,8 @@ _INF = math.inf
 
 @dataclass(frozen=True)
 class Spec:
-    """One parameter: name, type, unit, default, allowed range, description.
+    """
+    One parameter: name, type, unit, default, allowed range, description.
 
     ``lo``/``hi`` bound the value; ``lo_open``/``hi_open`` make a bound strict.
     ``choices`` lists the allowed strings of a string parameter.
@@ -65,7 +82,7 @@ class Spec:
 
     # -- text -------------------------------------------------------------
     def range_text(self) -> str:
-        """The allowed range as text, e.g. ``(0, inf) kg`` or ``one of reliable, sensor_data``."""
+        """Return the allowed range as text, e.g. ``(0, inf) kg`` or ``one of timer, input``."""
         if self.kind is str:
             return 'one of ' + ', '.join(self.choices)
         lo = '-inf' if self.lo == -_INF else _num(self.lo)
@@ -79,7 +96,7 @@ class Spec:
 
     @property
     def closed_range(self) -> bool:
-        """True if the range is a finite closed interval (expressible as a ROS range)."""
+        """Return True if the range is a finite closed interval (expressible as a ROS range)."""
         return (
             self.kind is not str
             and math.isfinite(self.lo)
@@ -90,7 +107,8 @@ class Spec:
 
     # -- checks -----------------------------------------------------------
     def check(self, value: Any) -> Any:
-        """Return ``value`` if it has the right type and lies in range; else raise ValueError.
+        """
+        Return ``value`` if it has the right type and lies in range; else raise ValueError.
 
         The message names the parameter, the value and the allowed range.
         """
@@ -145,7 +163,7 @@ def _type_name(value: Any) -> str:
 
 
 def _p(default: Any, unit: str, description: str, group: str, **kw: Any) -> Any:
-    """A dataclass field whose metadata is the parameter's :class:`Spec` (name filled in later)."""
+    """Return a dataclass field with the parameter's :class:`Spec` as metadata."""
     return field(
         default=default,
         metadata={
@@ -154,14 +172,15 @@ def _p(default: Any, unit: str, description: str, group: str, **kw: Any) -> Any:
     )
 
 
-_POS = dict(lo=0.0, lo_open=True)  # (0, inf)
-_NONNEG = dict(lo=0.0)  # [0, inf)
-_COUNT = dict(lo=1, hi=10_000)  # a number of channels
+_POS = {'lo': 0.0, 'lo_open': True}  # (0, inf)
+_NONNEG = {'lo': 0.0}  # [0, inf)
+_COUNT = {'lo': 1, 'hi': 10_000}  # a number of channels
 
 
 @dataclass(frozen=True)
 class ModelParams:
-    """Physical parameters (Table 1), initial values and the time step.
+    """
+    Physical parameters (Table 1), initial values and the time step.
 
     Units are SI throughout.  Field names are the paper's symbols.
     """
@@ -298,7 +317,7 @@ class ModelParams:
         return cls(**{k: v for k, v in values.items() if k in names})
 
     def replace(self, **changes: Any) -> 'ModelParams':
-        """A copy with some values changed (validated)."""
+        """Return a copy with some values changed (validated)."""
         return ModelParams.from_mapping({**self.as_dict(), **changes})
 
     def as_dict(self) -> dict[str, Any]:
@@ -306,7 +325,7 @@ class ModelParams:
 
     @property
     def dt_ns(self) -> int:
-        """The time step in integer nanoseconds (the node and the simulator step on this grid)."""
+        """Return the time step in integer nanoseconds (the grid the node and replays use)."""
         return max(1, round(self.dt * 1e9))
 
 
@@ -441,7 +460,8 @@ def validate_value(name: str, value: Any) -> Any:
 
 
 def validate(p: ModelParams) -> None:
-    """Check every model parameter and the rules that relate several of them.
+    """
+    Check every model parameter and the rules that relate several of them.
 
     Raises ValueError with a message naming the parameter, its value and the
     allowed range (or the rule it breaks).
@@ -520,7 +540,7 @@ def default_parameter_file() -> str:
 
 
 def _loader_class() -> type:
-    """PyYAML's SafeLoader, also reading ``1e-4`` as a float (YAML 1.2, as rcl's parser does)."""
+    """Return a SafeLoader of PyYAML that reads ``1e-4`` as a float (YAML 1.2, as rcl does)."""
     import re  # noqa: PLC0415
 
     import yaml  # noqa: PLC0415
@@ -541,7 +561,8 @@ def _node_keys(node_name: str) -> tuple[str, ...]:
 
 
 def load_parameter_file(path: str, node_name: str = NODE_NAME) -> dict[str, Any]:
-    """Read a ROS 2 parameter file as the node does: ``/**`` first, then the node's own key.
+    """
+    Read a ROS 2 parameter file as the node does: ``/**`` first, then the node's own key.
 
     Returns the validated name->value mapping of the parameters the file sets
     (unset parameters keep their defaults when passed to :class:`ModelParams`).
@@ -595,7 +616,7 @@ def load_parameter_file(path: str, node_name: str = NODE_NAME) -> dict[str, Any]
 
 
 def markdown_table() -> str:
-    """The parameter reference as a Markdown table (used for docs/PARAMETERS.md)."""
+    """Return the parameter reference as a Markdown table (docs/PARAMETERS.md)."""
     rows = [
         '| name | type | default | unit | allowed | description |',
         '|---|---|---|---|---|---|',
@@ -611,7 +632,7 @@ def markdown_table() -> str:
 
 
 def yaml_text(node_name: str = NODE_NAME) -> str:
-    """A complete parameter file with every default (used to write config/damper.yaml)."""
+    """Return a complete parameter file with every default (config/damper.yaml)."""
     lines = [f'{node_name}:', '  ros__parameters:']
     group = None
     for s in SPECS.values():

@@ -1,12 +1,28 @@
-"""Offline runs of the model: an analytic input or recorded samples, recorded column by column.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+Offline runs of the model: an analytic input or recorded samples, recorded column by column.
 
 No rclpy.  Used by the ``damper_sim`` command, the tests and the benchmarks.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Callable, Optional, Sequence
 
 import numpy as np
@@ -106,7 +122,8 @@ def run_function(
     T: float,
     progress: Optional[Callable[[float], None]] = None,
 ) -> Run:
-    """Run from ``t = 0`` to the last step at or before ``T`` (s) with an analytic input.
+    """
+    Run from ``t = 0`` to the last step at or before ``T`` (s) with an analytic input.
 
     ``f_{n+1/2} = K u_m((n + 1/2) dt)``; ``F_{d,n}`` uses the analytic ``v_m(n dt)``
     (Section 4).  ``progress(fraction)`` is called now and then if given.
@@ -138,7 +155,8 @@ def run_samples(
     settings: Optional[NodeSettings] = None,
     live: bool = False,
 ) -> Run:
-    """Replay recorded samples ``(t_k, u_k)`` (s, m) through the live stepper, on the ``dt`` grid.
+    """
+    Replay recorded samples ``(t_k, u_k)`` (s, m) through the live stepper, on the ``dt`` grid.
 
     The samples go through :class:`damper_ros.core.stream.LiveStepper`, the node's
     stream policy, so a replay equals the node fed the same samples at the same
@@ -266,7 +284,8 @@ def run_grid(
     every: int = 10,
     progress: Optional[Callable[[float], None]] = None,
 ) -> GridRun:
-    """Every parameter set of ``params`` on the same analytic input, in lockstep, to ``T`` (s).
+    """
+    Every parameter set of ``params`` on the same analytic input, in lockstep, to ``T`` (s).
 
     F_d is evaluated every ``every`` steps (and at t = 0); the summary's F and E
     extremes are taken over those outputs.  The numbers are the scalar stepper's.

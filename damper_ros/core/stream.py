@@ -12,7 +12,8 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The stream policy: how timed samples and clock ticks become model steps and outputs.
+"""
+The stream policy: how timed samples and clock ticks become model steps and outputs.
 
 :class:`LiveStepper` owns every rule between a displacement stream and the
 model; the node, the offline replay (:func:`damper_ros.core.simulate.run_samples`),
@@ -147,7 +148,8 @@ class Health(NamedTuple):
 def advance_along(
     d: Damper, track: PiecewiseLinearInput, model_ns: int, n: int, dt_ns: int
 ) -> tuple[StepReport, float]:
-    """Step ``d`` ``n`` times from ``model_ns`` along ``track``; return the report and v_m.
+    """
+    Step ``d`` ``n`` times from ``model_ns`` along ``track``; return the report and v_m.
 
     ``u_m`` at each half and end time comes from the piecewise-linear input;
     ``v_m`` (m/s) is the slope of the segment holding the last end time.
@@ -168,7 +170,8 @@ class _Rules(NamedTuple):
 
 
 class LiveStepper:
-    """The model behind a stream of timed samples; see the module docstring for the rules.
+    """
+    The model behind a stream of timed samples; see the module docstring for the rules.
 
     ``live=False`` switches the live rules off (no gates but the finite check,
     never stale, no step cap, nothing dropped): an offline replay in which
@@ -236,7 +239,8 @@ class LiveStepper:
 
     # -- input ---------------------------------------------------------------------
     def on_sample(self, t_ns: int, u: float) -> tuple[Verdict, Optional[Output]]:
-        """Accept or reject the sample ``u`` (m) taken at ``t_ns``.
+        """
+        Accept or reject the sample ``u`` (m) taken at ``t_ns``.
 
         Return the verdict and, in input mode, the output of the step to the
         sample (None in timer mode, for a rejected sample, or a suppressed output).
@@ -269,7 +273,8 @@ class LiveStepper:
 
     # -- stepping --------------------------------------------------------------------
     def on_tick(self, now_ns: int) -> Optional[Output]:
-        """Advance the model along the input line towards ``now_ns``; return the tick's output.
+        """
+        Advance the model along the input line towards ``now_ns``; return the tick's output.
 
         None before the first sample, or when the output is suppressed.
         """
@@ -355,7 +360,8 @@ class LiveStepper:
         return True
 
     def _reanchor(self, u: float, at_ns: Optional[int] = None) -> None:
-        """Samples resumed after a stale gap: translate the model by the jump (no impulse).
+        """
+        Translate the model by the jump when samples resume after a stale gap (no impulse).
 
         The displacement during the gap is unknown; it is taken as a slow motion
         that the sub-pistons followed, so their relative positions and velocities
@@ -371,7 +377,8 @@ class LiveStepper:
         self._log(OK, f'input resumed: model translated by {shift:.6g} m (no velocity impulse)')
 
     def _advance_to(self, target_ns: int, carry: bool) -> None:
-        """Step along the input line towards ``target_ns``, at most ``max_substeps`` steps.
+        """
+        Step along the input line towards ``target_ns``, at most ``max_substeps`` steps.
 
         A call that needs more is an overrun.  With ``carry`` (timer mode) the
         rest is carried unless the lag exceeds ``input_timeout + max_substeps dt``;
@@ -435,7 +442,7 @@ class LiveStepper:
         return now_ns - self.model_ns if self.anchored else None
 
     def health(self, now_ns: int, period: StreamCounters) -> Health:
-        """Level, state and reasons at ``now_ns``; ``period`` holds the counts of the last period."""
+        """Return level, state and reasons at ``now_ns``; ``period``: the last period's counts."""
         level, msgs = OK, []
         if self.latest is None:
             return Health(WARN, 'waiting', ['waiting for the first sample'])

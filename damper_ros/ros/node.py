@@ -1,4 +1,20 @@
-"""``damper_node``: the rclpy adapter around the model core.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+``damper_node``: the rclpy adapter around the model core.
 
 Subscribes ``displacement`` (std_msgs/Float64, u_m in m); on a timer at
 ``publish_rate`` advances the model by the elapsed time in steps of ``dt`` and
@@ -7,7 +23,8 @@ of the velocity: a resistance), ``energy/upper`` and ``energy/lower`` (E of
 (3.5), J); ``/diagnostics`` about once a second; service ``~/reset``.
 
 All names are relative, so ``-r __ns:=/rig/front_left`` and remaps work.
-No physics here: the step, the force and the ledger are in :mod:`damper_ros.core.model` and :mod:`damper_ros.core.stream`.
+No physics and no stream policy here: they are :mod:`damper_ros.core.model` and
+:mod:`damper_ros.core.stream`.
 """
 
 from __future__ import annotations
@@ -16,7 +33,6 @@ import sys
 import time
 from typing import Any, Optional
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -24,6 +40,7 @@ from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
 )
+import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -44,7 +61,7 @@ __all__ = ['DamperNode', 'ParameterStartupError', 'main']
 
 
 class ParameterStartupError(RuntimeError):
-    """The parameters given at start-up are refused; the message names parameter, value and range."""
+    """Start-up parameters refused; the message names parameter, value and range."""
 
 
 def _descriptor(spec: Spec) -> ParameterDescriptor:
@@ -94,6 +111,7 @@ class DamperNode(Node):
         self._sim_time = bool(self.get_parameter('use_sim_time').value)  # post-set keeps it
         self._period_mark = self.stepper.counters.copy()
         self._last_diag_ns: Optional[int] = None
+        self.diagnostics_published = 0
 
         # reliable (default) or sensor-data style best effort; the depth is ours either way
         reliability = (
@@ -134,7 +152,7 @@ class DamperNode(Node):
         )
         self.get_logger().info(
             f'damper model ready: dt = {params.dt:g} s, publish_rate = '
-            f'{settings.publish_rate:g} Hz, waiting for \'{self.sub.topic_name}\''
+            f"{settings.publish_rate:g} Hz, waiting for '{self.sub.topic_name}'"
         )
 
     # -- parameters ------------------------------------------------------------------
@@ -183,7 +201,8 @@ class DamperNode(Node):
 
     # -- time, input and output ------------------------------------------------------
     def now_ns(self) -> int:
-        """Return the node clock's time (ROS time: /clock with use_sim_time), ns.
+        """
+        Return the node clock's time (ROS time: /clock with use_sim_time), ns.
 
         Without sim time ROS time is the system clock (rcl reads CLOCK_REALTIME, as
         ``time.time_ns()`` does), read directly; with it the clock's rcl handle is
@@ -270,6 +289,7 @@ class DamperNode(Node):
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(msg)
+        self.diagnostics_published += 1
 
 
 # ----------------------------------------------------------------------

@@ -1,4 +1,20 @@
-"""A fresh Fast DDS participant id for every start of damper_node (restart after ``kill -9``).
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+A fresh Fast DDS participant id for every start of damper_node (restart after ``kill -9``).
 
 Why: Fast DDS gives a new participant the lowest free participant id, and the id fixes the
 participant's unicast ports (RTPS port mapping: ``7400 + 250 d + 10 + 2 p`` for discovery,
@@ -63,7 +79,7 @@ _FASTDDS_RMWS = (
 )  # "" = the default RMW of Jazzy
 
 _PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<!-- written by damper_ros (damper_ros/ros/participant.py): only the participant id, all else default
+<!-- written by damper_ros (damper_ros/ros/participant.py): only the participant id, else default
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="damper_ros_participant_{pid}" is_default_profile="true">
@@ -74,24 +90,24 @@ _PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
 
 
 def ports(domain: int, pid: int) -> tuple[int, int]:
-    """The unicast ports (discovery, user data) of participant ``pid`` in ``domain``."""
+    """Return the unicast discovery and user-data port numbers of participant ``pid``."""
     base = PORT_BASE + DOMAIN_GAIN * domain + PARTICIPANT_GAIN * pid
     return base + OFFSET_META_UNICAST, base + OFFSET_USER_UNICAST
 
 
 def _top(domain: int) -> int:
-    """The largest id whose ports exist in ``domain``."""
+    """Return the largest id whose ports exist in ``domain``."""
     return min(MAX_ID, (PORT_MAX - ports(domain, 0)[1]) // PARTICIPANT_GAIN)
 
 
 def id_range(domain: int) -> range:
-    """The ids this module hands out in ``domain``: the upper half of those whose ports exist."""
+    """Return the ids handed out in ``domain``: the upper half of those whose ports exist."""
     top = _top(domain)
     return range(top // 2 + 1, top + 1)
 
 
 def port_free(port: int) -> bool:
-    """True if a UDP socket can bind ``port`` on all interfaces now (Fast DDS binds it so)."""
+    """Return True if a UDP socket can bind ``port`` on all interfaces now (as Fast DDS does)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         try:
             s.bind(('0.0.0.0', port))
@@ -103,7 +119,8 @@ def port_free(port: int) -> bool:
 def choose(
     domain: int, previous: Optional[int], is_free: Callable[[int], bool] = port_free
 ) -> Optional[int]:
-    """The first id after ``previous`` (cyclically in :func:`id_range`) whose two ports are free.
+    """
+    Return the first id after ``previous`` (cyclically in :func:`id_range`) with both ports free.
 
     Never ``previous`` itself unless it is the only one free; None if none is free.
     """
@@ -129,7 +146,8 @@ def apply(
     cwd: Optional[str] = None,
     state_dir: Optional[str] = None,
 ) -> str:
-    """Give the participant this process is about to create a fresh id; returns what was done.
+    """
+    Give the participant this process is about to create a fresh id; returns what was done.
 
     Sets ``FASTRTPS_DEFAULT_PROFILES_FILE`` in ``environ`` when it picks an id; the returned text
     (one line, for the log) says which id, or why the id was left to Fast DDS.
@@ -189,7 +207,7 @@ def apply(
     environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = path
     return (
         f'Fast DDS participant id {pid} ({how}; a restart after a crash must not take the killed '
-        f'process\'s ports; {ENV_CHOICE}=auto turns this off)'
+        f"process's ports; {ENV_CHOICE}=auto turns this off)"
     )
 
 

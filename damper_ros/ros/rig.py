@@ -1,4 +1,20 @@
-"""``damper_rig``: a stand-in test rig publishing one of the paper's inputs on ``displacement``.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+``damper_rig``: a stand-in test rig publishing one of the paper's inputs on ``displacement``.
 
     damper_rig --case 2 --rate 1000
 
@@ -30,7 +46,7 @@ __all__ = ['RigNode', 'main']
 
 
 class RigNode(Node):
-    """Publishes ``u_m(t)`` of a case, ``t`` on the monotonic clock from the start of :meth:`run`."""
+    """Publishes ``u_m(t)`` of a case; ``t`` on the monotonic clock since ``run``."""
 
     def __init__(self, case: int, rate: float, duration: Optional[float] = None) -> None:
         super().__init__('damper_rig')
@@ -42,7 +58,7 @@ class RigNode(Node):
         self.sent = 0
 
     def wait_for_subscribers(self, node_names: list[str], timeout: float) -> bool:
-        """Wait until every node in ``node_names`` subscribes to ``displacement`` (any one if empty)."""
+        """Wait until every node in ``node_names`` subscribes to ``displacement`` (empty: any)."""
         deadline = time.monotonic() + timeout
         while self.context.ok() and time.monotonic() < deadline:
             subs = {s.node_name for s in self.get_subscriptions_info_by_topic(self.pub.topic_name)}
@@ -80,7 +96,7 @@ class RigNode(Node):
 def main(args: Optional[list[str]] = None) -> int:
     argv = sys.argv[1:] if args is None else args
     own_args = rclpy.utilities.remove_ros_args(['damper_rig', *argv])[1:]
-    ap = argparse.ArgumentParser(prog='damper_rig', description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog='damper_rig', description=__doc__.strip().splitlines()[0])
     ap.add_argument('--case', type=int, default=2, choices=sorted(CASES))
     ap.add_argument('--rate', type=float, default=1000.0, help='samples per second (default 1000)')
     ap.add_argument('--duration', type=float, default=None, help="seconds (default: the case's T)")

@@ -21,7 +21,6 @@ import signal
 from typing import Any
 
 from rclpy.executors import SingleThreadedExecutor
-
 # rclpy exports no public name for the error a shut-down context raises inside spin_once
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -30,7 +29,8 @@ __all__ = ['spin', 'StopRequest']
 
 
 class StopRequest:
-    """SIGINT/SIGTERM handler that only records the request.
+    """
+    SIGINT/SIGTERM handler that only records the request.
 
     rclpy's own handler chains to Python's default SIGINT handler, which raises
     KeyboardInterrupt inside whatever callback runs; the EventsExecutor then logs it
@@ -53,7 +53,8 @@ class StopRequest:
 
 
 def spin(node: Node, stop: StopRequest, executor_name: str) -> None:
-    """Spin until a stop request or shutdown, as a ``spin_once`` loop of the executor named.
+    """
+    Spin until a stop request or shutdown, as a ``spin_once`` loop of the executor named.
 
     A loop (rather than ``executor.spin()``) because ``EventsExecutor().spin()`` was
     seen to run no callbacks and ignore signals with these Jazzy wheels, while

@@ -1,4 +1,20 @@
-"""``damper_demo``: the node with its default parameters against a built-in rig, live.
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+``damper_demo``: the node with its default parameters against a built-in rig, live.
 
 Starts two processes that talk over DDS, as a user would run them::
 
@@ -22,16 +38,16 @@ import sys
 import time
 from typing import Optional
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from ..core.cases import CASES
-from ..core.params import ModelParams, default_parameter_file, load_parameter_file
+from ..core.params import default_parameter_file, load_parameter_file, ModelParams
 from ..core.simulate import run_function
 
 __all__ = ['main']
@@ -179,7 +195,7 @@ def main(args: Optional[list[str]] = None) -> int:
         )
         print(
             f'damper_demo: Case {opts.case} for {duration:g} s; watch with '
-            '\'ros2 topic echo /force\' in a ROS install'
+            "'ros2 topic echo /force' in a ROS install"
         )
         next_line = time.monotonic() + 0.5
         while rclpy.ok() and rig_proc.poll() is None:

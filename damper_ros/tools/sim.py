@@ -1,4 +1,20 @@
-"""``damper_sim``: the offline simulator (no ROS needed).
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+``damper_sim``: the offline simulator (no ROS needed).
 
 Examples::
 
@@ -26,12 +42,12 @@ import numpy as np
 
 from ..core.cases import CASES
 from ..core.params import (
-    NodeSettings,
-    SPECS,
-    ModelParams,
-    ParameterFileError,
     default_parameter_file,
     load_parameter_file,
+    ModelParams,
+    NodeSettings,
+    ParameterFileError,
+    SPECS,
 )
 from ..core.simulate import COLUMNS, Run, run_function, run_samples, summarize
 
@@ -48,7 +64,8 @@ class InputError(ValueError):
 
 
 def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
-    """Read a recorded displacement: a CSV with a header holding columns ``t`` (s) and ``u_m`` (m).
+    """
+    Read a recorded displacement: a CSV with a header holding columns ``t`` (s) and ``u_m`` (m).
 
     Raises :class:`InputError` naming the file and row for a missing file or
     column, an unparsable or non-finite value, or a time that does not increase.
@@ -101,7 +118,7 @@ def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
 
 @contextlib.contextmanager
 def _atomic(path: str):
-    """Yield a temporary path next to ``path``; on success it replaces ``path``, else it is removed."""
+    """Yield a temporary path that replaces ``path`` on success, else is removed."""
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise InputError(f'{path}: output folder {folder} does not exist')
@@ -132,7 +149,7 @@ def _save(fig, tmp: str, title: str) -> None:
 
 
 def write_plot(run: Run, path: str, title: str) -> None:
-    """F_d against t, F_d against v_m, the sub-piston energies and the gaps against t (Figures 8-11)."""
+    """Plot F_d against t and v_m, the energies and the gaps against t (Figures 8-11)."""
     import matplotlib  # noqa: PLC0415 - plots are optional
 
     matplotlib.use('Agg')
@@ -257,7 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         '--live',
         action='store_true',
-        help='with --input: apply the node\'s live rules of the parameter file (gates, stale hold, '
+        help="with --input: apply the node's live rules of the parameter file (gates, stale hold, "
         're-anchor, drop; ticks at publish_rate in timer mode), as damper_node would',
     )
     ap.add_argument('--quiet', action='store_true', help='no summary and no progress bar')
