@@ -885,7 +885,8 @@ def bench_node_callbacks(quick: bool) -> Table:
         )
         bare = BareNode(1000.0, 'events', context=ctx, parameter_overrides=sim)
         clock = node.get_clock()
-        clock._set_ros_time_is_active(True)  # the sim-time override, set here instead of by /clock
+        # private: rclpy sets this only when /clock arrives; the benchmark drives time itself
+        clock._set_ros_time_is_active(True)
         t_ns = 10**12
 
         def run(on_sample, on_tick) -> float:
@@ -1296,7 +1297,7 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     )
     table.notes.append(
         f'{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool'
-        ' them.  On this VM the p99 is set by the processes being descheduled for tens of ms (the'
+        ' them.  The p99 is set by the processes being descheduled for tens of ms (the'
         " max column), and it moves by several ms from one repetition to the next.  'above the"
         " bare hop': the pooled p99's difference, with the 5th..95th percentile of that"
         " difference over 2000 bootstrap resamples of each path's probes (probes taken as"
@@ -1622,7 +1623,7 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
     ]
     table.notes.append(
         'targets: memory growth at most 1 MiB after warm-up, zero non-finite outputs, every sample'
-        ' accounted for; overruns are reported (this shared VM deschedules processes now and'
+        ' accounted for; overruns are reported (a loaded machine deschedules processes now and'
         ' then).'
     )
     return table, ok

@@ -220,7 +220,7 @@ def test_duplicates_bursts_and_20k_per_second(setup):
         int(kv[k]) for k in ('rejected_nonfinite', 'rejected_displacement', 'rejected_velocity')
     )
     # every sample that reached the node is accounted for; what did not was dropped by QoS
-    # (20k/s is beyond what this 2-core VM sustains without loss: see BENCHMARKS.md)
+    # (20k/s is beyond what a 2-core machine sustains without loss: see BENCHMARKS.md)
     assert accepted + rejected == received <= sent
     assert received >= 0.5 * sent
     assert int(kv['duplicate_samples']) >= 99
@@ -319,8 +319,8 @@ def test_parameter_attacks_through_the_service(setup):
         Parameter.from_parameter_msg(type('P', (), {'name': n, 'value': v})()).value
         for n, v in zip(names, after)
     ]
-    # the node still takes and steps a new stream (waits, not a count in a fixed time: this
-    # VM stalls)
+    # the node still takes and steps a new stream (a wait, not a count in a fixed time: a
+    # loaded machine stalls)
     accepted0 = int(w.diags[-1][2]['samples_accepted'])
     n0 = len(w.outputs['force'])
     w.stream(ramp(200, start=0.01))

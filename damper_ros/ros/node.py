@@ -34,12 +34,7 @@ import time
 from typing import Any, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
@@ -53,31 +48,17 @@ from std_srvs.srv import Trigger
 
 from . import participant
 from .diagnostics import build_status
+from .parameters import (
+    check_parameters,
+    descriptor,
+    ParameterStartupError,
+    warn_foreign_parameter_files,
+)
 from .spin import spin, StopRequest
-from ..core.params import ModelParams, NODE_NAME, NodeSettings, Spec, SPECS, validate_settings
+from ..core.params import ModelParams, NODE_NAME, NodeSettings, SPECS, validate_settings
 from ..core.stream import ERROR, LiveStepper, Output, WARN
 
 __all__ = ['DamperNode', 'ParameterStartupError', 'main']
-
-
-class ParameterStartupError(RuntimeError):
-    """Start-up parameters refused; the message names parameter, value and range."""
-
-
-def _descriptor(spec: Spec) -> ParameterDescriptor:
-    unit = f' [{spec.unit}]' if spec.unit not in ('', '1') else ''
-    d = ParameterDescriptor(
-        description=f'{spec.description}{unit}',
-        additional_constraints=f'allowed: {spec.range_text()}',
-        read_only=spec.read_only,
-    )
-    if spec.closed_range and spec.kind is float:
-        d.floating_point_range = [
-            FloatingPointRange(from_value=float(spec.lo), to_value=float(spec.hi))
-        ]
-    elif spec.closed_range and spec.kind is int:
-        d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi), step=1)]
-    return d
 
 
 class DamperNode(Node):
@@ -92,7 +73,7 @@ class DamperNode(Node):
         self._refusal: Optional[str] = None  # the reason of the last refusal by our callback
         for spec in SPECS.values():
             try:
-                self.declare_parameter(spec.name, spec.default, _descriptor(spec))
+                self.declare_parameter(spec.name, spec.default, descriptor(spec))
             except ParameterException as exc:  # refused by our callback, or by rclpy (type, range)
                 raise ParameterStartupError(
                     self._refusal
@@ -161,25 +142,10 @@ class DamperNode(Node):
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         """Validate with the core's rules: single values while declaring, then the whole set."""
-        changes = {}
-        for p in parameters:
-            if p.name not in SPECS:
-                continue  # e.g. use_sim_time, qos overrides: not ours
-            try:
-                changes[p.name] = SPECS[p.name].check(p.value)
-            except ValueError as exc:
-                self._refusal = str(exc)
-                return SetParametersResult(successful=False, reason=str(exc))
-        if self._declaring or not changes:
-            return SetParametersResult(successful=True)
-        candidate = {**self._values(), **changes}
-        try:
-            validate_settings(
-                ModelParams.from_mapping(candidate), NodeSettings.from_mapping(candidate)
-            )
-        except ValueError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+        result, self._refusal = check_parameters(
+            parameters, None if self._declaring else self._values()
+        )
+        return result
 
     def _post_set_parameters(self, parameters: list[Parameter]) -> None:
         """Apply accepted values: node settings at once, physics from the next tick."""
@@ -297,40 +263,17 @@ class DamperNode(Node):
 # ----------------------------------------------------------------------
 
 
-def _warn_foreign_parameter_files(argv: list[str], node: Node) -> None:
-    """ROS silently ignores a parameter file section keyed by another node name: say so."""
-    import yaml  # noqa: PLC0415
-
-    files = [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == '--params-file']
-    name = node.get_name()
-    for path in files:
-        try:
-            with open(path, encoding='utf-8') as fh:
-                keys = list(yaml.safe_load(fh) or {})
-        except (OSError, yaml.YAMLError, TypeError):
-            continue  # rcl has already refused what it cannot read
-        if not any('*' in str(k) or str(k).rstrip('/').split('/')[-1] == name for k in keys):
-            node.get_logger().warn(
-                f"parameter file {path} has no section for node '{name}' (keys: "
-                f"{', '.join(map(str, keys)) or 'none'}): ROS ignores it; defaults are used"
-            )
-
-
 def main(args: Optional[list[str]] = None) -> int:
     """``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0)."""
-    stop = (
-        StopRequest()
-    )  # first: a signal during rclpy.init or the node's start-up is honoured too
-    participant_note = (
-        participant.apply()
-    )  # before the DDS participant exists (it comes with the node)
+    stop = StopRequest()  # first: a signal during start-up is honoured too
+    participant_note = participant.apply()  # before the DDS participant exists
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     status = 0
     try:
         node = DamperNode()
         node.get_logger().info(participant_note)
-        _warn_foreign_parameter_files(sys.argv if args is None else args, node)
+        warn_foreign_parameter_files(sys.argv if args is None else args, node)
         spin(node, stop, node.stepper.settings.executor)
     except ParameterStartupError as exc:
         print(f'damper_node: error: invalid parameters: {exc}', file=sys.stderr)

@@ -36,6 +36,7 @@ from typing import Optional
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+# rclpy exports no public name for the error publish() raises once a signal shut the context
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float64
@@ -120,7 +121,7 @@ def main(args: Optional[list[str]] = None) -> int:
         names = [n for n in opts.wait_for.split(',') if n]
         if not node.wait_for_subscribers(names, opts.wait_timeout):
             if node.context.ok():
-                node.get_logger().warn(
+                node.get_logger().warning(
                     f"no subscriber '{opts.wait_for}' after {opts.wait_timeout:g} s; "
                     'publishing anyway'
                 )
