@@ -70,6 +70,11 @@ class Table:
     columns: list[str]
     rows: list[list[str]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    targets: list[tuple[str, str, bool]] = field(default_factory=list)  # (target, measured, met)
+
+    def target(self, what: str, measured: str, met: bool) -> None:
+        """Record a target, the figure this run measured for it and whether it is met."""
+        self.targets.append((what, measured, bool(met)))
 
     def markdown(self) -> str:
         out = [
@@ -82,7 +87,14 @@ class Table:
         if self.notes:
             out.append('')
             out += [f'- {n}' for n in self.notes]
+        if self.targets:
+            out += ['', '| target | measured | met |', '|---|---|---|']
+            out += [f'| {t} | {m} | {_met(ok)} |' for t, m, ok in self.targets]
         return '\n'.join(out) + '\n'
+
+
+def _met(ok: bool) -> str:
+    return 'met' if ok else '**not met**'
 
 
 def _spread(values: list[float], fmt: str = '{:.3g}') -> str:
@@ -242,8 +254,13 @@ def bench_model(quick: bool) -> Table:
         ' in the same order as the Python loops, and gives the same doubles (test/test_kernel.py);'
         ' the Python loops are what runs where no C compiler was at hand.'
     )
-    table.notes.append(
-        'targets: >= 5e5 full steps/s; real time at dt = 1e-4 at most 2 % of a core.'
+    full = statistics.median(rows[f'Damper.advance, F_d every step ({kernel})'])
+    tick = statistics.median(rows[f'Damper.advance, 10 steps + F_d per tick ({kernel})'])
+    table.target('full steps/s, F_d every step: >= 5e5', f'{full:.3g}', full >= 5e5)
+    table.target(
+        'real time at dt = 1e-4 (10 steps + F_d per tick): <= 2 % of a core',
+        f'{1e4 / tick * 100:.2f} %',
+        1e4 / tick * 100 <= 2.0,
     )
     return table
 
@@ -342,6 +359,7 @@ def bench_ivp(quick: bool) -> Table:
             '-',
         ]
     )
+    ratios: dict[str, float] = {}
     for method in ('LSODA', 'Radau', 'BDF', 'RK45'):
         t_end = T if method != 'RK45' else min(T, 0.02)  # explicit: stiffness bounds its step
         found = None
@@ -367,6 +385,7 @@ def bench_ivp(quick: bool) -> Table:
         times = [el] + [ivp(method, rtol, t_end)[0] for _ in range(2)]
         scale = T / t_end
         wall = statistics.median(times) * scale
+        ratios[method] = wall / mid_t
         label = f'rtol = {rtol:g}, atol = {rtol * 1e-6:g}'
         if scale != 1:
             label += f' (run to {t_end:g} s, time x{scale:g})'
@@ -397,8 +416,14 @@ def bench_ivp(quick: bool) -> Table:
             ' is where the stiff adaptive solvers (Radau, BDF, LSODA) are more accurate in V for'
             ' the same U accuracy.'
         ),
-        'target: the midpoint scheme at least 5 times faster than the fastest solve_ivp method.',
     ]
+    if ratios:
+        fastest = min(ratios, key=ratios.get)
+        table.target(
+            'the midpoint scheme at least 5 times faster than the fastest solve_ivp method',
+            f'{ratios[fastest]:.1f}x ({fastest})',
+            ratios[fastest] >= 5.0,
+        )
     return table
 
 
@@ -451,9 +476,9 @@ def _plain_setup(params: list[ModelParams]) -> tuple[dict, dict]:
     arr = lambda f: np.array([f(c, p) for c, p in zip(cs, params)], dtype=float)  # noqa: E731
     c = {
         'dt': cs[0].dt,
-        'S_lock': arr(lambda c, p: c.S_lock),
+        'S_lock': arr(lambda c, p: p.A_m**2 / p.C_m_max),
         'A2': arr(lambda c, p: p.A_m**2),
-        'k_dyn': arr(lambda c, p: c.k_dyn),
+        'k_dyn': arr(lambda c, p: p.rho * p.A_m**3 / (2.0 * p.C_d**2)),  # (2.11)
         'nu': arr(lambda c, p: p.n_u),
         'nl': arr(lambda c, p: p.n_l),
     }
@@ -568,6 +593,13 @@ def bench_batch(quick: bool) -> Table:
                 _reps(lambda: fast(10), reps),
                 _reps(plain, reps),
             )
+            if N == 10_000:
+                med = statistics.median(fd)
+                table.target(
+                    f'N = 10,000, F_d every 10th step, {window}: >= 2e7 damper-steps/s',
+                    f'{med:.3g}',
+                    med >= 2e7,
+                )
             for label, vals in (('every step', f), ('every 10th step', fd)):
                 table.rows.append(
                     [
@@ -621,7 +653,6 @@ def bench_batch(quick: bool) -> Table:
             "the projection's array operations run only in a step where some damper meets a "
             'bound, so the window matters: both are shown.'
         ),
-        'target: >= 2e7 damper-steps/s at N = 10,000.',
     ]
     return table
 
@@ -849,11 +880,16 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
             "the bare plumbing's subscription has damper_node's default QoS (reliable, depth "
             f'{NodeSettings().input_depth}).'
         ),
-        (
-            'target: damper_node at most 5 points of one core above the bare plumbing with the'
-            ' same executor.'
-        ),
     ]
+    for (kind, executor), runs in results.items():
+        bare = results.get(('bare3', executor))
+        if kind == 'damper' and bare:
+            above = statistics.median([r[0] - b[0] for r, b in zip(runs, bare)])
+            table.target(
+                f'{executor}: damper_node at most 5 points of one core above the bare plumbing',
+                f'{above:+.1f}',
+                above <= 5.0,
+            )
     return table
 
 
@@ -1267,11 +1303,16 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
             ]
         )
     if len(bare):
-        table.notes.append(
-            'targets: timer mode p99 <= bare p99 + one tick'
-            f" ({np.percentile(bare, 99) + 1.0:.3f} ms, +1 ms in the 'above' column); input mode"
-            f' p99 <= bare p99 + 0.2 ms ({np.percentile(bare, 99) + 0.2:.3f} ms).'
-        )
+        b99 = float(np.percentile(bare, 99))
+        for (label, _, _), slack, what in zip(
+            cases[1:], (1.0, 0.2), ('bare p99 + one tick', 'bare p99 + 0.2 ms')
+        ):
+            if len(pooled[label]):
+                got = float(np.percentile(pooled[label], 99))
+                table.target(
+                    f'{label}: p99 <= {what} ({b99 + slack:.3f} ms)', f'{got:.3f} ms',
+                    got <= b99 + slack,
+                )
     table.notes.append(
         'the benchmark streams displacement at 1 kHz, as a rig does: the held value, with a step'
         f" of +-1 mm every {_LatencyStream.HOLD_NS / 1e6:g} ms; a probe is the step's first"
@@ -1371,6 +1412,12 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
                 table.rows.append(
                     [str(rate), str(sent), str(recv), str(max(sent - recv, 0)), str(rej)]
                 )
+                if rate == 10000:
+                    table.target(
+                        '10k samples/s reach the node without loss',
+                        f'{max(sent - recv, 0)} lost of {sent}',
+                        sent > 0 and recv >= sent,
+                    )
             finally:
                 _stop(rig)
                 _stop(proc)
@@ -1380,7 +1427,7 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
     table.notes.append(
         'the rig publishes from its own process with a sleep-paced loop (reliable QoS; depth 10000'
         " on the rig, the node's default input_depth 10000); `received` is the node's"
-        ' `samples_received` diagnostic.  Target: >= 10k/s (20k/s stretch).'
+        ' `samples_received` diagnostic.'
     )
     return table
 
@@ -1487,11 +1534,24 @@ def bench_faults(quick: bool, env: dict) -> Table:
             " later (the relay's and the `auto` row); damper_node takes the next id of its own"
             ' (damper_ros/ros/participant.py).'
         ),
-        (
-            'target: damper_node streams again within 1 s of the plain publisher; SIGINT and'
-            ' SIGTERM exit 0 within 1 s.'
-        ),
     ]
+    restart = {k: statistics.median(v) for k, v in rows.items() if 'restart after kill -9' in k}
+    plain = next((v for k, v in restart.items() if k.startswith('plain rclpy publisher')), None)
+    node = next((v for k, v in restart.items() if k.startswith('damper_node:')), None)
+    if plain is not None and node is not None:
+        table.target(
+            'restart after kill -9: damper_node streams within 1 s of the plain publisher',
+            f'{node:.3f} s against {plain:.3f} s',
+            node <= plain + 1.0,
+        )
+    for label, vals in rows.items():
+        if '-> exit' in label:
+            codes = label.split('exit codes: ')[1].rstrip(')')
+            table.target(
+                f"{label.split(' -> ')[0]} exits 0 without a traceback within 1 s",
+                f'{max(vals):.3f} s, exit {codes}',
+                codes == '0' and max(vals) <= 1.0,
+            )
     return table
 
 
@@ -1622,10 +1682,12 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
         ['last diagnostics level (0 OK, 1 WARN, 2 ERROR)', latest.get('_level', '-')],
     ]
     table.notes.append(
-        'targets: memory growth at most 1 MiB after warm-up, zero non-finite outputs, every sample'
-        ' accounted for; overruns are reported (a loaded machine deschedules processes now and'
-        ' then).'
+        'overruns are reported, not a target: a loaded machine deschedules processes now and then.'
     )
+    table.target('memory growth after warm-up <= 1 MiB', f'{growth:.3f} MiB', growth <= 1.0)
+    table.target('zero non-finite outputs', str(counts['nonfinite']), counts['nonfinite'] == 0)
+    table.target('every sample accounted for', str(accounted), accounted)
+    table.target('the node alive at the end', str(alive), alive)
     return table, ok
 
 
@@ -1675,11 +1737,18 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
     head += [f'- {line}' for line in machine_info()]
     head += [
         (
-            '- ratios are measured side by side in this run; absolute figures on this shared'
-            ' machine are only indicative.'
+            '- ratios are measured side by side in this run; absolute figures depend on the'
+            ' machine and its load.'
         ),
         '',
     ]
+    targets = [(t.title, *row) for t in tables for row in t.targets]
+    if targets:
+        met = sum(ok for *_, ok in targets)
+        head += [f'## Targets: {met} of {len(targets)} met', '',
+                 '| table | target | measured | met |', '|---|---|---|---|']
+        head += [f'| {title} | {t} | {m} | {_met(ok)} |' for title, t, m, ok in targets]
+        head += ['', '## Tables', '']
     text = '\n'.join(head) + '\n' + '\n'.join(t.markdown() for t in tables)
     if out:
         with open(out, 'w', encoding='utf-8') as fh:
