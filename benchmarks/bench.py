@@ -920,17 +920,21 @@ def bench_node_callbacks(quick: bool) -> Table:
             node_py.stepper.params, node_py.stepper.settings, backend='python'
         )
         bare = BareNode(1000.0, 'events', context=ctx, parameter_overrides=sim)
-        clock = node.get_clock()
-        # private: rclpy sets this only when /clock arrives; the benchmark drives time itself
-        clock._set_ros_time_is_active(True)
+        clocks = {x: x.get_clock() for x in (node, node_py, bare)}
+        for c in clocks.values():
+            # private: rclpy sets this only when /clock arrives; the benchmark drives time itself
+            c._set_ros_time_is_active(True)
+        clock = clocks[node]
         t_ns = 10**12
 
-        def run(on_sample, on_tick) -> float:
+        def run(owner, on_sample, on_tick) -> float:
+            """Return the microseconds per sample and tick of ``owner``, on its own sim clock."""
             nonlocal t_ns
+            own_clock = clocks[owner]
             spent = 0.0
             for m in msgs:
                 t_ns += 1_000_000
-                clock.set_ros_time_override(Time(nanoseconds=t_ns))
+                own_clock.set_ros_time_override(Time(nanoseconds=t_ns))
                 t0 = time.perf_counter()
                 on_sample(m)
                 on_tick()
@@ -945,7 +949,7 @@ def bench_node_callbacks(quick: bool) -> Table:
             return (time.perf_counter() - t0) / n * 1e6
 
         def python_loops() -> float:
-            return run(node_py._on_displacement, node_py._on_tick)
+            return run(node_py, node_py._on_displacement, node_py._on_tick)
 
         kernel = 'C kernel' if compiled_available() else 'C kernel NOT BUILT: Python loops'
         own = f'damper_node: _on_displacement + _on_tick ({kernel})'
@@ -958,12 +962,12 @@ def bench_node_callbacks(quick: bool) -> Table:
             'clock read: node.now_ns() without sim time (time.time_ns())': [],
         }
         for _ in range(reps):  # interleaved
-            rows[own].append(run(node._on_displacement, node._on_tick))
+            rows[own].append(run(node, node._on_displacement, node._on_tick))
             rows['damper_node: _on_displacement + _on_tick (its Python loops)'].append(
                 python_loops()
             )
             rows['bare plumbing: _on_sample + _on_tick'].append(
-                run(bare._on_sample, bare._on_tick)
+                run(bare, bare._on_sample, bare._on_tick)
             )
             rows['clock read: node.now_ns() with sim time (rcl handle)'].append(
                 per_call(node.now_ns)
@@ -974,7 +978,8 @@ def bench_node_callbacks(quick: bool) -> Table:
             rows['clock read: node.now_ns() without sim time (time.time_ns())'].append(
                 per_call(time.time_ns)
             )
-        assert node.stepper.counters.steps >= 10 * (n - 1)  # it did step: 10 steps per tick
+        for stepped in (node, node_py):  # both did step: 10 steps per tick
+            assert stepped.stepper.counters.steps >= 10 * (n - 1) * reps
         for label, vals in rows.items():
             per_khz = [v / 10.0 for v in vals] if not label.startswith('clock') else None
             table.rows.append(

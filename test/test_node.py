@@ -15,7 +15,6 @@
 
 """damper_node in-process with real rclpy: the central sim-time test and the node's behaviour."""
 
-import math
 
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams
@@ -31,17 +30,33 @@ from std_srvs.srv import Trigger
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 
 
-@pytest.fixture(params=['single_threaded', 'events'])
-def harness(context, request):
-    """Build a Harness; every node test runs with both executors the node can use."""
+def _harness_factory(context, executor):
     made = []
 
     def make(**kw):
-        h = Harness(context, executor=request.param, **kw)
+        h = Harness(context, executor=executor, **kw)
         made.append(h)
         h.wait_for_discovery()
         return h
 
+    return make, made
+
+
+@pytest.fixture(params=['single_threaded', 'events'])
+def harness(context, request):
+    """Build a Harness, once with each executor: for what the executor takes part in."""
+    make, made = _harness_factory(context, request.param)
+    try:
+        yield make
+    finally:
+        for h in made:
+            h.destroy()
+
+
+@pytest.fixture
+def harness_st(context):
+    """Build a Harness with the SingleThreadedExecutor: for wiring the executor has no part in."""
+    make, made = _harness_factory(context, 'single_threaded')
     try:
         yield make
     finally:
@@ -74,9 +89,9 @@ def test_sim_time_stream_equals_offline_simulator(harness):
     assert h.node.stepper.counters.steps == 10 * (len(samples) - 1)
 
 
-def test_energy_every_decimates_the_energy_topics_only(harness):
+def test_energy_every_decimates_the_energy_topics_only(harness_st):
     """With energy_every = 5: force every tick, energies with every 5th, equal to the replay's."""
-    h = harness(overrides={'energy_every': 5})
+    h = harness_st(overrides={'energy_every': 5})
     h.set_clock(T0_NS)
     samples = case_samples(2, 100)
     for k, u in enumerate(samples):
@@ -107,8 +122,8 @@ def test_input_mode_stream_equals_offline_simulator(harness):
     np.testing.assert_allclose(h.e_l, ref['E_l'][::10], rtol=1e-9, atol=1e-12)
 
 
-def test_namespace_and_remapping(harness):
-    h = harness(namespace='/rig/front_left', driver_ns='/rig/front_left', sim_time=False)
+def test_namespace_and_remapping(harness_st):
+    h = harness_st(namespace='/rig/front_left', driver_ns='/rig/front_left', sim_time=False)
     n = h.node
     assert n.sub.topic_name == '/rig/front_left/displacement'
     assert n.pub_force.topic_name == '/rig/front_left/force'
@@ -121,7 +136,7 @@ def test_namespace_and_remapping(harness):
     )
     h.send(0.0)
     h.wait_outputs(3)
-    h2 = harness(
+    h2 = harness_st(
         remaps=['displacement:=/shaker/position', 'force:=/shaker/load'],
         sim_time=False,
         topics={'displacement': '/shaker/position', 'force': '/shaker/load'},
@@ -141,8 +156,8 @@ def _call(h, client, request, timeout=5.0):
     return future.result()
 
 
-def test_reset_service_restores_initial_state(harness):
-    h = harness()
+def test_reset_service_restores_initial_state(harness_st):
+    h = harness_st()
     h.set_clock(T0_NS)
     h.lockstep(case_samples(2, 120))
     n = h.node
@@ -167,18 +182,16 @@ def _set_params(h, params, timeout=5.0):
 @pytest.mark.parametrize(
     'name,value,needle',
     [
+        # one per path: a spec's range, a rule coupling two parameters (the core's checks,
+        # each rule tested in test_params.py), read-only and the type (rclpy's own)
         ('M_u', -1.0, "'M_u' = -1.0 is out of range; allowed range (0, inf) kg"),
-        ('K_l', 0.0, "'K_l' = 0.0 is out of range"),
-        ('mu', math.nan, "'mu' = nan is not finite"),
         ('R_u1', 0.001, 'R_u1 > R_u0'),
-        ('t_l0', 0.003, 'min(R_l0, R_l1)'),
         ('dt', 0.0005, 'read-only'),
         ('K_u', 'stiff', 'Wrong parameter type'),
-        ('max_velocity', -1.0, "'max_velocity' = -1.0 is out of range"),
     ],
 )
-def test_runtime_parameter_refusal_keeps_old_values(harness, name, value, needle):
-    h = harness()
+def test_runtime_parameter_refusal_keeps_old_values(harness_st, name, value, needle):
+    h = harness_st()
     h.set_clock(T0_NS)
     h.lockstep(case_samples(3, 20))
     before = h.node.get_parameter(name).value
@@ -190,8 +203,8 @@ def test_runtime_parameter_refusal_keeps_old_values(harness, name, value, needle
     assert h.node.stepper.damper.coef is coef and h.all_outputs_finite()
 
 
-def test_runtime_parameter_change_applies_from_next_tick(harness):
-    h = harness()
+def test_runtime_parameter_change_applies_from_next_tick(harness_st):
+    h = harness_st()
     h.set_clock(T0_NS)
     h.lockstep(case_samples(3, 10))
     results = _set_params(h, {'K_u': 30000.0, 'rho': 835.0})
@@ -258,13 +271,13 @@ def test_diagnostics_follow_their_period_on_the_node_clock(harness, step_on):
     assert len(h.diag) - n0 >= 2
 
 
-def test_node_time_is_ros_time_with_and_without_sim_time(harness):
+def test_node_time_is_ros_time_with_and_without_sim_time(harness_st):
     """
     The node's clock reading is ROS time, and follows use_sim_time switched at run time.
 
     Without sim time the node reads the wall clock directly.
     """
-    h = harness(sim_time=False)
+    h = harness_st(sim_time=False)
     n = h.node
     for _ in range(3):
         before = n.get_clock().now().nanoseconds
