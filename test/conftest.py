@@ -16,17 +16,20 @@
 """
 Fixtures for launch-free node tests: a Context per test on its own DDS domain, loopback only.
 
-Each test claims a ROS domain id that no other process on this machine holds
-(damper_ros.isolation: an flock per id), so two test runs never hear each other;
+Each test claims a ROS domain id that no other process on the machine holds
+(benchmarks.isolation: an flock per id), so two test runs never hear each other;
 ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST keeps traffic on loopback.
 """
 
 import os
+import sys
 
-from benchmarks.isolation import claim_domain, release_domain
 from hypothesis import settings
 import pytest
 
+# the repository root, for the benchmarks package (not installed), *after* the installed
+# damper_ros: under colcon test the package under test is the installed one, kernel and all
+sys.path.append(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 # Property tests: the same examples on every run by default (a suite that gates a merge
@@ -40,6 +43,8 @@ settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'repeatable'))
 @pytest.fixture
 def domain_id():
     """Claim a ROS domain id for this test alone; also exported for subprocesses."""
+    from benchmarks.isolation import claim_domain, release_domain  # noqa: PLC0415
+
     domain, lock = claim_domain()
     old = os.environ.get('ROS_DOMAIN_ID')
     os.environ['ROS_DOMAIN_ID'] = str(domain)

@@ -246,3 +246,87 @@ def test_replay_with_the_live_rules_applies_them_and_without_does_not():
     assert np.all(live['v_m'][gap_l] == 0.0)
     jumps = np.abs(np.diff(live['u_m']))
     assert np.sum(jumps > 1e-3) == 1 and np.max(jumps) == pytest.approx(u[100] - u[99], rel=1e-9)
+
+
+def _jittered_arrivals(t_ns, rng, late_share=0.05, late_ns=3 * MS):
+    """Arrival times of samples taken at ``t_ns``: in order, 0.1-0.3 ms late, some up to 3 ms."""
+    d = rng.uniform(0.1 * MS, 0.3 * MS, len(t_ns))
+    late = rng.random(len(t_ns)) < late_share
+    d[late] += rng.uniform(0, late_ns, late.sum())
+    return np.maximum.accumulate(np.asarray(t_ns) + d).astype(np.int64)
+
+
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
+def test_sample_knots_with_jittered_arrivals_equal_the_replay_on_the_stamps(step_on):
+    """Each output is the offline model's force at the output's own model time, to 1e-9."""
+    rng = np.random.default_rng(6)
+    n = 600
+    stamps = [T0 + k * MS for k in range(n)]
+    u = case_samples(2, n)
+    arrive = _jittered_arrivals(stamps, rng)
+    st = LiveStepper(ModelParams(), NodeSettings(step_on=step_on), knots='sample')
+    outs = []
+    if step_on == 'input':
+        for t, x in zip(stamps, u):
+            outs.append(st.on_sample(t, x)[1])
+    else:
+        k = 0
+        for tick in range(T0, int(arrive[-1]) + 2 * MS, MS):  # the node's 1 kHz ticks
+            while k < n and arrive[k] <= tick:
+                st.on_sample(stamps[k], u[k])
+                k += 1
+            outs.append(st.on_tick(tick))
+    outs = [o for o in outs if o is not None]
+    ref = run_samples(ModelParams(), [(t - T0) * 1e-9 for t in stamps], u)
+    idx = np.array([(o.t_ns - T0) // ModelParams().dt_ns for o in outs])
+    F = np.array([o.F for o in outs])
+    scale = np.max(np.abs(ref['F_d']))
+    np.testing.assert_allclose(F, ref['F_d'][idx], rtol=1e-9, atol=1e-9 * scale)
+    assert len(set(idx)) > 0.9 * n and scale > 100.0
+    # receipt-time knots at the same ticks are what the jitter spoils: off by percent, against
+    # the force of the latest sample's time (the simulated jitter here is milder than DDS's)
+    if step_on == 'timer':
+        rt = LiveStepper(ModelParams(), NodeSettings(), knots='tick')
+        k, worst = 0, 0.0
+        for tick in range(T0, int(arrive[-1]) + 2 * MS, MS):
+            while k < n and arrive[k] <= tick:
+                rt.on_sample(int(arrive[k]), u[k])
+                k += 1
+            o = rt.on_tick(tick)
+            if o is not None and k:
+                j = min((stamps[k - 1] - T0) // ModelParams().dt_ns, len(ref) - 1)
+                worst = max(worst, abs(o.F - ref['F_d'][j]))
+        assert worst > 0.01 * scale
+
+
+def test_sample_knots_refuse_an_earlier_sample_and_restart_on_a_new_timeline():
+    st = LiveStepper(ModelParams(), NodeSettings(), knots='sample')
+    for k in range(50):
+        st.on_sample(T0 + k * MS, 0.001 * k)
+        st.on_tick(T0 + k * MS + 500_000)
+    assert st.on_sample(T0 + 49 * MS, 0.05)[0] is Verdict.ORDER  # the same time again
+    assert st.on_sample(T0 + 48 * MS, 0.05)[0] is Verdict.ORDER
+    assert st.counters.rejected_order == 2
+    # a bag loop: the stamps start over, 10 s earlier
+    back = T0 - 10_000_000_000
+    assert st.on_sample(back, 0.0)[0] is Verdict.ACCEPTED
+    out = st.on_tick(T0 + 50 * MS)
+    assert st.counters.clock_jumps == 1 and out.t_ns == back and st.damper.n == 0
+
+
+def test_sample_knots_hold_when_stale_and_resume_without_impulse():
+    st = LiveStepper(ModelParams(), NodeSettings(input_timeout=0.05), knots='sample')
+    u = case_samples(3, 100)
+    for k, x in enumerate(u):
+        st.on_sample(T0 + k * MS, x)
+        st.on_tick(T0 + k * MS + 200_000)
+    t = T0 + 100 * MS
+    for j in range(1, 101):  # 100 ms without samples: held, the model steps on to now
+        out = st.on_tick(t + j * MS)
+    assert st.stale and out.t_ns == t + 100 * MS
+    F_rest = st.damper.force(0.0)
+    for j in range(2):  # resumed 20 mm away
+        st.on_sample(t + 101 * MS + j * MS, u[-1] + 0.02)
+        out = st.on_tick(t + 101 * MS + j * MS + 200_000)
+    assert st.counters.reanchors == 1 and not st.stale
+    assert abs(out.F - F_rest) < 1.0  # a translation, not a 20 mm step in 1 ms

@@ -28,10 +28,15 @@ carries its time in integer nanoseconds.
 
 The rules (each one is a method of its own below):
 
-* A tick that brought a sample adds the knot ``(tick time, latest sample)``
-  and steps towards the tick; a tick without one steps only to the last knot
-  and waits, so a late sample or a burst after a stall is a line of its true
-  mean slope, not a hold-then-jump.
+* With receipt times (``knots='tick'``), a tick that brought a sample adds the
+  knot ``(tick time, latest sample)`` and steps towards the tick; a tick without
+  one steps only to the last knot and waits, so a late sample or a burst after a
+  stall is a line of its true mean slope, not a hold-then-jump.
+* With the samples' own times (``knots='sample'``), every sample is a knot at its
+  time and a tick steps the model to the latest sample: each output is the force
+  at a known model time (``Output.t_ns``), whatever the delivery jitter.  A sample
+  not after the previous one is rejected; times that go back by more than
+  ``input_timeout`` are a restarted source and re-anchor the model.
 * Input older than ``input_timeout`` is stale: ``u_m`` is held and the model
   steps on; when samples resume, the model is translated by the jump (no
   velocity impulse) and the input line restarts.
@@ -68,6 +73,10 @@ __all__ = [
 #: Knots kept on the input line; it is trimmed to the model's time after every step, so it
 #: grows only while the model lags (a memory bound, never reached in normal operation).
 TRACK_KEEP = 1 << 16
+#: Where the knots of the input line lie: ``tick``, at the tick that takes a sample (the
+#: times are receipt times, so a sample is placed when the model can use it); ``sample``, at
+#: each sample's own time (the times are when the samples were taken).
+KNOT_MODES = ('tick', 'sample')
 #: How often a continuing stale input is logged again, ns.
 STALE_LOG_NS = 5_000_000_000
 #: Diagnostic levels, as diagnostic_msgs/DiagnosticStatus numbers them.
@@ -86,6 +95,7 @@ class Verdict(enum.Enum):
     NONFINITE = 'rejected: not a finite number'
     DISPLACEMENT = 'rejected: abs(u_m) beyond max_displacement'
     VELOCITY = 'rejected: implies a speed beyond max_velocity'
+    ORDER = 'rejected: not after the previous sample'
 
 
 class Output(NamedTuple):
@@ -106,6 +116,7 @@ class StreamCounters:
     rejected_nonfinite: int = 0
     rejected_displacement: int = 0
     rejected_velocity: int = 0
+    rejected_order: int = 0
     duplicates: int = 0
     ticks: int = 0
     ticks_without_sample: int = 0
@@ -134,7 +145,8 @@ class StreamCounters:
     @property
     def rejected(self) -> int:
         """Return all rejected samples."""
-        return self.rejected_nonfinite + self.rejected_displacement + self.rejected_velocity
+        return (self.rejected_nonfinite + self.rejected_displacement + self.rejected_velocity
+                + self.rejected_order)
 
 
 class Health(NamedTuple):
@@ -186,7 +198,11 @@ class LiveStepper:
         log: Optional[LogFn] = None,
         trace: Optional[TraceFn] = None,
         backend: Optional[str] = None,
+        knots: str = 'tick',
     ) -> None:
+        if knots not in KNOT_MODES:
+            raise ValueError(f"knots {knots!r}: expected one of {', '.join(KNOT_MODES)}")
+        self.sample_knots = knots == 'sample'
         self.params = params
         self.damper = Damper(params, backend=backend)
         self.counters = StreamCounters()
@@ -213,6 +229,8 @@ class LiveStepper:
         """Use new node settings from the next call on (``step_on`` is read-only)."""
         self.settings = settings
         dt_ns = self.params.dt_ns
+        # the shortest span a velocity check divides by: a tick (knots at ticks) or a step
+        self._span_floor_s = dt_ns * 1e-9 if self.sample_knots else 1.0 / settings.publish_rate
         if self.live:
             timeout_ns = int(settings.input_timeout * 1e9)
             self._rules = _Rules(
@@ -254,12 +272,21 @@ class LiveStepper:
             c.rejected_displacement += 1
             return Verdict.DISPLACEMENT, None
         previous = self.latest
+        if self.sample_knots and previous is not None and t_ns <= previous[0]:
+            if t_ns >= previous[0] - r.timeout_ns:
+                c.rejected_order += 1
+                return Verdict.ORDER, None
+            # the source's timeline went back (a bag loop, a restarted rig): start again
+            c.clock_jumps += 1
+            self._log(WARN, 'sample times went backwards: model re-anchored at the new sample')
+            self._reset_requested, previous = True, None
         if previous is not None:
             t_ref, u_ref = previous
             gap_ns = t_ns - t_ref
-            # implied speed against the last accepted sample, over at least one tick (samples
-            # between two ticks are collapsed anyway); not checked across a stale gap
-            span = max(gap_ns * 1e-9, r.tick_s)
+            # implied speed against the last accepted sample, over at least one tick (with
+            # knots at ticks, samples between two ticks are collapsed) or one step; not checked
+            # across a stale gap
+            span = max(gap_ns * 1e-9, self._span_floor_s)
             if gap_ns <= r.timeout_ns and abs(u - u_ref) / span > r.max_v:
                 c.rejected_velocity += 1
                 return Verdict.VELOCITY, None
@@ -269,6 +296,9 @@ class LiveStepper:
         self.latest = (t_ns, u)
         if self.input_mode:
             return Verdict.ACCEPTED, self._step_on_input(t_ns, u, previous)
+        if (self.sample_knots and self.anchored and not self.stale and not self._reset_requested
+                and t_ns > self._track.last[0]):
+            self._track.push(t_ns, u)  # a knot at the sample's own time
         return Verdict.ACCEPTED, None
 
     # -- stepping --------------------------------------------------------------------
@@ -294,8 +324,17 @@ class LiveStepper:
         if stale:
             self._log_stale(now_ns, t_sample, u)
         elif self.stale and self.anchored:
-            self._reanchor(u)
+            # the model stepped on with u_m held; the line restarts where the model is
+            self._reanchor(u, at_ns=max(self.model_ns, t_sample) if self.sample_knots else None)
         self.stale = stale
+        if self.sample_knots:
+            if not self._restart_if_needed(now_ns, u, at_ns=t_sample):
+                if stale:
+                    self._track.push(now_ns, u)  # held: the model steps on to now
+                    self._advance_to(now_ns, carry=True)
+                else:
+                    self._advance_to(self._track.last[0], carry=True)  # to the latest sample
+            return self._output()
         if not self._restart_if_needed(now_ns, u):
             if new or stale:
                 self._track.push(now_ns, u)  # stale: u is the held value, the last knot's
@@ -348,15 +387,15 @@ class LiveStepper:
         self.v_m = 0.0
         self.anchored = True
 
-    def _restart_if_needed(self, now_ns: int, u: float) -> bool:
-        """Anchor before the first step, after a reset request, or if the clock went back."""
+    def _restart_if_needed(self, now_ns: int, u: float, at_ns: Optional[int] = None) -> bool:
+        """Anchor (at ``at_ns``, else now) first, after a reset, or if the clock went back."""
         if self.anchored and not self._reset_requested and now_ns >= self.model_ns:
             return False
         if self.anchored and not self._reset_requested:
             self.counters.clock_jumps += 1
             self._log(WARN, 'clock went backwards: model re-anchored at the latest sample')
         self._reset_requested = False
-        self._anchor(now_ns, u)
+        self._anchor(now_ns if at_ns is None else at_ns, u)
         return True
 
     def _reanchor(self, u: float, at_ns: Optional[int] = None) -> None:

@@ -65,6 +65,7 @@ def build_status(
         'rejected_nonfinite': str(s.rejected_nonfinite),
         'rejected_displacement': str(s.rejected_displacement),
         'rejected_velocity': str(s.rejected_velocity),
+        'rejected_order': str(s.rejected_order),
         **{k: str(v) for k, v in stepper.projections().items()},
         'energy_residual_upper_J': f'{d.ledger_u.residual:.6g}',
         'energy_residual_lower_J': f'{d.ledger_l.residual:.6g}',
