@@ -40,7 +40,7 @@ class Backend(NamedTuple):
     """The hot functions of one backend (signatures of the Python reference)."""
 
     name: str
-    loop: Callable  # model.python_loop
+    loop: Callable  # model.python_loop: a tuple in the order of model.LoopResult
     main_coefficients: Callable  # model.python_main_coefficients
     half_end: Callable  # inputs.python_half_end
 
@@ -61,7 +61,7 @@ def compiled_available() -> bool:
 @functools.lru_cache(maxsize=None)
 def _make(name: str) -> Backend:
     from .inputs import python_half_end  # noqa: PLC0415 - the modules import this one
-    from .model import LoopResult, python_loop, python_main_coefficients  # noqa: PLC0415
+    from .model import python_loop, python_main_coefficients  # noqa: PLC0415
 
     if name == 'python':
         return Backend('python', python_loop, python_main_coefficients, python_half_end)
@@ -70,12 +70,7 @@ def _make(name: str) -> Backend:
         raise ValueError(
             "backend 'c': the compiled kernel is not built (no C compiler at install)"
         )
-    loop, make = kernel.loop, LoopResult._make
-
-    def c_loop(*args):
-        return make(loop(*args))
-
-    return Backend('c', c_loop, kernel.main_coefficients, kernel.half_end)
+    return Backend('c', kernel.loop, kernel.main_coefficients, kernel.half_end)
 
 
 def get_backend(name: Optional[str] = None) -> Backend:

@@ -684,43 +684,24 @@ class Damper:
     def _run(self, u_half, u_end, v_end, forces) -> StepReport:
         c = self.coef
         lu, ll = self.ledger_u, self.ledger_l
-        r = self.backend.loop(
-            c.kern_u,
-            c.kern_l,
-            c.main_flat,
-            c.dt,
-            (
-                self.U_u,
-                self.V_u,
-                self.U_l,
-                self.V_l,
-                lu.D,
-                lu.W,
-                lu.P,
-                ll.D,
-                ll.W,
-                ll.P,
-                self.n,
-                self.u_m,
-            ),
-            u_half,
-            u_end,
-            v_end,
-            forces,
-        )
-        self.n, self.u_m = r.n, r.u_m
-        self.U_u, self.V_u, self.U_l, self.V_l = r.U_u, r.V_u, r.U_l, r.V_l
-        lu.D, lu.W, lu.P, ll.D, ll.W, ll.P = r.D_u, r.W_u, r.P_u, r.D_l, r.W_l, r.P_l
-        lu.E = 0.5 * c.upper.M * r.V_u * r.V_u + 0.5 * c.upper.K * r.U_u * r.U_u  # (3.5), J
-        ll.E = 0.5 * c.lower.M * r.V_l * r.V_l + 0.5 * c.lower.K * r.U_l * r.U_l
-        if r.n_ulo or r.n_uhi or r.n_llo or r.n_lhi:
+        # the loop's result in the order of LoopResult (the C kernel returns a plain tuple)
+        (Uu, Vu, Ul, Vl, lu.D, lu.W, lu.P, ll.D, ll.W, ll.P, self.n, self.u_m, pu, pl,
+         n_ulo, n_uhi, n_llo, n_lhi, n_lock) = self.backend.loop(
+            c.kern_u, c.kern_l, c.main_flat, c.dt,
+            (self.U_u, self.V_u, self.U_l, self.V_l, lu.D, lu.W, lu.P, ll.D, ll.W, ll.P,
+             self.n, self.u_m),
+            u_half, u_end, v_end, forces)
+        self.U_u, self.V_u, self.U_l, self.V_l = Uu, Vu, Ul, Vl
+        lu.E = 0.5 * c.upper.M * Vu * Vu + 0.5 * c.upper.K * Uu * Uu  # (3.5), J
+        ll.E = 0.5 * c.lower.M * Vl * Vl + 0.5 * c.lower.K * Ul * Ul
+        if n_ulo or n_uhi or n_llo or n_lhi:
             ku, kl, pc = c.kern_u, c.kern_l, self.proj_counts
-            pc[('u', ku.code_lo)] += r.n_ulo
-            pc[('u', ku.code_hi)] += r.n_uhi
-            pc[('l', kl.code_lo)] += r.n_llo
-            pc[('l', kl.code_hi)] += r.n_lhi
-        self.lock_steps += r.n_lock
-        return StepReport(r.proj_u, r.proj_l, self._update_main())
+            pc[('u', ku.code_lo)] += n_ulo
+            pc[('u', ku.code_hi)] += n_uhi
+            pc[('l', kl.code_lo)] += n_llo
+            pc[('l', kl.code_hi)] += n_lhi
+        self.lock_steps += n_lock
+        return StepReport(pu, pl, self._update_main())
 
     # -- the main piston, (2.9)-(2.12) -----------------------------------------
     def _update_main(self) -> bool:
