@@ -174,7 +174,6 @@ class _Rules(NamedTuple):
     """The settings as the hot path uses them, derived once per change."""
 
     timeout_ns: float  # input_timeout, ns (inf: never stale)
-    tick_s: float  # tick period, s
     max_u: float  # m
     max_v: float  # m/s
     cap: float  # max_substeps (inf: unbounded)
@@ -235,16 +234,13 @@ class LiveStepper:
             timeout_ns = int(settings.input_timeout * 1e9)
             self._rules = _Rules(
                 timeout_ns=timeout_ns,
-                tick_s=1.0 / settings.publish_rate,
                 max_u=settings.max_displacement,
                 max_v=settings.max_velocity,
                 cap=settings.max_substeps,
                 carry_limit=(timeout_ns + settings.max_substeps * dt_ns) // dt_ns,
             )
         else:
-            self._rules = _Rules(
-                math.inf, 1.0 / settings.publish_rate, math.inf, math.inf, math.inf, math.inf
-            )
+            self._rules = _Rules(math.inf, math.inf, math.inf, math.inf, math.inf)
 
     def set_params(self, params: ModelParams) -> None:
         """Use new physical parameters from the next tick or sample (or reset) on."""
