@@ -53,3 +53,4 @@ damper_node:
     step_on: "timer"  # what advances the model: timer (a tick at publish_rate) or input (every accepted sample steps by its own elapsed time and publishes at once)
     diagnostics_period: 1.0  # period of the /diagnostics status [s]
     energy_every: 1  # publish energy/upper and energy/lower with every Nth force (1: with every one); force is published every tick
+    max_force: 0.0  # the rig's force limit: a published force beyond it is clamped to it, counted and reported as ERROR; 0 turns it off (the default, so that it never hides a model defect) [N]

@@ -330,3 +330,20 @@ def test_sample_knots_hold_when_stale_and_resume_without_impulse():
         out = st.on_tick(t + 101 * MS + j * MS + 200_000)
     assert st.counters.reanchors == 1 and not st.stale
     assert abs(out.F - F_rest) < 1.0  # a translation, not a 20 mm step in 1 ms
+
+
+def test_max_force_clamps_counts_and_reports_and_is_off_by_default():
+    samples = case_samples(2, 400)  # peaks near 806 N
+    free = Driver()
+    free.lockstep(samples)
+    assert max(map(abs, free.F)) > 600.0 and free.st.counters.forces_clamped == 0
+    d = Driver(max_force=500.0)
+    d.lockstep(samples)
+    assert max(map(abs, d.F)) == 500.0
+    clamped = [a for a, b in zip(d.F, free.F) if abs(b) > 500.0]
+    assert clamped and all(a == math.copysign(500.0, b)
+                           for a, b in zip(d.F, free.F) if abs(b) > 500.0)
+    assert all(a == b for a, b in zip(d.F, free.F) if abs(b) <= 500.0)  # below it: untouched
+    assert d.st.counters.forces_clamped == len(clamped)
+    h = d.health(T0 + 400 * MS)
+    assert h.level == ERROR and any('clamped at max_force = 500 N' in m for m in h.messages)

@@ -415,6 +415,14 @@ class NodeSettings:
         lo=1,
         hi=1_000_000,
     )
+    max_force: float = _p(
+        0.0,
+        'N',
+        "the rig's force limit: a published force beyond it is clamped to it, counted and "
+        'reported as ERROR; 0 turns it off (the default, so that it never hides a model defect)',
+        'node',
+        **_NONNEG,
+    )
 
     def __post_init__(self) -> None:
         for spec in NODE_SPECS:

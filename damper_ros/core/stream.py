@@ -46,6 +46,7 @@ The rules (each one is a method of its own below):
 * The clock going backwards, or a reset, re-anchors the model at rest at the
   latest sample.
 * A non-finite output (never expected) is suppressed and re-anchors the model.
+* With ``max_force`` set, a force beyond it is clamped to it, counted and reported as ERROR.
 """
 
 from __future__ import annotations
@@ -127,6 +128,7 @@ class StreamCounters:
     reanchors: int = 0
     clock_jumps: int = 0
     model_faults: int = 0
+    forces_clamped: int = 0
     published: int = 0
 
     def copy(self) -> 'StreamCounters':
@@ -459,6 +461,10 @@ class LiveStepper:
             self._log(ERROR, 'non-finite model output: nothing published, model re-anchored')
             self._reset_requested = True
             return None
+        limit = self.settings.max_force
+        if limit and abs(F) > limit:  # the rig's safety limit (0: off)
+            F = math.copysign(limit, F)
+            self.counters.forces_clamped += 1
         self.counters.published += 1
         return Output(self.model_ns, F, E_u, E_l)
 
@@ -506,6 +512,10 @@ class LiveStepper:
         if period.model_faults:
             level = ERROR
             msgs.append('non-finite model output suppressed')
+        if period.forces_clamped:
+            level = ERROR
+            msgs.append(f'{period.forces_clamped} forces clamped at max_force = '
+                        f'{self.settings.max_force:g} N')
         return Health(level, state, msgs)
 
     def projections(self) -> dict[str, int]:

@@ -82,6 +82,7 @@ def build_status(
         'reanchors': str(s.reanchors),
         'clock_jumps': str(s.clock_jumps),
         'model_faults': str(s.model_faults),
+        'forces_clamped': str(s.forces_clamped),
     }
     status = DiagnosticStatus(
         level=bytes([level]),
