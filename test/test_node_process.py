@@ -166,3 +166,12 @@ def test_parameter_file_for_another_node_is_warned_about(domain_id, tmp_path):
     finally:
         code, _, _, err = stop(proc, signal.SIGINT)
     assert code == 0
+
+
+def test_help_prints_the_usage_and_exits_0_without_starting_the_node():
+    exe = node_command()[:-1]  # without '--ros-args'
+    r = subprocess.run([*exe, '--help'], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    for text in ('usage: damper_node', '--params-file', 'max_force', 'docs/PARAMETERS.md'):
+        assert text in r.stdout, text
+    assert 'damper model ready' not in r.stderr  # no node was started

@@ -55,7 +55,14 @@ from .parameters import (
     warn_foreign_parameter_files,
 )
 from .spin import spin, StopRequest
-from ..core.params import ModelParams, NODE_NAME, NodeSettings, SPECS, validate_settings
+from ..core.params import (
+    default_parameter_file,
+    ModelParams,
+    NODE_NAME,
+    NodeSettings,
+    SPECS,
+    validate_settings,
+)
 from ..core.stream import ERROR, LiveStepper, Output, WARN
 
 __all__ = ['DamperNode', 'ParameterStartupError', 'main']
@@ -263,8 +270,32 @@ class DamperNode(Node):
 # ----------------------------------------------------------------------
 
 
+def usage() -> str:
+    """Return the command's usage: ROS arguments, the parameter file, the parameters, the docs."""
+    settings = ', '.join(spec.name for spec in SPECS.values() if spec.group == 'node')
+    return (
+        'usage: damper_node [-h] [--ros-args [--params-file FILE] [-p NAME:=VALUE] '
+        '[-r FROM:=TO] ...]\n\n'
+        'The sub-piston oil damper (Watanabe & Yoshikawa 2024) as a live force source: it '
+        "subscribes 'displacement'\n(std_msgs/Float64, m) and publishes 'force' (N), "
+        "'energy/upper', 'energy/lower' (J) and /diagnostics;\nservice '~/reset'.\n\n"
+        '  --params-file FILE  a ROS 2 parameter file, keyed by the node name or /**\n'
+        f'                      (every default: {default_parameter_file()})\n'
+        '  -p NAME:=VALUE      one parameter; a double needs a decimal point (25240.0)\n'
+        '  -r __ns:=/rig/fl    a namespace; -r displacement:=/my/topic remaps a topic\n\n'
+        f'node settings: {settings}\n'
+        'model parameters: Table 1 of the paper, the initial values and dt.  Units, defaults and\n'
+        'ranges: docs/PARAMETERS.md, or `ros2 param describe /damper_node NAME`.\n'
+    )
+
+
 def main(args: Optional[list[str]] = None) -> int:
-    """``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0)."""
+    """``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0); ``-h``: usage."""
+    argv = sys.argv if args is None else list(args)
+    own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
+    if '-h' in own or '--help' in own:
+        print(usage())
+        return 0
     stop = StopRequest()  # first: a signal during start-up is honoured too
     participant_note = participant.apply()  # before the DDS participant exists
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
