@@ -186,9 +186,7 @@ class SampleClock:
             if self._misfits >= self.MISFIT_RUN:  # the clock no longer fits: a change of rate
                 self.resyncs += 1
                 self._restart()
-                self._prev = (k, stamp_ns)
-                self.env.add(k, stamp_ns)
-                return stamp_ns
+                return self.update(k, stamp_ns)  # the first point of a new fit: the stamp
         else:
             self._misfits = 0
         out = self._out
