@@ -19,7 +19,7 @@ A simulated publisher samples at known instants and stamps each sample when it p
 a small jitter on every stamp, 5 % of the samples 0-2 ms late, as a real controller's are.
 """
 
-from damper_ros.core.stamps import OffsetEstimator, SampleClock
+from damper_ros.core.stamps import LowerEnvelope, OffsetEstimator, SampleClock
 import numpy as np
 import pytest
 
@@ -73,7 +73,8 @@ def test_clock_with_a_fixed_rate_and_before_the_lock_gives_the_stamps():
     s = stamps(true, rng)
     c = SampleClock(rate_hz=1000.0)
     out = run(c, ks, s)
-    assert list(out[:100]) == s[:100]  # not locked yet: the stamps themselves
+    first = LowerEnvelope.MIN_POINTS - 1
+    assert list(out[:first]) == s[:first]  # before the first fit: the stamps themselves
     assert np.abs(out[1000:] - true[1000:]).max() <= 20_000
     assert c.state().rate_hz == 1000.0
 
@@ -104,8 +105,10 @@ def test_an_irregular_publisher_is_not_locked_and_keeps_its_stamps():
     s = stamps(true, rng)
     c = SampleClock()
     out = run(c, ks, s)
-    assert not c.state().locked and c.state().residual_ns > 500_000
-    assert list(out) == s  # the caller falls back to the source stamps
+    assert not c.state().locked and c.state().residual_ns > 10 * P  # many periods
+    # a few early fits on a handful of points may pass; once the window holds the walk, the
+    # stamps themselves (the caller falls back to the source stamps)
+    assert list(out[500:]) == s[500:]
 
 
 def test_offset_estimator_maps_an_offset_drifting_clock_and_never_into_the_future():
@@ -123,3 +126,19 @@ def test_offset_estimator_maps_an_offset_drifting_clock_and_never_into_the_futur
     # after the first fit: the sample's instant plus the least transport delay, within 20 us
     err = mapped[1000:] - (local_true[1000:] + 50_000)
     assert np.abs(err).max() <= 20_000, np.abs(err).max()
+
+
+def test_a_stalled_publisher_keeps_its_clock():
+    """A controller stalls for 30 ms every 200 ms and then publishes its backlog at once."""
+    rng = np.random.default_rng(7)
+    ks = np.arange(6000)
+    true = T0 + ks * P
+    s = np.array(stamps(true, rng), dtype=np.int64)
+    for start in range(300, len(ks), 200):
+        stall = slice(start, start + 30)
+        s[stall] = np.maximum(s[stall], true[start] + 30 * P + np.arange(30) * 10_000)
+    c = SampleClock()
+    out = run(c, ks, [int(x) for x in s])
+    assert c.state().locked and c.state().resyncs == 0
+    assert np.abs(out[1000:] - true[1000:]).max() <= 20_000
+    assert np.max(s[1000:] - true[1000:]) >= 29 * P  # what the stamps alone would give

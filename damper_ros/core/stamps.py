@@ -25,9 +25,12 @@ lie on the *lower envelope* of its stamps:
   the lowest point of the window.
 * :class:`SampleClock` recovers sample k's instant ``t(k) = a + b k`` from (sequence number,
   source stamp) pairs, with a bounded slew so that consecutive sample times stay regular.  A
-  pause, a restarted sequence or a lasting misfit (a change of rate) re-synchronises it; a
-  publisher whose stamps fit no clock (residuals beyond a bound) is not locked, and the
+  restarted sequence, a pause or a change of rate (stamps that stay off the clock)
+  re-synchronises it; a stall's backlog (late, but published at once) does not.  A publisher
+  whose stamps fit no clock (an envelope beyond a bound of a line) is not locked, and the
   caller falls back to the source stamps.
+* :class:`SequenceTracker` counts lost samples from gaps in the sequence numbers.
+* :class:`SampleTimes` is the policy of ``input_stamp`` built from these.
 * :class:`OffsetEstimator` maps a source clock (another host's, unsynchronised and drifting)
   onto the receiver's: the lower envelope of ``receipt - source`` against ``receipt``, so that
   no sample time lies in the receiver's future.
@@ -39,11 +42,21 @@ sized times lose no precision.  No rclpy.
 from __future__ import annotations
 
 from collections import deque
+import math
 from typing import NamedTuple, Optional
 
 import numpy as np
 
-__all__ = ['ClockState', 'LowerEnvelope', 'OffsetEstimator', 'SampleClock']
+__all__ = [
+    'ClockState',
+    'LowerEnvelope',
+    'OffsetEstimator',
+    'SampleClock',
+    'SampleTimes',
+    'SequenceTracker',
+    'STAMP_MODES',
+    'StampState',
+]
 
 
 class LowerEnvelope:
@@ -53,8 +66,13 @@ class LowerEnvelope:
     ``window`` points are kept; every ``block`` points the line is refitted: least squares
     through the lowest point of each block (with the residuals of the previous slope), then
     lowered to the lowest point of the window.  ``slope`` fixes ``b``.  ``spread`` is the
-    90th percentile of the points' heights above the line.
+    90th percentile of the points' heights above the line (the jitter), ``fit_error`` that
+    of the blocks' lowest points (how well the envelope is a line).  The first fit comes at
+    ``MIN_POINTS``, with blocks of a quarter of the points (at most ``block``), so a line is
+    there early and sharpens as the window fills.
     """
+
+    MIN_POINTS = 16
 
     def __init__(self, window: int, block: int, slope: Optional[float] = None) -> None:
         self.window, self.block, self.fixed = window, block, slope
@@ -66,7 +84,7 @@ class LowerEnvelope:
         self._y: deque = deque(maxlen=self.window)
         self._origin: Optional[tuple[int, int]] = None
         self._since_fit = 0
-        self.a = self.b = self.spread = None
+        self.a = self.b = self.spread = self.fit_error = None
 
     def __len__(self) -> int:
         return len(self._x)
@@ -84,10 +102,11 @@ class LowerEnvelope:
         self._x.append(x - x0)
         self._y.append(y - y0)
         self._since_fit += 1
-        if self._since_fit >= self.block and len(self._x) >= 4 * self.block:
-            self._fit()
+        count = len(self._x)
+        if count >= self.MIN_POINTS and self._since_fit >= min(self.block, count // 4):
+            self._fit(min(self.block, count // 4))
 
-    def _fit(self) -> None:
+    def _fit(self, block: int) -> None:
         self._since_fit = 0
         X = np.fromiter(self._x, dtype=float, count=len(self._x))
         Y = np.fromiter(self._y, dtype=float, count=len(self._y))
@@ -97,9 +116,9 @@ class LowerEnvelope:
             b = self.b
         else:
             b = float(np.median(np.diff(Y) / np.maximum(np.diff(X), 1e-300)))
-        n = len(X) // self.block * self.block
-        Xb = X[len(X) - n:].reshape(-1, self.block)
-        Yb = Y[len(Y) - n:].reshape(-1, self.block)
+        n = len(X) // block * block
+        Xb = X[len(X) - n:].reshape(-1, block)
+        Yb = Y[len(Y) - n:].reshape(-1, block)
         for _ in range(2 if self.fixed is None else 1):  # the block minima move with the slope
             idx = np.argmin(Yb - b * Xb, axis=1)
             xm = Xb[np.arange(len(idx)), idx]
@@ -110,6 +129,8 @@ class LowerEnvelope:
         low = float(r.min())
         self.a, self.b = low, b
         self.spread = float(np.percentile(r - low, 90))
+        # how well the envelope is a line: the blocks' lowest points above it
+        self.fit_error = float(np.percentile(ym - b * xm - low, 90))
 
     def value(self, x: int) -> float:
         """Return the line's y at ``x`` (absolute units)."""
@@ -122,7 +143,8 @@ class ClockState(NamedTuple):
 
     locked: bool
     rate_hz: float  # the estimated (or fixed) sample rate; 0 before the first fit
-    residual_ns: float  # the stamps' spread above the fitted clock (90th percentile)
+    residual_ns: float  # the envelope's distance from the clock (90th percentile of blocks)
+    jitter_ns: float  # the stamps' spread above the clock (90th percentile)
     resyncs: int
 
 
@@ -131,20 +153,22 @@ class SampleClock:
     Sample k's instant from (sequence number k, source stamp s) pairs of a fixed-rate writer.
 
     :meth:`update` returns the sample time: the fitted clock when locked, else the stamp.
-    ``rate_hz`` fixes the rate (0: estimate it).  Locked means a fit whose spread is at most
-    ``max_residual_ns``.  The output moves at most ``slew`` (relative) per sample from the
-    previous sample time plus one period, so consecutive sample times stay regular.
+    ``rate_hz`` fixes the rate (0: estimate it).  Locked means an envelope within
+    ``max_residual`` periods of a line: a regular publisher's on-time stamps lie on its
+    clock whatever its publish jitter and stalls, an irregular one's wander off by many.
+    The output moves at most ``slew`` (relative) per sample from the previous sample time
+    plus one period, so consecutive sample times stay regular.
     """
 
-    #: A stamp this many periods after the previous one is a pause: re-synchronise.
-    PAUSE_PERIODS = 20
-    #: This many samples in a row off the clock by more than 4 ``max_residual_ns``: re-synchronise.
-    MISFIT_RUN = 20
+    #: Stamps off the clock (later than 4 ``max_residual``, or earlier than one) for this many
+    #: periods of stamp time are a pause or a change of rate: re-synchronise.  The backlog of a
+    #: stalled publisher is late too, but published at one instant, and returns to the line.
+    MISFIT_PERIODS = 20
 
     def __init__(self, rate_hz: float = 0.0, window: int = 2000, block: int = 50,
-                 max_residual_ns: float = 500_000.0, slew: float = 5e-4) -> None:
+                 max_residual: float = 1.0, slew: float = 5e-4) -> None:
         self.period = 1e9 / rate_hz if rate_hz > 0 else None
-        self.max_residual, self.slew = max_residual_ns, slew
+        self.max_residual_periods, self.slew = max_residual, slew
         self.env = LowerEnvelope(window, block, slope=self.period)
         self.resyncs = 0
         self._restart()
@@ -153,42 +177,50 @@ class SampleClock:
         self.env.reset()
         self._prev: Optional[tuple[int, int]] = None  # (k, stamp) of the previous sample
         self._out: Optional[tuple[int, float]] = None  # (k, time) of the previous locked output
-        self._misfits = 0
+        self._misfit_since: Optional[int] = None  # the stamp that began a run off the clock
 
     @property
     def locked(self) -> bool:
         """Return True if the stamps fit a clock (the output is the fitted clock)."""
-        return self.env.ready and self.env.spread <= self.max_residual
+        return self.env.ready and self.env.fit_error <= self.max_residual
+
+    @property
+    def max_residual(self) -> float:
+        """Return the bound on the stamps' spread, ns (``max_residual`` periods)."""
+        b = self.env.b if self.env.ready else self.period
+        return self.max_residual_periods * b if b else math.inf
 
     def state(self) -> ClockState:
         """Return the state for diagnostics."""
         b = self.env.b if self.env.ready else self.period
+        ready = self.env.ready
         return ClockState(self.locked, 1e9 / b if b else 0.0,
-                          self.env.spread if self.env.ready else 0.0, self.resyncs)
+                          self.env.fit_error if ready else 0.0,
+                          self.env.spread if ready else 0.0, self.resyncs)
 
     def update(self, k: int, stamp_ns: int) -> int:
         """Take sample ``k``'s source stamp; return the sample's time, ns."""
         prev = self._prev
-        if prev is not None:
-            spacing = self.env.b if self.env.ready else (self.period or 0.0)
-            if k <= prev[0] or (spacing and stamp_ns - prev[1] > self.PAUSE_PERIODS * spacing
-                                * (k - prev[0])):
-                self.resyncs += 1  # a restarted sequence or a pause
-                self._restart()
+        if prev is not None and k <= prev[0]:
+            self.resyncs += 1  # a restarted sequence
+            self._restart()
         self._prev = (k, stamp_ns)
         self.env.add(k, stamp_ns)
         if not self.locked:
             self._out = None
             return stamp_ns
-        target = min(self.env.value(k), float(stamp_ns))  # never after it was published
-        if target < stamp_ns - 4 * self.max_residual:
-            self._misfits += 1
-            if self._misfits >= self.MISFIT_RUN:  # the clock no longer fits: a change of rate
-                self.resyncs += 1
+        line = self.env.value(k)
+        late, bound = stamp_ns - line, self.max_residual
+        if late > 4 * bound or late < -bound:
+            if self._misfit_since is None:
+                self._misfit_since = stamp_ns
+            elif stamp_ns - self._misfit_since >= self.MISFIT_PERIODS * self.env.b:
+                self.resyncs += 1  # a pause or a change of rate
                 self._restart()
                 return self.update(k, stamp_ns)  # the first point of a new fit: the stamp
         else:
-            self._misfits = 0
+            self._misfit_since = None
+        target = min(line, float(stamp_ns))  # never after it was published
         out = self._out
         if out is None:
             t = target
@@ -207,19 +239,185 @@ class OffsetEstimator:
 
     The offset is the lower envelope of ``receipt - source`` (transport delay plus the clocks'
     offset; delays only add) against the receipt time, so it follows a drifting source clock;
-    a mapped time is never after its receipt.  Before the first fit the running minimum serves.
+    before the first fit the running minimum serves.  The offset in use follows that
+    estimate at most ``SLEW`` (relative, per source time) so that a newly seen shorter
+    delay does not shorten an interval between two samples; a mapped time is never after
+    its receipt.  :attr:`ready` after ``LowerEnvelope.MIN_POINTS`` messages.
     """
+
+    SLEW = 1e-3
 
     def __init__(self, window: int = 2000, block: int = 50) -> None:
         self.env = LowerEnvelope(window, block)
         self._min: Optional[int] = None
-        self.offset_ns: Optional[float] = None  # the offset last used, ns
+        self._last_source: Optional[int] = None
+        self.offset_ns: Optional[float] = None  # the offset in use, ns
 
-    def local(self, source_ns: int, receipt_ns: int) -> int:
-        """Return the receiver-clock time of a sample stamped ``source_ns``, received then."""
+    @property
+    def ready(self) -> bool:
+        """Return True once the estimate rests on enough messages."""
+        return len(self.env) >= LowerEnvelope.MIN_POINTS
+
+    def observe(self, source_ns: int, receipt_ns: int) -> None:
+        """Add a message stamped ``source_ns`` and received at ``receipt_ns``."""
         d = receipt_ns - source_ns
         self._min = d if self._min is None else min(self._min, d)
         self.env.add(receipt_ns, d)
-        offset = self.env.value(receipt_ns) if self.env.ready else float(self._min)
-        self.offset_ns = offset
-        return min(int(round(source_ns + offset)), receipt_ns)
+        estimate = self.env.value(receipt_ns) if self.env.ready else float(self._min)
+        if self.offset_ns is None or not self.ready:
+            self.offset_ns = estimate
+        else:
+            bound = self.SLEW * max(0, source_ns - self._last_source)
+            self.offset_ns += min(max(estimate - self.offset_ns, -bound), bound)
+        self._last_source = source_ns
+
+    def to_local(self, source_ns: float, receipt_ns: int) -> int:
+        """Return the receiver-clock time of the source time ``source_ns`` (after ``observe``)."""
+        return min(int(round(source_ns + self.offset_ns)), receipt_ns)
+
+    def local(self, source_ns: int, receipt_ns: int) -> int:
+        """Return the receiver-clock time of a sample stamped ``source_ns``, received then."""
+        self.observe(source_ns, receipt_ns)
+        return self.to_local(source_ns, receipt_ns)
+
+
+class SequenceTracker:
+    """
+    Lost samples: gaps in the publication sequence numbers, per publisher.
+
+    DDS numbers each writer's messages 1, 2, 3, ...; the message info does not name the
+    writer, so publishers are told apart by their sequences: a number continues the
+    sequence whose last number is the highest below it.  A number at or below every
+    sequence's last, or beyond ``MAX_GAP`` of it, starts a new sequence (a new or
+    restarted publisher); at most ``MAX_STREAMS`` are kept, the least recent is forgotten.
+    """
+
+    MAX_STREAMS = 8
+    MAX_GAP = 1 << 20
+
+    def __init__(self) -> None:
+        self.last: list[int] = []  # the last number of each sequence, most recent last
+        self.lost = 0
+
+    def add(self, k: int) -> int:
+        """Take sequence number ``k``; return the samples lost just before it (0 or more)."""
+        below = [i for i, last in enumerate(self.last) if last < k <= last + self.MAX_GAP]
+        if not below:
+            self.last.append(k)
+            if len(self.last) > self.MAX_STREAMS:
+                del self.last[0]
+            return 0
+        i = max(below, key=lambda j: self.last[j])
+        gap = k - self.last[i] - 1
+        del self.last[i]
+        self.last.append(k)
+        self.lost += gap
+        return gap
+
+
+#: The clock takes over from the source stamps after a sample stamped within this share of a
+#: period of the clock.
+SWITCH_TOLERANCE = 0.05
+#: What times a sample: the modes of ``input_stamp`` after ``auto`` is resolved.
+STAMP_MODES = ('clock', 'source', 'header', 'receipt')
+
+
+class StampState(NamedTuple):
+    """What :class:`SampleTimes` reports for diagnostics."""
+
+    mode: str  # the configured mode
+    in_use: str  # what timed the latest sample: clock, source, header, receipt (or locking)
+    rate_hz: float  # the publisher's sample rate (clock: the fit; 0 when unknown)
+    residual_ns: float  # the envelope's distance from the fitted clock (clock only)
+    jitter_ns: float  # the stamps' spread above the fitted clock (clock only)
+    resyncs: int  # re-synchronisations of the clock (pause, restart, change of rate)
+    offset_ns: float  # receipt minus source, the least (transport delay + clock offset)
+
+
+class SampleTimes:
+    """
+    A sample's time on the receiver's clock from its stamps: the policy of ``input_stamp``.
+
+    * ``clock``: the publisher's sample clock (:class:`SampleClock`) on the source stamps
+      and sequence numbers, mapped by the :class:`OffsetEstimator`.  Until the first fit
+      (``LowerEnvelope.MIN_POINTS`` samples, after a start or a re-synchronisation) a sample
+      has no time (None: the caller holds it back, as a late stamp would put it up to the
+      publisher's jitter off and its velocity with it).  Stamps that fit no clock (an
+      irregular publisher) are timed by their mapped source stamps, which is logged once;
+      the return to the clock waits for a sample stamped on time, so that no interval
+      between two samples is shortened by a late stamp.
+    * ``source``: the source stamp, mapped by the offset estimator (no time for the first
+      ``LowerEnvelope.MIN_POINTS`` samples, on which the offset's first estimate rests).
+    * ``header``: the message's own stamp, as it is (a stamped publisher's clock is the
+      receiver's, as ROS assumes for header stamps).
+    * ``receipt``: the receipt time.
+
+    ``log(level, message)`` receives the fallback and the return to the clock.
+    """
+
+    def __init__(self, mode: str, rate_hz: float = 0.0, log=None) -> None:
+        if mode not in STAMP_MODES:
+            raise ValueError(f"input_stamp {mode!r}: expected one of {', '.join(STAMP_MODES)}")
+        self.mode = mode
+        self.clock = SampleClock(rate_hz) if mode == 'clock' else None
+        self.offset = OffsetEstimator() if mode in ('clock', 'source') else None
+        self.sequences = SequenceTracker()
+        self.in_use = mode if mode in ('header', 'receipt') else 'source'
+        self._log = log or (lambda level, message: None)
+        self._fell_back = False
+        self._prev: Optional[tuple[int, int]] = None  # (seq, source stamp) of the last sample
+
+    def time_of(self, receipt_ns: int, source_ns: Optional[int] = None,
+                seq: Optional[int] = None, header_ns: Optional[int] = None) -> Optional[int]:
+        """Return the sample's time, ns (None: not yet); unused stamps may be None."""
+        mode = self.mode
+        if mode == 'receipt' or (mode != 'header' and source_ns is None):
+            return receipt_ns
+        if mode == 'header':
+            return header_ns
+        self.offset.observe(source_ns, receipt_ns)
+        if mode == 'source' or seq is None:
+            if not self.offset.ready:
+                self.in_use = 'locking'
+                return None  # the offset rests on a handful of delays yet
+            self.in_use = 'source'
+            return self.offset.to_local(source_ns, receipt_ns)
+        c = self.clock
+        t = c.update(seq, source_ns)
+        prev, self._prev = self._prev, (seq, source_ns)
+        if not (c.env.ready and self.offset.ready):
+            self.in_use = 'locking'
+            return None
+        locked = c.locked
+        if locked and self.in_use != 'clock' and prev is not None:
+            # from the source stamps to the clock only after a stamp on time
+            locked = prev[1] - c.env.value(prev[0]) <= SWITCH_TOLERANCE * c.env.b
+            t = t if locked else source_ns
+        if locked:
+            if self._fell_back:
+                self._fell_back = False
+                self._log(0, 'input_stamp clock: the stamps fit a clock again; '
+                             'sample times from the clock')
+            self.in_use = 'clock'
+        else:
+            self.in_use = 'source'
+            if c.env.ready and not self._fell_back:
+                self._fell_back = True
+                self._log(1, f'input_stamp clock: the stamps fit no clock (residual '
+                             f'{c.env.fit_error * 1e-3:.0f} us > {c.max_residual * 1e-3:.0f} us): '
+                             'sample times from the source stamps')
+        return self.offset.to_local(t, receipt_ns)
+
+    def state(self) -> StampState:
+        """Return the state for diagnostics."""
+        c = self.clock.state() if self.clock is not None else None
+        return StampState(
+            self.mode,
+            self.in_use,
+            c.rate_hz if c is not None else 0.0,
+            c.residual_ns if c is not None else 0.0,
+            c.jitter_ns if c is not None else 0.0,
+            c.resyncs if c is not None else 0,
+            self.offset.offset_ns if self.offset is not None and self.offset.offset_ns is not None
+            else 0.0,
+        )
