@@ -54,3 +54,11 @@ damper_node:
     diagnostics_period: 1.0  # period of the /diagnostics status [s]
     energy_every: 1  # publish energy/upper and energy/lower with every Nth force (1: with every one); force is published every tick
     max_force: 0.0  # the rig's force limit: a published force beyond it is clamped to it, counted and reported as ERROR; 0 turns it off (the default, so that it never hides a model defect) [N]
+    input_type: "float64"  # the displacement message: float64 (std_msgs/Float64 on displacement) or joint_state (sensor_msgs/JointState on joint_states, as ros2_control's joint_state_broadcaster publishes it: position of joint_name, sampled at header.stamp)
+    input_stamp: "auto"  # what times a sample: clock (the publisher's sample clock recovered from the DDS source stamps and sequence numbers), source (the source stamps), header (header.stamp, joint_state only), receipt (the arrival); auto: clock for float64, header for joint_state
+    input_rate: 0.0  # the publisher's sample rate for input_stamp clock (0: estimated from the stamps) [Hz]
+    joint_name: ""  # the JointState entry that is u_m ('': the message's only entry)
+    wrench_topic: ""  # publish geometry_msgs/WrenchStamped here, stamped with the model time of the force, the force on the rod (-F_d) on wrench_axis ('': off)
+    wrench_frame: ""  # header.frame_id of the WrenchStamped
+    wrench_axis: "z"  # the WrenchStamped force axis that carries -F_d
+    effort_topic: ""  # publish std_msgs/Float64MultiArray [-F_d] here, the effort command of a ros2_control forward command controller (e.g. /effort_controller/commands; '': off)

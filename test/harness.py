@@ -52,7 +52,9 @@ class Harness:
         executor: str = 'single_threaded',
     ) -> None:
         self.context = context
-        params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
+        # the node is built for the executor that spins it (its input path depends on it)
+        overrides = {'executor': executor, **(overrides or {})}
+        params = [Parameter(k, value=v) for k, v in overrides.items()]
         if sim_time:
             params.append(Parameter('use_sim_time', value=True))
         cli = ['--ros-args'] + sum((['-r', r] for r in (remaps or [])), []) if remaps else None
@@ -151,7 +153,12 @@ class Harness:
         """Publish one sample and spin until the node has counted it (accepted or a rejection)."""
         before = self.node.stepper.counters.received
         self.pub_u.publish(Float64(data=u))
-        self.spin_until(lambda: self.node.stepper.counters.received > before, 5.0, f'sample {u!r}')
+        self.spin_until(lambda: self._taken(before), 5.0, f'sample {u!r}')
+
+    def _taken(self, before: int) -> bool:
+        """Return True once the node has taken a sample beyond ``before`` (taking it now)."""
+        self.node.take_samples()  # what the node's next tick would do first
+        return self.node.stepper.counters.received > before
 
     def wait_outputs(self, count: int, timeout: float = 5.0) -> None:
         self.spin_until(

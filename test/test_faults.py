@@ -28,6 +28,7 @@ import subprocess
 import sys
 import time
 
+from damper_ros.core.stamps import LowerEnvelope
 from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
@@ -184,7 +185,10 @@ def test_non_finite_huge_and_jumping_samples(setup):
     )
     kv = w.diags[-1][2]
     assert int(kv['rejected_nonfinite']) == 3 and int(kv['rejected_displacement']) == 3
-    assert int(kv['rejected_velocity']) == 1 and int(kv['samples_accepted']) == 293
+    assert int(kv['rejected_velocity']) == 1
+    # the first samples are held back while the node fits the publisher's sample clock
+    assert int(kv['samples_accepted']) + int(kv['samples_locking']) == 293
+    assert 0 < int(kv['samples_locking']) < 20 and kv['input_stamp_in_use'] == 'clock'
     assert any(
         level == 1 and 'rejected' in msg
         for level, msg, _ in [(ord(a), b, c) for a, b, c in w.diags]
@@ -217,13 +221,16 @@ def test_duplicates_bursts_and_20k_per_second(setup):
     kv = w.diags[-1][2]
     received, accepted = int(kv['samples_received']), int(kv['samples_accepted'])
     rejected = sum(
-        int(kv[k]) for k in ('rejected_nonfinite', 'rejected_displacement', 'rejected_velocity')
+        int(kv[k]) for k in ('rejected_nonfinite', 'rejected_displacement', 'rejected_velocity',
+                             'rejected_order', 'rejected_message')
     )
+    held = int(kv['samples_locking'])  # while the sample clock is fitted (again)
     # every sample that reached the node is accounted for; what did not was dropped by QoS
     # (20k/s is beyond what a 2-core machine sustains without loss: see BENCHMARKS.md)
-    assert accepted + rejected == received <= sent
+    assert accepted + rejected + held == received <= sent
+    assert received + int(kv['samples_lost']) == sent  # and each lost one is counted
     assert received >= 0.5 * sent
-    assert int(kv['duplicate_samples']) >= 99
+    assert int(kv['duplicate_samples']) >= 99 - LowerEnvelope.MIN_POINTS  # some held back
     assert w.all_finite() and max(abs(F) for F in w.outputs['force']) < 2e4
 
 
@@ -325,7 +332,11 @@ def test_parameter_attacks_through_the_service(setup):
     n0 = len(w.outputs['force'])
     w.stream(ramp(200, start=0.01))
     w.spin_until(
-        lambda: int(w.diags[-1][2]['samples_accepted']) >= accepted0 + 190, 10.0, 'the new samples'
+        # after the pause the sample clock is fitted again on the first few (held back)
+        lambda: int(w.diags[-1][2]['samples_accepted'])
+        >= accepted0 + 190 - LowerEnvelope.MIN_POINTS,
+        10.0,
+        'the new samples',
     )
     w.spin_until(lambda: len(w.outputs['force']) > n0 + 100, 10.0, 'outputs of the new stream')
     assert w.all_finite() and proc.poll() is None

@@ -46,17 +46,16 @@ class Driver:
         self.logs = []
         self.st = LiveStepper(
             ModelParams(),
-            NodeSettings(**settings),
+            NodeSettings(**{'input_stamp': 'receipt', **settings}),  # times are receipt times
             log=lambda level, msg: self.logs.append((level, msg)),
         )
         self.F = []
         self.mark = self.st.counters.copy()
 
     def tick(self, t):
-        out = self.st.on_tick(t)
-        if out is not None:
-            self.F.append(out.F)
-        return out
+        outs = self.st.on_tick(t)
+        self.F.extend(o.F for o in outs)
+        return outs[-1] if outs else None
 
     def sample(self, t, u):
         verdict, out = self.st.on_sample(t, u)
@@ -275,7 +274,7 @@ def test_sample_knots_with_jittered_arrivals_equal_the_replay_on_the_stamps(step
             while k < n and arrive[k] <= tick:
                 st.on_sample(stamps[k], u[k])
                 k += 1
-            outs.append(st.on_tick(tick))
+            outs.extend(st.on_tick(tick))
     outs = [o for o in outs if o is not None]
     ref = run_samples(ModelParams(), [(t - T0) * 1e-9 for t in stamps], u)
     idx = np.array([(o.t_ns - T0) // ModelParams().dt_ns for o in outs])
@@ -292,7 +291,7 @@ def test_sample_knots_with_jittered_arrivals_equal_the_replay_on_the_stamps(step
             while k < n and arrive[k] <= tick:
                 rt.on_sample(int(arrive[k]), u[k])
                 k += 1
-            o = rt.on_tick(tick)
+            o = (rt.on_tick(tick) or [None])[-1]
             if o is not None and k:
                 j = min((stamps[k - 1] - T0) // ModelParams().dt_ns, len(ref) - 1)
                 worst = max(worst, abs(o.F - ref['F_d'][j]))
@@ -310,7 +309,7 @@ def test_sample_knots_refuse_an_earlier_sample_and_restart_on_a_new_timeline():
     # a bag loop: the stamps start over, 10 s earlier
     back = T0 - 10_000_000_000
     assert st.on_sample(back, 0.0)[0] is Verdict.ACCEPTED
-    out = st.on_tick(T0 + 50 * MS)
+    out, = st.on_tick(T0 + 50 * MS)
     assert st.counters.clock_jumps == 1 and out.t_ns == back and st.damper.n == 0
 
 
@@ -320,14 +319,14 @@ def test_sample_knots_hold_when_stale_and_resume_without_impulse():
     for k, x in enumerate(u):
         st.on_sample(T0 + k * MS, x)
         st.on_tick(T0 + k * MS + 200_000)
-    t = T0 + 100 * MS
+    t = T0 + 99 * MS  # the last sample
     for j in range(1, 101):  # 100 ms without samples: held, the model steps on to now
-        out = st.on_tick(t + j * MS)
-    assert st.stale and out.t_ns == t + 100 * MS
+        out, = st.on_tick(t + j * MS + 200_000)
+    assert st.stale and out.t_ns == t + 100 * MS + 200_000
     F_rest = st.damper.force(0.0)
     for j in range(2):  # resumed 20 mm away
         st.on_sample(t + 101 * MS + j * MS, u[-1] + 0.02)
-        out = st.on_tick(t + 101 * MS + j * MS + 200_000)
+        out, = st.on_tick(t + 101 * MS + j * MS + 200_000)
     assert st.counters.reanchors == 1 and not st.stale
     assert abs(out.F - F_rest) < 1.0  # a translation, not a 20 mm step in 1 ms
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 import math
 import os
+import re
 from typing import Any, Mapping
 
 __all__ = [
@@ -64,7 +65,8 @@ class Spec:
     One parameter: name, type, unit, default, allowed range, description.
 
     ``lo``/``hi`` bound the value; ``lo_open``/``hi_open`` make a bound strict.
-    ``choices`` lists the allowed strings of a string parameter.
+    ``choices`` lists the allowed strings of a string parameter (none: any string that
+    ``pattern`` matches in full).
     """
 
     name: str
@@ -79,12 +81,14 @@ class Spec:
     hi_open: bool = False
     choices: tuple[str, ...] = ()
     read_only: bool = False
+    pattern: str = ''
+    pattern_text: str = ''
 
     # -- text -------------------------------------------------------------
     def range_text(self) -> str:
         """Return the allowed range as text, e.g. ``(0, inf) kg`` or ``one of timer, input``."""
         if self.kind is str:
-            return 'one of ' + ', '.join(self.choices)
+            return 'one of ' + ', '.join(self.choices) if self.choices else self.pattern_text
         lo = '-inf' if self.lo == -_INF else _num(self.lo)
         hi = 'inf' if self.hi == _INF else _num(self.hi)
         left = '(' if (self.lo_open or self.lo == -_INF) else '['
@@ -132,7 +136,11 @@ class Spec:
                     f'expected an integer; allowed range {self.range_text()}'
                 )
         elif self.kind is str:
-            if not isinstance(value, str) or value not in self.choices:
+            if self.choices:
+                bad = not isinstance(value, str) or value not in self.choices
+            else:
+                bad = not isinstance(value, str) or re.fullmatch(self.pattern, value) is None
+            if bad:
                 raise ValueError(
                     f"parameter '{self.name}' = {value!r} is not allowed; "
                     f'allowed: {self.range_text()}'
@@ -175,6 +183,13 @@ def _p(default: Any, unit: str, description: str, group: str, **kw: Any) -> Any:
 _POS = {'lo': 0.0, 'lo_open': True}  # (0, inf)
 _NONNEG = {'lo': 0.0}  # [0, inf)
 _COUNT = {'lo': 1, 'hi': 10_000}  # a number of channels
+#: A topic name, or '' for off: ROS 2 topic name rules (letters, digits, _, /, ~ and {}
+#: substitutions; a token does not start with a digit).
+_TOPIC = {
+    'pattern': r'(~/|/)?[A-Za-z_{][A-Za-z0-9_{}]*(/[A-Za-z_{][A-Za-z0-9_{}]*)*|',
+    'pattern_text': "a topic name (relative, ~/private or /absolute), or '' for off",
+}
+_NAME = {'pattern': r'[^\x00-\x1f]{0,256}', 'pattern_text': 'a name of up to 256 characters'}
 
 
 @dataclass(frozen=True)
@@ -329,6 +344,12 @@ class ModelParams:
         return max(1, round(self.dt * 1e9))
 
 
+#: The displacement messages the node reads (``input_type``).
+INPUT_TYPES = ('float64', 'joint_state')
+#: What times a sample (``input_stamp``); see :mod:`damper_ros.core.stamps`.
+INPUT_STAMPS = ('auto', 'clock', 'source', 'header', 'receipt')
+
+
 @dataclass(frozen=True)
 class NodeSettings:
     """Settings of ``damper_node`` that are not part of the model."""
@@ -424,9 +445,80 @@ class NodeSettings:
         **_NONNEG,
     )
 
+    input_type: str = _p(
+        'float64',
+        '',
+        'the displacement message: float64 (std_msgs/Float64 on displacement) or joint_state '
+        "(sensor_msgs/JointState on joint_states, as ros2_control's joint_state_broadcaster "
+        'publishes it: position of joint_name, sampled at header.stamp)',
+        'node',
+        choices=INPUT_TYPES,
+        read_only=True,
+    )
+    input_stamp: str = _p(
+        'auto',
+        '',
+        "what times a sample: clock (the publisher's sample clock recovered from the DDS "
+        'source stamps and sequence numbers), source (the source stamps), header '
+        '(header.stamp, joint_state only), receipt (the arrival); auto: clock for float64, '
+        'header for joint_state',
+        'node',
+        choices=INPUT_STAMPS,
+        read_only=True,
+    )
+    input_rate: float = _p(
+        0.0,
+        'Hz',
+        "the publisher's sample rate for input_stamp clock (0: estimated from the stamps)",
+        'node',
+        lo=0.0,
+        hi=1.0e5,
+        read_only=True,
+    )
+    joint_name: str = _p(
+        '',
+        '',
+        "the JointState entry that is u_m ('': the message's only entry)",
+        'node',
+        read_only=True,
+        **_NAME,
+    )
+    wrench_topic: str = _p(
+        '',
+        '',
+        'publish geometry_msgs/WrenchStamped here, stamped with the model time of the force, '
+        "the force on the rod (-F_d) on wrench_axis ('': off)",
+        'node',
+        read_only=True,
+        **_TOPIC,
+    )
+    wrench_frame: str = _p(
+        '', '', 'header.frame_id of the WrenchStamped', 'node', read_only=True, **_NAME
+    )
+    wrench_axis: str = _p(
+        'z', '', 'the WrenchStamped force axis that carries -F_d', 'node',
+        choices=('x', 'y', 'z'), read_only=True,
+    )
+    effort_topic: str = _p(
+        '',
+        '',
+        'publish std_msgs/Float64MultiArray [-F_d] here, the effort command of a ros2_control '
+        "forward command controller (e.g. /effort_controller/commands; '': off)",
+        'node',
+        read_only=True,
+        **_TOPIC,
+    )
+
     def __post_init__(self) -> None:
         for spec in NODE_SPECS:
             spec.check(getattr(self, spec.name))
+
+    @property
+    def stamp_mode(self) -> str:
+        """Return the input_stamp in use: ``auto`` resolved by ``input_type``."""
+        if self.input_stamp == 'auto':
+            return 'header' if self.input_type == 'joint_state' else 'clock'
+        return self.input_stamp
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> 'NodeSettings':
@@ -510,7 +602,18 @@ def validate(p: ModelParams) -> None:
 
 
 def validate_settings(p: ModelParams, s: NodeSettings) -> None:
-    """Rules that relate node settings to the model (raise ValueError)."""
+    """Rules that relate node settings to the model and to each other (raise ValueError)."""
+    if s.input_stamp == 'header' and s.input_type != 'joint_state':
+        raise ValueError(
+            "parameter 'input_stamp' = 'header' is not allowed with input_type = "
+            f'{s.input_type!r}; allowed: auto, clock, source, receipt (a std_msgs/Float64 '
+            'has no header)'
+        )
+    if s.input_type == 'joint_state' and s.input_stamp in ('clock', 'source'):
+        raise ValueError(
+            f"parameter 'input_stamp' = {s.input_stamp!r} is not allowed with input_type = "
+            "'joint_state'; allowed: auto, header, receipt (a JointState says when it was sampled)"
+        )
     need = math.ceil(round(1e9 / s.publish_rate) / p.dt_ns - 1e-9)
     if s.max_substeps < need:
         raise ValueError(

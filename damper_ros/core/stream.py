@@ -60,6 +60,7 @@ from typing import Callable, NamedTuple, Optional
 from .inputs import PiecewiseLinearInput
 from .model import Damper, PROJ_CLOSED, PROJ_OPEN, StepReport
 from .params import ModelParams, NodeSettings
+from .stamps import SampleTimes
 
 __all__ = [
     'Health',
@@ -78,6 +79,9 @@ TRACK_KEEP = 1 << 16
 #: times are receipt times, so a sample is placed when the model can use it); ``sample``, at
 #: each sample's own time (the times are when the samples were taken).
 KNOT_MODES = ('tick', 'sample')
+#: At most this many tick periods are caught up by one late tick (one output each); a longer
+#: stall restarts the tick grid (the missed periods are counted as skipped).
+TICK_CATCHUP = 10
 #: How often a continuing stale input is logged again, ns.
 STALE_LOG_NS = 5_000_000_000
 #: Diagnostic levels, as diagnostic_msgs/DiagnosticStatus numbers them.
@@ -97,6 +101,10 @@ class Verdict(enum.Enum):
     DISPLACEMENT = 'rejected: abs(u_m) beyond max_displacement'
     VELOCITY = 'rejected: implies a speed beyond max_velocity'
     ORDER = 'rejected: not after the previous sample'
+    NO_JOINT = 'rejected: joint_name not in the message'
+    MISMATCH = 'rejected: name and position of different lengths'
+    NO_STAMP = 'rejected: header.stamp is zero'
+    LOCKING = 'held back: the sample clock is not fitted yet'
 
 
 class Output(NamedTuple):
@@ -118,10 +126,15 @@ class StreamCounters:
     rejected_displacement: int = 0
     rejected_velocity: int = 0
     rejected_order: int = 0
+    rejected_message: int = 0
+    samples_lost: int = 0
+    samples_locking: int = 0
     duplicates: int = 0
     ticks: int = 0
     ticks_without_sample: int = 0
     ticks_with_several: int = 0
+    ticks_caught_up: int = 0
+    ticks_skipped: int = 0
     overruns: int = 0
     steps: int = 0
     dropped_steps: int = 0
@@ -148,7 +161,7 @@ class StreamCounters:
     def rejected(self) -> int:
         """Return all rejected samples."""
         return (self.rejected_nonfinite + self.rejected_displacement + self.rejected_velocity
-                + self.rejected_order)
+                + self.rejected_order + self.rejected_message)
 
 
 class Health(NamedTuple):
@@ -180,6 +193,7 @@ class _Rules(NamedTuple):
     max_v: float  # m/s
     cap: float  # max_substeps (inf: unbounded)
     carry_limit: float  # steps of lag that timer mode carries before it drops
+    tick_ns: int  # the tick period, ns
 
 
 class LiveStepper:
@@ -199,8 +213,18 @@ class LiveStepper:
         log: Optional[LogFn] = None,
         trace: Optional[TraceFn] = None,
         backend: Optional[str] = None,
-        knots: str = 'tick',
+        knots: Optional[str] = None,
+        sim_time: bool = False,
     ) -> None:
+        self._log = log or (lambda level, message: None)
+        mode = settings.stamp_mode
+        if sim_time and mode in ('clock', 'source'):
+            # DDS source stamps are the writer's system clock, not /clock: time by receipt
+            self._log(OK, f'input_stamp {mode} with use_sim_time: sample times are the /clock '
+                          'time of their receipt (input_stamp receipt)')
+            mode = 'receipt'
+        self.times = SampleTimes(mode, settings.input_rate, log=self._log)
+        knots = knots or ('tick' if mode == 'receipt' else 'sample')
         if knots not in KNOT_MODES:
             raise ValueError(f"knots {knots!r}: expected one of {', '.join(KNOT_MODES)}")
         self.sample_knots = knots == 'sample'
@@ -209,7 +233,6 @@ class LiveStepper:
         self.counters = StreamCounters()
         self.live = live
         self.input_mode = settings.step_on == 'input'
-        self._log = log or (lambda level, message: None)
         self._trace = trace
         self.update_settings(settings)
         self._dt_ns = params.dt_ns
@@ -224,12 +247,14 @@ class LiveStepper:
         self.substeps_last = 0
         self._accepted_at_tick = 0
         self._stale_logged_ns: Optional[int] = None
+        self._grid: Optional[tuple[int, int, int]] = None  # (origin, index, time) of ticks
 
     # -- settings and parameters ---------------------------------------------------
     def update_settings(self, settings: NodeSettings) -> None:
         """Use new node settings from the next call on (``step_on`` is read-only)."""
         self.settings = settings
         dt_ns = self.params.dt_ns
+        tick_ns = max(1, round(1e9 / settings.publish_rate))
         # the shortest span a velocity check divides by: a tick (knots at ticks) or a step
         self._span_floor_s = dt_ns * 1e-9 if self.sample_knots else 1.0 / settings.publish_rate
         if self.live:
@@ -240,9 +265,10 @@ class LiveStepper:
                 max_v=settings.max_velocity,
                 cap=settings.max_substeps,
                 carry_limit=(timeout_ns + settings.max_substeps * dt_ns) // dt_ns,
+                tick_ns=tick_ns,
             )
         else:
-            self._rules = _Rules(math.inf, math.inf, math.inf, math.inf, math.inf)
+            self._rules = _Rules(math.inf, math.inf, math.inf, math.inf, math.inf, tick_ns)
 
     def set_params(self, params: ModelParams) -> None:
         """Use new physical parameters from the next tick or sample (or reset) on."""
@@ -254,6 +280,61 @@ class LiveStepper:
             self.params, self._pending = self._pending, None
 
     # -- input ---------------------------------------------------------------------
+    def on_message(
+        self, u: float, receipt_ns: int, source_ns: Optional[int] = None,
+        seq: Optional[int] = None, header_ns: Optional[int] = None,
+    ) -> tuple[Verdict, Optional[Output]]:
+        """
+        Take a displacement message: time it by ``input_stamp``, then :meth:`on_sample`.
+
+        ``receipt_ns`` is when it arrived (the receiver's clock), ``source_ns`` and ``seq``
+        its DDS source stamp and publication sequence number, ``header_ns`` its header stamp.
+        """
+        c = self.counters
+        if seq is not None:
+            c.samples_lost += self.times.sequences.add(seq)
+        t_ns = self.times.time_of(receipt_ns, source_ns, seq, header_ns)
+        if t_ns is None:
+            c.received += 1
+            c.samples_locking += 1
+            return Verdict.LOCKING, None
+        return self.on_sample(t_ns, u)
+
+    def on_joint_state(
+        self, names, positions, header_ns: int, receipt_ns: int,
+        source_ns: Optional[int] = None, seq: Optional[int] = None,
+    ) -> tuple[Verdict, Optional[Output]]:
+        """
+        Take a sensor_msgs/JointState: ``position`` of ``joint_name`` sampled at ``header_ns``.
+
+        A message without the joint (``joint_name`` '': with more or fewer than one entry),
+        with ``name`` and ``position`` of different lengths, or with a zero stamp is
+        rejected and counted (``rejected_message``).
+        """
+        joint = self.settings.joint_name
+        verdict = None
+        if len(names) != len(positions):
+            verdict = Verdict.MISMATCH
+        elif joint:
+            try:
+                i = list(names).index(joint)
+            except ValueError:
+                verdict = Verdict.NO_JOINT
+        elif len(names) == 1:
+            i = 0
+        else:
+            verdict = Verdict.NO_JOINT
+        if verdict is None and header_ns == 0:
+            verdict = Verdict.NO_STAMP
+        if verdict is not None:
+            c = self.counters
+            c.received += 1
+            c.rejected_message += 1
+            if seq is not None:
+                c.samples_lost += self.times.sequences.add(seq)
+            return verdict, None
+        return self.on_message(float(positions[i]), receipt_ns, source_ns, seq, header_ns)
+
     def on_sample(self, t_ns: int, u: float) -> tuple[Verdict, Optional[Output]]:
         """
         Accept or reject the sample ``u`` (m) taken at ``t_ns``.
@@ -300,16 +381,20 @@ class LiveStepper:
         return Verdict.ACCEPTED, None
 
     # -- stepping --------------------------------------------------------------------
-    def on_tick(self, now_ns: int) -> Optional[Output]:
+    def on_tick(self, now_ns: int) -> list[Output]:
         """
-        Advance the model along the input line towards ``now_ns``; return the tick's output.
+        Advance the model along the input line towards ``now_ns``; return the tick's outputs.
 
-        None before the first sample, or when the output is suppressed.
+        One output per tick period since the previous tick (:meth:`_ticks_due`): a timer
+        that woke too late for some periods still gives one force for each, at model times
+        spread evenly over the stretch stepped.  None before the first sample, or when an
+        output is suppressed.
         """
         c = self.counters
         c.ticks += 1
+        due = self._ticks_due(now_ns)
         if self.latest is None:
-            return None  # waiting for the first sample
+            return []  # waiting for the first sample
         self._apply_pending()
         new = c.accepted - self._accepted_at_tick  # input/tick alignment, for diagnostics
         self._accepted_at_tick = c.accepted
@@ -325,21 +410,49 @@ class LiveStepper:
             # the model stepped on with u_m held; the line restarts where the model is
             self._reanchor(u, at_ns=max(self.model_ns, t_sample) if self.sample_knots else None)
         self.stale = stale
-        if self.sample_knots:
-            if not self._restart_if_needed(now_ns, u, at_ns=t_sample):
-                if stale:
-                    self._track.push(now_ns, u)  # held: the model steps on to now
-                    self._advance_to(now_ns, carry=True)
-                else:
-                    self._advance_to(self._track.last[0], carry=True)  # to the latest sample
-            return self._output()
-        if not self._restart_if_needed(now_ns, u):
-            if new or stale:
-                self._track.push(now_ns, u)  # stale: u is the held value, the last knot's
-                self._advance_to(now_ns, carry=True)
-            else:
-                self._advance_to(self._track.last[0], carry=True)  # to the last knot, then wait
-        return self._output()
+        if self._restart_if_needed(now_ns, u, at_ns=t_sample if self.sample_knots else None):
+            out = self._output()
+            return [out] if out is not None else []
+        if stale or (new and not self.sample_knots):
+            self._track.push(now_ns, u)  # stale: u is the held value, the last knot's
+            target = now_ns
+        else:
+            target = self._track.last[0]  # the latest sample (sample knots) or the last knot
+        outs = []
+        start = self.model_ns
+        for j in range(1, due + 1):
+            self._advance_to(start + (target - start) * j // due, carry=True)
+            out = self._output()
+            if out is not None:
+                outs.append(out)
+        return outs
+
+    def _ticks_due(self, now_ns: int) -> int:
+        """
+        Return the tick periods since the previous tick (1 on time; more after a late wake).
+
+        The tick grid is the earliest wake seen, so a wake that lags it by 0.9 of a
+        period or more counts the periods it missed (rclpy's timer skips them); after more
+        than ``TICK_CATCHUP`` periods the grid restarts and the missed ones are counted in
+        ``ticks_skipped`` instead.
+        """
+        P = self._rules.tick_ns
+        grid = self._grid
+        if grid is None or now_ns < grid[2]:  # the first tick, or the clock went back
+            self._grid = (now_ns, 0, now_ns)
+            return 1
+        origin, index, _ = grid
+        if now_ns < origin + (index + 1) * P:
+            origin = now_ns - (index + 1) * P  # an earlier wake than any before: the grid
+        k = (now_ns - origin + P // 10) // P
+        due = k - index
+        if due > TICK_CATCHUP:
+            self.counters.ticks_skipped += due - 1
+            self._grid = (now_ns, 0, now_ns)
+            return 1
+        self.counters.ticks_caught_up += due - 1
+        self._grid = (origin, k, now_ns)
+        return due
 
     def _step_on_input(
         self, now_ns: int, u: float, previous: Optional[tuple[int, float]]
@@ -496,6 +609,13 @@ class LiveStepper:
         if period.rejected:
             level = max(level, WARN)
             msgs.append(f'{period.rejected} samples rejected')
+        if period.samples_lost:
+            level = max(level, WARN)
+            msgs.append(f'{period.samples_lost} samples lost (gaps in the publication sequence)')
+        times = self.times
+        if times.mode == 'clock' and times.in_use != 'clock' and times.clock.env.ready:
+            level = max(level, WARN)
+            msgs.append('input_stamp clock: the stamps fit no clock; timed by their source stamps')
         if period.dropped_steps:
             level = max(level, WARN)
             msgs.append(

@@ -48,12 +48,26 @@ def build_status(
     age = (now_ns - latest[0]) * 1e-9 if latest is not None else math.nan
     lag = stepper.lag_ns(now_ns)
     locked = stepper.anchored and d.locked
+    stamps = stepper.times.state()
     kv = {
         'state': health.state,
+        'input_type': stepper.settings.input_type,
+        'input_stamp': stamps.mode,
+        'input_stamp_in_use': stamps.in_use,
         'input_rate_hz': f'{rate(period.accepted):.1f}',
+        'sample_clock_rate_hz': f'{stamps.rate_hz:.3f}',
+        'sample_clock_residual_us': f'{stamps.residual_ns * 1e-3:.1f}',
+        'sample_clock_jitter_us': f'{stamps.jitter_ns * 1e-3:.1f}',
+        'sample_clock_resyncs': str(stamps.resyncs),
+        'stamp_offset_us': f'{stamps.offset_ns * 1e-3:.1f}',
         'input_age_s': f'{age:.4f}' if math.isfinite(age) else 'none',
+        'samples_lost': str(s.samples_lost),
+        'samples_locking': str(s.samples_locking),
         'step_on': stepper.settings.step_on,
         'tick_rate_hz': f'{rate(period.ticks):.1f}',
+        'publish_rate_hz': f'{rate(period.published):.1f}',
+        'ticks_caught_up': str(s.ticks_caught_up),
+        'ticks_skipped': str(s.ticks_skipped),
         'substeps_per_tick': str(stepper.substeps_last),
         'steps_per_s': f'{rate(period.steps):.0f}',
         'overruns': str(s.overruns),
@@ -66,6 +80,7 @@ def build_status(
         'rejected_displacement': str(s.rejected_displacement),
         'rejected_velocity': str(s.rejected_velocity),
         'rejected_order': str(s.rejected_order),
+        'rejected_message': str(s.rejected_message),
         **{k: str(v) for k, v in stepper.projections().items()},
         'energy_residual_upper_J': f'{d.ledger_u.residual:.6g}',
         'energy_residual_lower_J': f'{d.ledger_l.residual:.6g}',

@@ -16,11 +16,14 @@
 """
 ``damper_node``: the rclpy adapter around the model core.
 
-Subscribes ``displacement`` (std_msgs/Float64, u_m in m); on a timer at
-``publish_rate`` advances the model by the elapsed time in steps of ``dt`` and
-publishes ``force`` (F_d of (2.9), N; positive while extending, i.e. the sign
-of the velocity: a resistance), ``energy/upper`` and ``energy/lower`` (E of
-(3.5), J); ``/diagnostics`` about once a second; service ``~/reset``.
+Subscribes ``displacement`` (std_msgs/Float64, u_m in m) or, with ``input_type:
+joint_state``, ``joint_states`` (sensor_msgs/JointState); each sample is timed by
+``input_stamp``.  On a timer at ``publish_rate`` (or at each sample, ``step_on: input``)
+it steps the model to the latest sample and publishes ``force`` (F_d of (2.9), N;
+positive while extending, i.e. the sign of the velocity: a resistance), ``energy/upper``
+and ``energy/lower`` (E of (3.5), J), and optionally a WrenchStamped stamped with the
+force's model time and an effort command (both -F_d, the force on the rod);
+``/diagnostics`` about once a second; service ``~/reset``.
 
 All names are relative, so ``-r __ns:=/rig/front_left`` and remaps work.
 No physics and no stream policy here: they are :mod:`damper_ros.core.model` and
@@ -34,8 +37,10 @@ import time
 from typing import Any, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -43,7 +48,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import Float64
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from . import participant
@@ -54,6 +60,7 @@ from .parameters import (
     ParameterStartupError,
     warn_foreign_parameter_files,
 )
+from .reader import Reader
 from .spin import spin, StopRequest
 from ..core.params import (
     default_parameter_file,
@@ -94,9 +101,9 @@ class DamperNode(Node):
             validate_settings(params, settings)
         except ValueError as exc:
             raise ParameterStartupError(str(exc)) from None
-        self.stepper = LiveStepper(params, settings, log=self._log_event)
         self._clock_handle = self.get_clock().handle  # ROS time: /clock with use_sim_time
         self._sim_time = bool(self.get_parameter('use_sim_time').value)  # post-set keeps it
+        self.stepper = LiveStepper(params, settings, log=self._log_event, sim_time=self._sim_time)
         self._period_mark = self.stepper.counters.copy()
         self._last_diag_ns: Optional[int] = None
         self.diagnostics_published = 0
@@ -110,7 +117,20 @@ class DamperNode(Node):
         qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=settings.input_depth, reliability=reliability
         )
-        self.sub = self.create_subscription(Float64, 'displacement', self._on_displacement, qos)
+        self._joint = settings.input_type == 'joint_state'
+        msg_type, topic = (
+            (JointState, 'joint_states') if self._joint else (Float64, 'displacement')
+        )
+        input_mode = self.stepper.input_mode
+        period = 1.0 / settings.publish_rate
+        if input_mode and settings.executor == 'single_threaded':
+            # this executor hands each message with its info as it arrives
+            self.reader = None
+            self.sub = self.create_subscription(msg_type, topic, self._on_message, qos)
+        else:
+            # taken by the tick (timer mode), or by a poll at publish_rate (input mode with the
+            # events executor, whose callbacks cannot take the message info): see reader.py
+            self.reader = self.sub = Reader(self, msg_type, topic, qos)
         self.pub_force = self.create_publisher(Float64, 'force', 10)
         self.pub_e_u = self.create_publisher(Float64, 'energy/upper', 10)
         self.pub_e_l = self.create_publisher(Float64, 'energy/lower', 10)
@@ -124,11 +144,24 @@ class DamperNode(Node):
         )
         self.srv_reset = self.create_service(Trigger, '~/reset', self._on_reset)
         self._msg_force, self._msg_e_u, self._msg_e_l = Float64(), Float64(), Float64()
-        input_mode = self.stepper.input_mode
+        self.pub_wrench = self.pub_effort = None
+        if settings.wrench_topic:
+            self.pub_wrench = self.create_publisher(WrenchStamped, settings.wrench_topic, 10)
+            self._msg_wrench = WrenchStamped()
+            self._msg_wrench.header.frame_id = settings.wrench_frame
+            self._wrench_force = self._msg_wrench.wrench.force
+        if settings.effort_topic:
+            self.pub_effort = self.create_publisher(Float64MultiArray, settings.effort_topic, 10)
+            self._msg_effort = Float64MultiArray(data=[0.0])
         # timer mode: a tick at publish_rate steps and publishes; input mode: every sample does
-        self.timer = (
-            None if input_mode else self.create_timer(1.0 / settings.publish_rate, self._on_tick)
-        )
+        if not input_mode:
+            self.timer = self.create_timer(period, self._on_tick)
+        elif self.reader is not None:  # on the steady clock: samples come whatever /clock does
+            self.timer = self.create_timer(
+                period, self.take_samples, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
+        else:
+            self.timer = None
         # diagnostics: from the tick in timer mode (one timer less in the executor's wait
         # set), from their own timer in input mode
         self._diag_period_ns = int(settings.diagnostics_period * 1e9)
@@ -197,12 +230,31 @@ class DamperNode(Node):
         else:
             logger.info(message)
 
-    def _on_displacement(self, msg: Float64) -> None:
-        _, out = self.stepper.on_sample(self.now_ns(), msg.data)
+    def _on_message(self, msg: Any, info: dict) -> None:
+        """Hand a sample to the stepper with its stamps; publish the output of input mode."""
+        # the DDS receipt time is the system clock's; with sim time, receipt is /clock's now
+        receipt = (info['received_timestamp'] or self.now_ns()) if not self._sim_time \
+            else self.now_ns()
+        source, seq = info['source_timestamp'], info['publication_sequence_number']
+        if self._joint:
+            stamp = msg.header.stamp
+            _, out = self.stepper.on_joint_state(
+                msg.name, msg.position, stamp.sec * 1_000_000_000 + stamp.nanosec, receipt,
+                source, seq,
+            )
+        else:
+            _, out = self.stepper.on_message(msg.data, receipt, source, seq)
         if out is not None:
             self._publish(out)
 
+    def take_samples(self) -> None:
+        """Hand every waiting sample to the stepper now (the tick does it first)."""
+        if self.reader is not None:
+            for msg, info in self.reader.take():
+                self._on_message(msg, info)
+
     def _on_tick(self) -> None:
+        self.take_samples()
         now = self.now_ns()
         due = self._next_diag_ns
         if (
@@ -210,8 +262,7 @@ class DamperNode(Node):
         ):  # (or the clock went back)
             self._next_diag_ns = now + self._diag_period_ns
             self._publish_diagnostics()
-        out = self.stepper.on_tick(now)
-        if out is not None:
+        for out in self.stepper.on_tick(now):
             self._publish(out)
 
     def _publish(self, out: Output) -> None:
@@ -222,6 +273,21 @@ class DamperNode(Node):
             self._msg_e_l.data = out.E_l
             self.pub_e_u.publish(self._msg_e_u)
             self.pub_e_l.publish(self._msg_e_l)
+        if self.pub_wrench is not None:  # the force on the rod, at the force's model time
+            msg = self._msg_wrench
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(out.t_ns, 1_000_000_000)
+            setattr(self._wrench_force, self.stepper.settings.wrench_axis, -out.F)
+            self.pub_wrench.publish(msg)
+        if self.pub_effort is not None:
+            self._msg_effort.data[0] = -out.F
+            self.pub_effort.publish(self._msg_effort)
+
+    def destroy_node(self) -> None:
+        """Destroy the reader (not the node's own entity), then the node."""
+        if self.reader is not None:
+            self.reader.destroy()
+            self.reader = None
+        super().destroy_node()
 
     # -- service and diagnostics -----------------------------------------------------
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

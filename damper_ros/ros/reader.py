@@ -1,0 +1,68 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+A subscription that the node drains itself: each message with its DDS message info.
+
+The input stamps (``input_stamp`` clock and source) need each message's source timestamp
+and publication sequence number.  rclpy hands them to a subscription callback that takes a
+second argument, with the SingleThreadedExecutor; with the EventsExecutor of the Jazzy
+wheels such a callback raises ``SystemError: null argument to internal routine``.  A
+:class:`Reader` is an rcl subscription that no executor sees: the node takes its messages
+(``take_message`` gives the message and its info, as the executors do) from its tick, so one
+code path serves both executors and a tick takes all its samples in one loop.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterator
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.type_support import check_is_valid_msg_type
+
+__all__ = ['Reader']
+
+
+class Reader:
+    """An rcl subscription on ``topic`` (resolved and remapped as any) outside the executor."""
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> None:
+        check_is_valid_msg_type(msg_type)
+        self.msg_type = msg_type
+        with node.handle:  # rclpy's own call in Node.create_subscription
+            self.handle = _rclpy.Subscription(
+                node.handle, msg_type, topic, qos.get_c_qos_profile()
+            )
+        self.topic_name = self.handle.get_topic_name()
+
+    def take(self) -> Iterator[tuple[Any, dict]]:
+        """Yield every waiting message with its info (``source_timestamp``, ...), oldest first."""
+        take, msg_type = self.handle.take_message, self.msg_type
+        while True:
+            with self.handle:
+                taken = take(msg_type, False)
+            if taken is None:
+                return
+            yield taken
+
+    def get_publisher_count(self) -> int:
+        """Return the number of matched publishers."""
+        with self.handle:
+            return self.handle.get_publisher_count()
+
+    def destroy(self) -> None:
+        """Destroy the rcl subscription (before its node)."""
+        self.handle.destroy_when_not_in_use()
