@@ -151,14 +151,15 @@ class Harness:
 
     def send(self, u: float, expect: str = 'accepted') -> None:
         """Publish one sample and spin until the node has counted it (accepted or a rejection)."""
-        before = self.node.stepper.counters.received
+        before = self._taken_count()
         self.pub_u.publish(Float64(data=u))
-        self.spin_until(lambda: self._taken(before), 5.0, f'sample {u!r}')
+        self.spin_until(lambda: self._taken_count() > before, 5.0, f'sample {u!r}')
 
-    def _taken(self, before: int) -> bool:
-        """Return True once the node has taken a sample beyond ``before`` (taking it now)."""
+    def _taken_count(self) -> int:
+        """Return the samples the node has taken (taking the waiting ones now)."""
         self.node.take_samples()  # what the node's next tick would do first
-        return self.node.stepper.counters.received > before
+        c = self.node.stepper.counters
+        return c.received + c.samples_locking  # (held ones until the sample clock is fitted)
 
     def wait_outputs(self, count: int, timeout: float = 5.0) -> None:
         self.spin_until(

@@ -186,8 +186,8 @@ def test_non_finite_huge_and_jumping_samples(setup):
     kv = w.diags[-1][2]
     assert int(kv['rejected_nonfinite']) == 3 and int(kv['rejected_displacement']) == 3
     assert int(kv['rejected_velocity']) == 1
-    # the first samples are held back while the node fits the publisher's sample clock
-    assert int(kv['samples_accepted']) + int(kv['samples_locking']) == 293
+    assert int(kv['samples_accepted']) == 293
+    # the first samples waited for the publisher's sample clock to be fitted, then were taken
     assert 0 < int(kv['samples_locking']) < 20 and kv['input_stamp_in_use'] == 'clock'
     assert any(
         level == 1 and 'rejected' in msg
@@ -224,13 +224,13 @@ def test_duplicates_bursts_and_20k_per_second(setup):
         int(kv[k]) for k in ('rejected_nonfinite', 'rejected_displacement', 'rejected_velocity',
                              'rejected_order', 'rejected_message')
     )
-    held = int(kv['samples_locking'])  # while the sample clock is fitted (again)
     # every sample that reached the node is accounted for; what did not was dropped by QoS
-    # (20k/s is beyond what a 2-core machine sustains without loss: see BENCHMARKS.md)
-    assert accepted + rejected + held == received <= sent
-    assert received + int(kv['samples_lost']) == sent  # and each lost one is counted
+    # (20k/s is beyond what a 2-core machine sustains without loss: see BENCHMARKS.md), and
+    # counted from the gaps in the sequence (the last few may wait for a sample clock fit)
+    assert accepted + rejected == received <= sent
+    assert sent - LowerEnvelope.MIN_POINTS <= received + int(kv['samples_lost']) <= sent
     assert received >= 0.5 * sent
-    assert int(kv['duplicate_samples']) >= 99 - LowerEnvelope.MIN_POINTS  # some held back
+    assert int(kv['duplicate_samples']) >= 99
     assert w.all_finite() and max(abs(F) for F in w.outputs['force']) < 2e4
 
 
@@ -332,11 +332,7 @@ def test_parameter_attacks_through_the_service(setup):
     n0 = len(w.outputs['force'])
     w.stream(ramp(200, start=0.01))
     w.spin_until(
-        # after the pause the sample clock is fitted again on the first few (held back)
-        lambda: int(w.diags[-1][2]['samples_accepted'])
-        >= accepted0 + 190 - LowerEnvelope.MIN_POINTS,
-        10.0,
-        'the new samples',
+        lambda: int(w.diags[-1][2]['samples_accepted']) >= accepted0 + 190, 10.0, 'the new samples'
     )
     w.spin_until(lambda: len(w.outputs['force']) > n0 + 100, 10.0, 'outputs of the new stream')
     assert w.all_finite() and proc.poll() is None
@@ -372,8 +368,9 @@ def test_kill9_restart_streams_fresh(setup, tmp_path):
             w.pub.publish(Float64(data=0.02 + 1e-6 * k))
             k += 1
             w.spin(0.001)
-        # the first output of the new process is its fresh anchor: the sub-pistons at rest, F_d = 0
-        assert w.outputs['force'][n0] == 0.0
+        # the new process starts at rest at its first sample: its first force is that of the
+        # slow probe ramp (1 mm/s, some 30 N), not the 0.05 m/s stream's of the killed one (437 N)
+        assert abs(w.outputs['force'][n0]) < 100.0
         assert all(math.isfinite(x) for x in w.outputs['force'][n0:])
     finally:
         err = stop_node(proc2)

@@ -342,7 +342,8 @@ class SampleTimes:
       and sequence numbers, mapped by the :class:`OffsetEstimator`.  Until the first fit
       (``LowerEnvelope.MIN_POINTS`` samples, after a start or a re-synchronisation) a sample
       has no time (None: the caller holds it back, as a late stamp would put it up to the
-      publisher's jitter off and its velocity with it).  Stamps that fit no clock (an
+      publisher's jitter off and its velocity with it, and times it with :meth:`retime`
+      once a time comes).  Stamps that fit no clock (an
       irregular publisher) are timed by their mapped source stamps, which is logged once;
       the return to the clock waits for a sample stamped on time, so that no interval
       between two samples is shortened by a late stamp.
@@ -389,7 +390,7 @@ class SampleTimes:
             self.in_use = 'locking'
             return None
         locked = c.locked
-        if locked and self.in_use != 'clock' and prev is not None:
+        if locked and self.in_use == 'source' and prev is not None:
             # from the source stamps to the clock only after a stamp on time
             locked = prev[1] - c.env.value(prev[0]) <= SWITCH_TOLERANCE * c.env.b
             t = t if locked else source_ns
@@ -406,6 +407,13 @@ class SampleTimes:
                 self._log(1, f'input_stamp clock: the stamps fit no clock (residual '
                              f'{c.env.fit_error * 1e-3:.0f} us > {c.max_residual * 1e-3:.0f} us): '
                              'sample times from the source stamps')
+        return self.offset.to_local(t, receipt_ns)
+
+    def retime(self, receipt_ns: int, source_ns: int, seq: Optional[int]) -> int:
+        """Return the time of a sample that came before :meth:`time_of` could time it."""
+        t = source_ns
+        if self.mode == 'clock' and seq is not None and self.clock.locked:
+            t = min(self.clock.env.value(seq), float(source_ns))
         return self.offset.to_local(t, receipt_ns)
 
     def state(self) -> StampState:

@@ -104,7 +104,7 @@ class Verdict(enum.Enum):
     NO_JOINT = 'rejected: joint_name not in the message'
     MISMATCH = 'rejected: name and position of different lengths'
     NO_STAMP = 'rejected: header.stamp is zero'
-    LOCKING = 'held back: the sample clock is not fitted yet'
+    LOCKING = 'held back until the sample clock is fitted, then taken'
 
 
 class Output(NamedTuple):
@@ -248,6 +248,7 @@ class LiveStepper:
         self._accepted_at_tick = 0
         self._stale_logged_ns: Optional[int] = None
         self._grid: Optional[tuple[int, int, int]] = None  # (origin, index, time) of ticks
+        self._held: list = []  # samples waiting for a time: (u, receipt, source, seq)
 
     # -- settings and parameters ---------------------------------------------------
     def update_settings(self, settings: NodeSettings) -> None:
@@ -283,27 +284,41 @@ class LiveStepper:
     def on_message(
         self, u: float, receipt_ns: int, source_ns: Optional[int] = None,
         seq: Optional[int] = None, header_ns: Optional[int] = None,
-    ) -> tuple[Verdict, Optional[Output]]:
+    ) -> tuple[Verdict, list[Output]]:
         """
         Take a displacement message: time it by ``input_stamp``, then :meth:`on_sample`.
 
         ``receipt_ns`` is when it arrived (the receiver's clock), ``source_ns`` and ``seq``
         its DDS source stamp and publication sequence number, ``header_ns`` its header stamp.
+        Samples that come before the stamps can time them (the first few, while the sample
+        clock is fitted) are held back, then timed and taken in order with the first one
+        timed: no knot is lost.  Returns the verdict and the outputs (input mode: one per
+        accepted sample).
         """
         c = self.counters
         if seq is not None:
             c.samples_lost += self.times.sequences.add(seq)
         t_ns = self.times.time_of(receipt_ns, source_ns, seq, header_ns)
         if t_ns is None:
-            c.received += 1
             c.samples_locking += 1
-            return Verdict.LOCKING, None
-        return self.on_sample(t_ns, u)
+            self._held.append((u, receipt_ns, source_ns, seq))
+            return Verdict.LOCKING, []
+        outs = []
+        if self._held:
+            held, self._held = self._held, []
+            for hu, h_receipt, h_source, h_seq in held:
+                out = self.on_sample(self.times.retime(h_receipt, h_source, h_seq), hu)[1]
+                if out is not None:
+                    outs.append(out)
+        verdict, out = self.on_sample(t_ns, u)
+        if out is not None:
+            outs.append(out)
+        return verdict, outs
 
     def on_joint_state(
         self, names, positions, header_ns: int, receipt_ns: int,
         source_ns: Optional[int] = None, seq: Optional[int] = None,
-    ) -> tuple[Verdict, Optional[Output]]:
+    ) -> tuple[Verdict, list[Output]]:
         """
         Take a sensor_msgs/JointState: ``position`` of ``joint_name`` sampled at ``header_ns``.
 
@@ -332,7 +347,7 @@ class LiveStepper:
             c.rejected_message += 1
             if seq is not None:
                 c.samples_lost += self.times.sequences.add(seq)
-            return verdict, None
+            return verdict, []
         return self.on_message(float(positions[i]), receipt_ns, source_ns, seq, header_ns)
 
     def on_sample(self, t_ns: int, u: float) -> tuple[Verdict, Optional[Output]]:
@@ -375,7 +390,9 @@ class LiveStepper:
         self.latest = (t_ns, u)
         if self.input_mode:
             return Verdict.ACCEPTED, self._step_on_input(t_ns, u, previous)
-        if (self.sample_knots and self.anchored and not self.stale and not self._reset_requested
+        if self.sample_knots and not self.anchored:
+            self._anchor(t_ns, u)  # at the first sample: the samples after it are knots
+        elif (self.sample_knots and not self.stale and not self._reset_requested
                 and t_ns > self._track.last[0]):
             self._track.push(t_ns, u)  # a knot at the sample's own time
         return Verdict.ACCEPTED, None

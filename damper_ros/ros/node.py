@@ -238,13 +238,13 @@ class DamperNode(Node):
         source, seq = info['source_timestamp'], info['publication_sequence_number']
         if self._joint:
             stamp = msg.header.stamp
-            _, out = self.stepper.on_joint_state(
+            _, outs = self.stepper.on_joint_state(
                 msg.name, msg.position, stamp.sec * 1_000_000_000 + stamp.nanosec, receipt,
                 source, seq,
             )
         else:
-            _, out = self.stepper.on_message(msg.data, receipt, source, seq)
-        if out is not None:
+            _, outs = self.stepper.on_message(msg.data, receipt, source, seq)
+        for out in outs:
             self._publish(out)
 
     def take_samples(self) -> None:
