@@ -932,11 +932,17 @@ def bench_node_callbacks(quick: bool) -> Table:
             nonlocal t_ns
             own_clock = clocks[owner]
             spent = 0.0
-            for m in msgs:
+            for k, m in enumerate(msgs):
                 t_ns += 1_000_000
                 own_clock.set_ros_time_override(Time(nanoseconds=t_ns))
+                info = {  # what the reader takes with a message
+                    'source_timestamp': t_ns,
+                    'received_timestamp': t_ns,
+                    'publication_sequence_number': k + 1,
+                    'reception_sequence_number': None,
+                }
                 t0 = time.perf_counter()
-                on_sample(m)
+                on_sample(m, info)
                 on_tick()
                 spent += time.perf_counter() - t0
             return spent / n * 1e6
@@ -949,25 +955,25 @@ def bench_node_callbacks(quick: bool) -> Table:
             return (time.perf_counter() - t0) / n * 1e6
 
         def python_loops() -> float:
-            return run(node_py, node_py._on_displacement, node_py._on_tick)
+            return run(node_py, node_py._on_message, node_py._on_tick)
 
         kernel = 'C kernel' if compiled_available() else 'C kernel NOT BUILT: Python loops'
-        own = f'damper_node: _on_displacement + _on_tick ({kernel})'
+        own = f'damper_node: _on_message + _on_tick ({kernel})'
         rows = {
             own: [],
-            'damper_node: _on_displacement + _on_tick (its Python loops)': [],
+            'damper_node: _on_message + _on_tick (its Python loops)': [],
             'bare plumbing: _on_sample + _on_tick': [],
             'clock read: node.now_ns() with sim time (rcl handle)': [],
             'clock read: Clock.now().nanoseconds': [],
             'clock read: node.now_ns() without sim time (time.time_ns())': [],
         }
         for _ in range(reps):  # interleaved
-            rows[own].append(run(node, node._on_displacement, node._on_tick))
-            rows['damper_node: _on_displacement + _on_tick (its Python loops)'].append(
+            rows[own].append(run(node, node._on_message, node._on_tick))
+            rows['damper_node: _on_message + _on_tick (its Python loops)'].append(
                 python_loops()
             )
             rows['bare plumbing: _on_sample + _on_tick'].append(
-                run(bare, bare._on_sample, bare._on_tick)
+                run(bare, lambda m, info: bare._on_sample(m), bare._on_tick)
             )
             rows['clock read: node.now_ns() with sim time (rcl handle)'].append(
                 per_call(node.now_ns)

@@ -18,48 +18,115 @@
 
     damper_rig --case 2 --rate 1000
 
-Waits until ``damper_node`` subscribes to ``displacement`` (``--wait-for``
-names the nodes to wait for), then publishes ``u_m(t)`` of the
-chosen case (std_msgs/Float64, m) at ``--rate`` Hz for the case's ``T`` (or
+Waits until ``damper_node`` subscribes (``--wait-for`` names the nodes to wait for), then
+publishes ``u_m(t)`` of the chosen case at ``--rate`` Hz for the case's ``T`` (or
 ``--duration``) and exits 0.  Ctrl-C or SIGTERM also exit 0.
 
-It paces itself with a sleep loop instead of an executor timer: a publisher
-needs no executor, and a 1 kHz rclpy timer costs a large share of a core.
+As a rig controller does, it samples on its own clock: sample k is ``u_m(k / rate)``, taken
+at the instant ``start + k / rate`` of the system clock, and published then or later:
+
+* ``--late-share 0.05 --late-max 0.002``: that share of the samples is published after an
+  extra random delay of up to that many seconds (and the ones after it wait for it);
+* ``--stall-every 0.2 --stall 0.03``: the controller stalls, then publishes its backlog;
+* ``--irregular``: no sample clock: each sample is taken when it is published, at random
+  intervals of 0.3 to 1.7 periods (what ``input_stamp: clock`` must refuse).
+
+``--type joint_state`` publishes sensor_msgs/JointState on ``joint_states`` (``--joint``,
+``header.stamp`` the sampling instant), as ros2_control's joint_state_broadcaster does;
+the default is std_msgs/Float64 (m) on ``displacement``.  ``--record FILE`` writes the
+sampling instants (ns, system clock) and values (m) it published, as CSV, for comparisons.
+
+It paces itself with a sleep loop (spinning the last 0.3 ms, so that a sample goes out
+within microseconds of its instant, as a hardware-clocked controller's does) instead of an
+executor timer: a publisher needs no executor, and a 1 kHz rclpy timer costs a large share
+of a core.
 """
 
 from __future__ import annotations
 
 import argparse
+import random
 import sys
 import time
-from typing import Optional
+from typing import Iterator, Optional
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
 # rclpy exports no public name for the error publish() raises once a signal shut the context
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from ..core.cases import CASES
 
-__all__ = ['RigNode', 'main']
+__all__ = ['RigNode', 'Schedule', 'main']
+
+#: The last stretch before a publication instant is spun, not slept (s).
+SPIN_S = 0.0003
+
+
+class Schedule:
+    """
+    When each sample is taken and published, in seconds since the start.
+
+    :meth:`times` yields ``(t_sample, t_publish)``: regular samples at ``k / rate`` (or, with
+    ``irregular``, at random intervals and published at once), some published late, and the
+    backlog of each stall published at its end.  Publication keeps the sample order.
+    """
+
+    def __init__(self, rate: float, late_share: float = 0.0, late_max: float = 0.0,
+                 stall_every: float = 0.0, stall: float = 0.0, irregular: bool = False,
+                 seed: int = 0) -> None:
+        self.period = 1.0 / rate
+        self.late_share, self.late_max = late_share, late_max
+        self.stall_every, self.stall = stall_every, stall
+        self.irregular = irregular
+        self.rng = random.Random(seed)
+
+    def times(self) -> Iterator[tuple[float, float]]:
+        t, last_pub, k = 0.0, 0.0, 0
+        while True:
+            if self.irregular:
+                t = t + self.rng.uniform(0.3, 1.7) * self.period if k else 0.0
+            else:
+                t = k * self.period
+            pub = t
+            if self.late_share and self.rng.random() < self.late_share:
+                pub += self.rng.uniform(0.0, self.late_max)
+            if self.stall_every and self.stall:
+                phase = t % self.stall_every
+                if phase > self.stall_every - self.stall:  # inside a stall: wait for its end
+                    pub = max(pub, t - phase + self.stall_every)
+            last_pub = max(pub, last_pub)
+            yield t, last_pub
+            k += 1
 
 
 class RigNode(Node):
-    """Publishes ``u_m(t)`` of a case; ``t`` on the monotonic clock since ``run``."""
+    """Publishes ``u_m(t)`` of a case on the system clock, by a :class:`Schedule`."""
 
-    def __init__(self, case: int, rate: float, duration: Optional[float] = None) -> None:
+    def __init__(self, case: int, rate: float, duration: Optional[float] = None,
+                 schedule: Optional[Schedule] = None, msg_type: str = 'float64',
+                 joint: str = 'damper') -> None:
         super().__init__('damper_rig')
         self.case = CASES[case]
         self.rate = rate
         self.duration = self.case.T if duration is None else duration
+        self.schedule = schedule or Schedule(rate)
+        self.joint_state = msg_type == 'joint_state'
+        self.joint = joint
         # a deep reliable history, so a descheduled reader does not lose samples at high rates
-        self.pub = self.create_publisher(Float64, 'displacement', 10000)
+        self.pub = (
+            self.create_publisher(JointState, 'joint_states', 10000)
+            if self.joint_state
+            else self.create_publisher(Float64, 'displacement', 10000)
+        )
         self.sent = 0
+        self.record: list[tuple[int, float]] = []  # (sampling instant ns, u_m m)
 
     def wait_for_subscribers(self, node_names: list[str], timeout: float) -> bool:
-        """Wait until every node in ``node_names`` subscribes to ``displacement`` (empty: any)."""
+        """Wait until every node in ``node_names`` subscribes to the topic (empty: any)."""
         deadline = time.monotonic() + timeout
         while self.context.ok() and time.monotonic() < deadline:
             subs = {s.node_name for s in self.get_subscriptions_info_by_topic(self.pub.topic_name)}
@@ -69,29 +136,41 @@ class RigNode(Node):
         return False
 
     def run(self) -> None:
-        msg = Float64()
-        period = 1.0 / self.rate
-        start = time.monotonic()
+        if self.joint_state:
+            msg = JointState(name=[self.joint], position=[0.0])
+        else:
+            msg = Float64()
         self.get_logger().info(
             f'publishing Case {self.case.number} at {self.rate:g} Hz for {self.duration:g} s'
         )
-        k = 0
-        while self.context.ok():
-            t = k * period
-            if t > self.duration:
+        mono0, wall0 = time.monotonic(), time.time_ns()
+        for t, t_pub in self.schedule.times():
+            if t > self.duration or not self.context.ok():
                 break
-            delay = start + t - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            msg.data = self.case.u_m(t)
+            due = mono0 + t_pub
+            delay = due - time.monotonic()
+            if delay > SPIN_S:
+                time.sleep(delay - SPIN_S)
+            while time.monotonic() < due:  # the last stretch spun: sleep overshoots by 50-100 us
+                pass
+            u = self.case.u_m(t)
+            stamp_ns = wall0 + round(t * 1e9)
+            if self.schedule.irregular:  # sampled as it is published
+                stamp_ns = time.time_ns()
+                u = self.case.u_m((stamp_ns - wall0) * 1e-9)
+            if self.joint_state:
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+                msg.position[0] = u
+            else:
+                msg.data = u
             try:
                 self.pub.publish(msg)
             except _rclpy.RCLError:
                 if self.context.ok():
                     raise
                 break  # a signal shut the context down: a clean stop
+            self.record.append((stamp_ns, u))
             self.sent += 1
-            k += 1
 
 
 def main(args: Optional[list[str]] = None) -> int:
@@ -101,6 +180,23 @@ def main(args: Optional[list[str]] = None) -> int:
     ap.add_argument('--case', type=int, default=2, choices=sorted(CASES))
     ap.add_argument('--rate', type=float, default=1000.0, help='samples per second (default 1000)')
     ap.add_argument('--duration', type=float, default=None, help="seconds (default: the case's T)")
+    ap.add_argument('--type', default='float64', choices=('float64', 'joint_state'),
+                    help='std_msgs/Float64 on displacement, or sensor_msgs/JointState on '
+                    'joint_states')
+    ap.add_argument('--joint', default='damper', help='the JointState entry (default damper)')
+    ap.add_argument('--late-share', type=float, default=0.0,
+                    help='share of the samples published late (default 0)')
+    ap.add_argument('--late-max', type=float, default=0.002,
+                    help='seconds: the largest extra delay of a late sample (default 0.002)')
+    ap.add_argument('--stall-every', type=float, default=0.0,
+                    help='seconds between stalls of the publisher (default 0: none)')
+    ap.add_argument('--stall', type=float, default=0.0,
+                    help='seconds each stall lasts; its backlog is published at its end')
+    ap.add_argument('--irregular', action='store_true',
+                    help='no sample clock: samples at random intervals, taken as published')
+    ap.add_argument('--seed', type=int, default=0, help='of the random delays (default 0)')
+    ap.add_argument('--record', default=None, metavar='FILE',
+                    help='write the published (sampling instant ns, u_m m) as CSV')
     ap.add_argument(
         '--wait-for',
         default='damper_node',
@@ -114,10 +210,12 @@ def main(args: Optional[list[str]] = None) -> int:
         help='seconds to wait after that, for discovery to settle on both sides',
     )
     opts = ap.parse_args(own_args)
+    schedule = Schedule(opts.rate, opts.late_share, opts.late_max, opts.stall_every, opts.stall,
+                        opts.irregular, opts.seed)
     rclpy.init(args=['damper_rig', *argv])
     node = None
     try:
-        node = RigNode(opts.case, opts.rate, opts.duration)
+        node = RigNode(opts.case, opts.rate, opts.duration, schedule, opts.type, opts.joint)
         names = [n for n in opts.wait_for.split(',') if n]
         if not node.wait_for_subscribers(names, opts.wait_timeout):
             if node.context.ok():
@@ -132,6 +230,10 @@ def main(args: Optional[list[str]] = None) -> int:
         pass
     finally:
         if node is not None:
+            if opts.record:
+                with open(opts.record, 'w', encoding='utf-8') as fh:
+                    fh.write('t_ns,u_m\n')
+                    fh.writelines(f'{t},{u!r}\n' for t, u in node.record)
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -1,0 +1,86 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The node against a rig process whose samples come in bursts and gaps, over real DDS.
+
+``damper_rig`` samples Case 2 on its own 1 kHz clock and publishes as a stalling
+controller does: every 0.1 s it stalls for 30 ms and then publishes the backlog at once, and
+5 % of the other samples go out up to 2 ms late.  Whatever the deliveries, no published force
+may exceed the offline model's largest force on the same samples by more than 5 %: a spike
+from a false velocity would (it did, by 2x to 60x, while samples were timed by their arrival).
+"""
+
+import csv
+import os
+import subprocess
+import sys
+
+from damper_ros.core.params import ModelParams
+from damper_ros.core.simulate import run_samples
+from harness import Harness
+import numpy as np
+import pytest
+
+RIG = [
+    sys.executable, '-m', 'damper_ros.ros.rig', '--case', '2', '--duration', '2.6',
+    '--stall-every', '0.1', '--stall', '0.03', '--late-share', '0.05', '--late-max', '0.002',
+    '--seed', '3', '--wait-for', 'damper_node', '--settle', '0.5',
+]
+
+
+def _read_record(path):
+    with open(path, encoding='utf-8') as fh:
+        rows = list(csv.DictReader(fh))
+    return np.array([int(r['t_ns']) for r in rows]), np.array([float(r['u_m']) for r in rows])
+
+
+@pytest.mark.parametrize('executor, input_type, step_on', [
+    ('events', 'float64', 'timer'),
+    ('events', 'float64', 'input'),
+    ('single_threaded', 'float64', 'input'),
+    ('events', 'joint_state', 'timer'),
+    ('events', 'joint_state', 'input'),
+])
+def test_bursts_and_gaps_give_no_force_beyond_the_offline_maximum(
+    context, tmp_path, executor, input_type, step_on
+):
+    h = Harness(context, overrides={'input_type': input_type, 'step_on': step_on},
+                sim_time=False, executor=executor)
+    record = str(tmp_path / 'rig.csv')
+    rig = subprocess.Popen(RIG + ['--type', input_type, '--record', record],
+                           env=dict(os.environ), stderr=subprocess.PIPE, text=True)
+    try:
+        h.spin_until(lambda: rig.poll() is not None, 30.0, 'the rig to finish')
+        published = h.node.stepper.counters.published
+        h.spin_until(lambda: len(h.force) >= published, 5.0, 'the forces in flight')
+    finally:
+        if rig.poll() is None:
+            rig.kill()
+        err = rig.communicate()[1]
+        h.destroy()
+    assert rig.returncode == 0, err
+    t_ns, u = _read_record(record)
+    ref = run_samples(ModelParams(), (t_ns - t_ns[0]) * 1e-9, u)
+    F_max = np.max(np.abs(ref['F_d']))
+    c = h.node.stepper.counters
+    assert F_max > 700.0 and len(t_ns) > 2500  # the extension peak of Case 2 is in the run
+    assert h.all_outputs_finite() and len(h.force) > 2000
+    assert np.max(np.abs(h.force)) <= 1.05 * F_max, (np.max(np.abs(h.force)), F_max)
+    assert c.rejected == 0 and c.samples_lost == 0
+    times = h.node.stepper.times.state()
+    assert times.in_use == ('header' if input_type == 'joint_state' else 'clock'), times
+    if step_on == 'input':  # one force per accepted sample
+        assert c.published == c.accepted
