@@ -186,9 +186,17 @@ class SampleClock:
 
     @property
     def max_residual(self) -> float:
-        """Return the bound on the stamps' spread, ns (``max_residual`` periods)."""
+        """
+        Return the bound on the envelope's distance from the clock, ns.
+
+        ``max_residual`` periods once the window holds four blocks; less on fewer points (by
+        the square root of their share), as a random walk is nearer a line the shorter it is.
+        """
         b = self.env.b if self.env.ready else self.period
-        return self.max_residual_periods * b if b else math.inf
+        if not b:
+            return math.inf
+        young = min(1.0, len(self.env) / (4 * self.env.block))
+        return self.max_residual_periods * b * math.sqrt(young)
 
     def state(self) -> ClockState:
         """Return the state for diagnostics."""
@@ -271,9 +279,9 @@ class OffsetEstimator:
             self.offset_ns += min(max(estimate - self.offset_ns, -bound), bound)
         self._last_source = source_ns
 
-    def to_local(self, source_ns: float, receipt_ns: int) -> int:
-        """Return the receiver-clock time of the source time ``source_ns`` (after ``observe``)."""
-        return min(int(round(source_ns + self.offset_ns)), receipt_ns)
+    def to_local(self, source_ns: float, limit_ns: int) -> int:
+        """Return the receiver-clock time of ``source_ns`` (after ``observe``), not after limit."""
+        return min(int(round(source_ns + self.offset_ns)), limit_ns)
 
     def local(self, source_ns: int, receipt_ns: int) -> int:
         """Return the receiver-clock time of a sample stamped ``source_ns``, received then."""
@@ -369,8 +377,15 @@ class SampleTimes:
         self._prev: Optional[tuple[int, int]] = None  # (seq, source stamp) of the last sample
 
     def time_of(self, receipt_ns: int, source_ns: Optional[int] = None,
-                seq: Optional[int] = None, header_ns: Optional[int] = None) -> Optional[int]:
-        """Return the sample's time, ns (None: not yet); unused stamps may be None."""
+                seq: Optional[int] = None, header_ns: Optional[int] = None,
+                now_ns: Optional[int] = None) -> Optional[int]:
+        """
+        Return the sample's time, ns (None: not yet); unused stamps may be None.
+
+        ``now_ns``, the receiver's time now (default: the receipt), bounds a mapped time: the
+        DDS receipt stamp is read on its own and may lie a few microseconds off the source's.
+        """
+        limit = receipt_ns if now_ns is None else now_ns
         mode = self.mode
         if mode == 'receipt' or (mode != 'header' and source_ns is None):
             return receipt_ns
@@ -382,7 +397,7 @@ class SampleTimes:
                 self.in_use = 'locking'
                 return None  # the offset rests on a handful of delays yet
             self.in_use = 'source'
-            return self.offset.to_local(source_ns, receipt_ns)
+            return self.offset.to_local(source_ns, limit)
         c = self.clock
         t = c.update(seq, source_ns)
         prev, self._prev = self._prev, (seq, source_ns)
@@ -391,8 +406,10 @@ class SampleTimes:
             return None
         locked = c.locked
         if locked and self.in_use == 'source' and prev is not None:
-            # from the source stamps to the clock only after a stamp on time
-            locked = prev[1] - c.env.value(prev[0]) <= SWITCH_TOLERANCE * c.env.b
+            # back from the source stamps to the clock: on a fit well within the bound (no
+            # flapping at its edge), after a stamp on time (no interval shortened)
+            locked = (c.env.fit_error <= 0.5 * c.max_residual
+                      and prev[1] - c.env.value(prev[0]) <= SWITCH_TOLERANCE * c.env.b)
             t = t if locked else source_ns
         if locked:
             if self._fell_back:
@@ -407,14 +424,14 @@ class SampleTimes:
                 self._log(1, f'input_stamp clock: the stamps fit no clock (residual '
                              f'{c.env.fit_error * 1e-3:.0f} us > {c.max_residual * 1e-3:.0f} us): '
                              'sample times from the source stamps')
-        return self.offset.to_local(t, receipt_ns)
+        return self.offset.to_local(t, limit)
 
-    def retime(self, receipt_ns: int, source_ns: int, seq: Optional[int]) -> int:
+    def retime(self, limit_ns: int, source_ns: int, seq: Optional[int]) -> int:
         """Return the time of a sample that came before :meth:`time_of` could time it."""
         t = source_ns
         if self.mode == 'clock' and seq is not None and self.clock.locked:
             t = min(self.clock.env.value(seq), float(source_ns))
-        return self.offset.to_local(t, receipt_ns)
+        return self.offset.to_local(t, limit_ns)
 
     def state(self) -> StampState:
         """Return the state for diagnostics."""

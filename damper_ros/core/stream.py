@@ -248,7 +248,7 @@ class LiveStepper:
         self._accepted_at_tick = 0
         self._stale_logged_ns: Optional[int] = None
         self._grid: Optional[tuple[int, int, int]] = None  # (origin, index, time) of ticks
-        self._held: list = []  # samples waiting for a time: (u, receipt, source, seq)
+        self._held: list = []  # samples waiting for a time: (u, source stamp, seq)
 
     # -- settings and parameters ---------------------------------------------------
     def update_settings(self, settings: NodeSettings) -> None:
@@ -284,12 +284,14 @@ class LiveStepper:
     def on_message(
         self, u: float, receipt_ns: int, source_ns: Optional[int] = None,
         seq: Optional[int] = None, header_ns: Optional[int] = None,
+        now_ns: Optional[int] = None,
     ) -> tuple[Verdict, list[Output]]:
         """
         Take a displacement message: time it by ``input_stamp``, then :meth:`on_sample`.
 
         ``receipt_ns`` is when it arrived (the receiver's clock), ``source_ns`` and ``seq``
-        its DDS source stamp and publication sequence number, ``header_ns`` its header stamp.
+        its DDS source stamp and publication sequence number, ``header_ns`` its header stamp,
+        ``now_ns`` the time it is taken (default: the receipt), which no sample time exceeds.
         Samples that come before the stamps can time them (the first few, while the sample
         clock is fitted) are held back, then timed and taken in order with the first one
         timed: no knot is lost.  Returns the verdict and the outputs (input mode: one per
@@ -298,16 +300,17 @@ class LiveStepper:
         c = self.counters
         if seq is not None:
             c.samples_lost += self.times.sequences.add(seq)
-        t_ns = self.times.time_of(receipt_ns, source_ns, seq, header_ns)
+        now = receipt_ns if now_ns is None else now_ns
+        t_ns = self.times.time_of(receipt_ns, source_ns, seq, header_ns, now)
         if t_ns is None:
             c.samples_locking += 1
-            self._held.append((u, receipt_ns, source_ns, seq))
+            self._held.append((u, source_ns, seq))
             return Verdict.LOCKING, []
         outs = []
         if self._held:
             held, self._held = self._held, []
-            for hu, h_receipt, h_source, h_seq in held:
-                out = self.on_sample(self.times.retime(h_receipt, h_source, h_seq), hu)[1]
+            for hu, h_source, h_seq in held:
+                out = self.on_sample(self.times.retime(now, h_source, h_seq), hu)[1]
                 if out is not None:
                     outs.append(out)
         verdict, out = self.on_sample(t_ns, u)
@@ -318,6 +321,7 @@ class LiveStepper:
     def on_joint_state(
         self, names, positions, header_ns: int, receipt_ns: int,
         source_ns: Optional[int] = None, seq: Optional[int] = None,
+        now_ns: Optional[int] = None,
     ) -> tuple[Verdict, list[Output]]:
         """
         Take a sensor_msgs/JointState: ``position`` of ``joint_name`` sampled at ``header_ns``.
@@ -348,7 +352,7 @@ class LiveStepper:
             if seq is not None:
                 c.samples_lost += self.times.sequences.add(seq)
             return verdict, []
-        return self.on_message(float(positions[i]), receipt_ns, source_ns, seq, header_ns)
+        return self.on_message(float(positions[i]), receipt_ns, source_ns, seq, header_ns, now_ns)
 
     def on_sample(self, t_ns: int, u: float) -> tuple[Verdict, Optional[Output]]:
         """

@@ -233,17 +233,17 @@ class DamperNode(Node):
     def _on_message(self, msg: Any, info: dict) -> None:
         """Hand a sample to the stepper with its stamps; publish the output of input mode."""
         # the DDS receipt time is the system clock's; with sim time, receipt is /clock's now
-        receipt = (info['received_timestamp'] or self.now_ns()) if not self._sim_time \
-            else self.now_ns()
+        now = self.now_ns()
+        receipt = (info['received_timestamp'] or now) if not self._sim_time else now
         source, seq = info['source_timestamp'], info['publication_sequence_number']
         if self._joint:
             stamp = msg.header.stamp
             _, outs = self.stepper.on_joint_state(
                 msg.name, msg.position, stamp.sec * 1_000_000_000 + stamp.nanosec, receipt,
-                source, seq,
+                source, seq, now,
             )
         else:
-            _, outs = self.stepper.on_message(msg.data, receipt, source, seq)
+            _, outs = self.stepper.on_message(msg.data, receipt, source, seq, now_ns=now)
         for out in outs:
             self._publish(out)
 
