@@ -118,7 +118,7 @@ class Harness:
         n = self.node
         self.spin_until(
             lambda: (
-                self.pub_u.get_subscription_count() >= 1
+                (self.pub_u.get_subscription_count() >= 1 or n.sub.topic_name.endswith('states'))
                 and n.pub_force.get_subscription_count() >= 1
                 and n.pub_e_u.get_subscription_count() >= 1
                 and n.pub_e_l.get_subscription_count() >= 1

@@ -295,3 +295,55 @@ def test_node_time_is_ros_time_with_and_without_sim_time(harness_st):
     assert n.now_ns() == T0_NS
     assert n.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
     assert abs(n.now_ns() - n.get_clock().now().nanoseconds) < 1_000_000_000
+
+
+def test_joint_states_in_and_a_stamped_wrench_and_effort_command_out(harness):
+    """The ros2_control wiring: /joint_states in, WrenchStamped and effort commands out."""
+    from geometry_msgs.msg import WrenchStamped  # noqa: PLC0415
+    from sensor_msgs.msg import JointState  # noqa: PLC0415
+    from std_msgs.msg import Float64MultiArray  # noqa: PLC0415
+
+    h = harness(overrides={
+        'input_type': 'joint_state', 'joint_name': 'damper', 'wrench_topic': 'force_stamped',
+        'wrench_frame': 'rod', 'wrench_axis': 'y', 'effort_topic': '/effort_controller/commands',
+    })
+    n = h.node
+    assert n.sub.topic_name == '/joint_states' and n.stepper.times.mode == 'header'
+    wrenches, efforts = [], []
+    h.driver.create_subscription(WrenchStamped, 'force_stamped', wrenches.append, 100)
+    h.driver.create_subscription(
+        Float64MultiArray, '/effort_controller/commands', efforts.append, 100
+    )
+    pub = h.driver.create_publisher(JointState, 'joint_states', 10)
+    h.spin_until(
+        lambda: min(pub.get_subscription_count(), n.pub_wrench.get_subscription_count(),
+                    n.pub_effort.get_subscription_count(), n.pub_force.get_subscription_count(),
+                    h.pub_clock.get_subscription_count()) >= 1,
+        10.0,
+        'discovery of the ros2_control topics',
+    )
+    h.set_clock(T0_NS)
+    samples = case_samples(2, 300)
+    for k, u in enumerate(samples):
+        stamp = T0_NS + k * 1_000_000 - 300_000  # sampled 0.3 ms before it is sent
+        msg = JointState(name=['wheel', 'damper'], position=[0.5, u])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        before = h._taken_count()
+        pub.publish(msg)
+        h.spin_until(lambda: h._taken_count() > before, 5.0, f'joint state {k}')
+        h.set_clock(T0_NS + (k + 1) * 1_000_000)
+    published = n.stepper.counters.published
+    h.spin_until(lambda: len(wrenches) >= published and len(efforts) >= published
+                 and len(h.force) >= published, 5.0, 'every output')
+    ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
+    t0 = T0_NS - 300_000
+    dt = ModelParams().dt_ns
+    stamps = [w.header.stamp.sec * 1_000_000_000 + w.header.stamp.nanosec for w in wrenches]
+    idx = [(s - t0) // dt for s in stamps]
+    F = [-w.wrench.force.y for w in wrenches]  # the force on the rod is -F_d
+    scale = np.max(np.abs(ref['F_d']))
+    np.testing.assert_allclose(F, ref['F_d'][idx], rtol=1e-9, atol=1e-9 * scale)
+    assert F == h.force[:len(F)] and [-e.data[0] for e in efforts] == h.force[:len(efforts)]
+    assert all(w.header.frame_id == 'rod' and w.wrench.force.x == 0.0 for w in wrenches)
+    assert stamps == sorted(stamps) and stamps[-1] == t0 + 299 * 1_000_000  # the latest sample
+    assert scale > 100.0 and len(wrenches) >= 299

@@ -346,3 +346,117 @@ def test_max_force_clamps_counts_and_reports_and_is_off_by_default():
     assert d.st.counters.forces_clamped == len(clamped)
     h = d.health(T0 + 400 * MS)
     assert h.level == ERROR and any('clamped at max_force = 500 N' in m for m in h.messages)
+
+
+# -- stamped input: JointState, sequence numbers, the tick grid ----------------------------
+
+
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
+def test_joint_states_with_jittered_arrivals_equal_the_replay_on_their_stamps(step_on):
+    """input_type joint_state: header.stamp times each sample, whatever its arrival."""
+    rng = np.random.default_rng(8)
+    n = 500
+    stamps = [T0 + k * MS for k in range(n)]
+    u = case_samples(2, n)
+    arrive = _jittered_arrivals(stamps, rng)
+    st = LiveStepper(ModelParams(), NodeSettings(step_on=step_on, input_type='joint_state',
+                                                 joint_name='damper'))
+    assert st.times.mode == 'header' and st.sample_knots
+    names = ['wheel', 'damper']
+    outs, k = [], 0
+    for tick in range(T0, int(arrive[-1]) + 2 * MS, MS):
+        while k < n and arrive[k] <= tick:
+            verdict, o = st.on_joint_state(names, [9.9, u[k]], stamps[k], int(arrive[k]), None,
+                                           k + 1)
+            assert verdict is Verdict.ACCEPTED
+            outs += o
+            k += 1
+        if step_on == 'timer':
+            outs += st.on_tick(tick)
+    ref = run_samples(ModelParams(), [(t - T0) * 1e-9 for t in stamps], u)
+    idx = np.array([(o.t_ns - T0) // ModelParams().dt_ns for o in outs])
+    scale = np.max(np.abs(ref['F_d']))
+    np.testing.assert_allclose([o.F for o in outs], ref['F_d'][idx], rtol=1e-9,
+                               atol=1e-9 * scale)
+    if step_on == 'input':
+        assert len(outs) == n  # one force per sample, at its time
+        assert [o.t_ns for o in outs] == stamps
+
+
+def test_joint_states_without_the_joint_mismatched_or_unstamped_are_rejected_and_counted():
+    st = LiveStepper(ModelParams(), NodeSettings(input_type='joint_state', joint_name='damper'))
+    assert st.on_joint_state(['wheel'], [0.1], T0, T0)[0] is Verdict.NO_JOINT
+    assert st.on_joint_state(['damper', 'wheel'], [0.1], T0, T0)[0] is Verdict.MISMATCH
+    assert st.on_joint_state(['damper'], [0.1], 0, T0)[0] is Verdict.NO_STAMP
+    assert st.on_joint_state(['wheel', 'damper'], [0.3, 0.1], T0, T0)[0] is Verdict.ACCEPTED
+    assert st.latest == (T0, 0.1)  # the damper's entry, at its stamp
+    c = st.counters
+    assert c.rejected_message == 3 and c.accepted == 1 and c.received == 4
+    assert st.health(T0, c).level == WARN  # rejections are reported
+    # without joint_name: the message's only entry, and nothing else
+    only = LiveStepper(ModelParams(), NodeSettings(input_type='joint_state'))
+    assert only.on_joint_state(['any'], [0.2], T0, T0)[0] is Verdict.ACCEPTED
+    assert only.on_joint_state(['a', 'b'], [0.2, 0.3], T0 + MS, T0)[0] is Verdict.NO_JOINT
+
+
+def test_sequence_gaps_are_counted_per_publisher_and_reported():
+    from damper_ros.core.stamps import SequenceTracker  # noqa: PLC0415
+
+    seq = SequenceTracker()
+    assert [seq.add(k) for k in (1, 2, 3, 6, 7)] == [0, 0, 0, 2, 0]  # 4 and 5 lost
+    # a second publisher starts at 1: its numbers continue its own sequence
+    assert [seq.add(k) for k in (1, 8, 2, 9, 4)] == [0, 0, 0, 0, 1]
+    assert seq.lost == 3
+    # through the stepper: lost samples make the period WARN
+    st = LiveStepper(ModelParams(), NodeSettings(input_stamp='source'))
+    mark = st.counters.copy()
+    for k in range(1, 200):
+        if k not in (50, 51, 52):
+            st.on_message(0.001 * k, T0 + k * MS + 50_000, T0 + k * MS, k)
+    period = st.counters.minus(mark)
+    assert period.samples_lost == 3
+    h = st.health(T0 + 200 * MS, period)
+    assert h.level == WARN and any('3 samples lost' in m for m in h.messages)
+
+
+def test_clock_input_holds_the_first_samples_then_takes_them_at_their_fitted_times():
+    """input_stamp clock: 5 % of the samples published up to 2 ms late; no knot is lost."""
+    rng = np.random.default_rng(9)
+    n = 400
+    true = T0 + np.arange(n) * MS
+    src = true + rng.uniform(0, 20_000, n).astype(np.int64)
+    late = rng.random(n) < 0.05
+    src[late] += rng.uniform(0, 2 * MS, late.sum()).astype(np.int64)
+    st = LiveStepper(ModelParams(), NodeSettings(step_on='input'))
+    u = case_samples(2, n)
+    outs = []
+    for k in range(n):
+        outs += st.on_message(u[k], int(src[k]) + 30_000, int(src[k]), k + 1)[1]
+    c = st.counters
+    assert 0 < c.samples_locking < 20 and c.accepted == n and len(outs) == n
+    assert st.times.in_use == 'clock'
+    # each time is the true instant plus the least delay (30 us), well within 20 us
+    t = np.array([o.t_ns for o in outs])
+    dt = ModelParams().dt_ns
+    assert np.all(np.abs(t - (true + 30_000)) <= 20_000 + dt)
+    assert np.max(src - true) > MS  # what the stamps alone would have given
+
+
+def test_a_late_tick_publishes_the_periods_it_missed_and_a_stall_restarts_the_grid():
+    st = LiveStepper(ModelParams(), NodeSettings(input_stamp='receipt'))
+    ticks = [T0 + k * MS + 100_000 for k in range(10)]
+    outs = []
+    for k, t in enumerate(ticks):
+        st.on_sample(t - 50_000, 0.0)
+        outs.append(st.on_tick(t))
+    assert all(len(o) == 1 for o in outs)
+    st.on_sample(T0 + 12 * MS + 250_000, 0.0)
+    late = st.on_tick(T0 + 12 * MS + 300_000)  # the timer skipped the periods at 10 and 11 ms
+    assert len(late) == 3 and st.counters.ticks_caught_up == 2
+    assert [o.t_ns for o in late] == sorted({o.t_ns for o in late})  # spread over the stretch
+    nxt = st.on_tick(T0 + 13 * MS + 100_000)  # on time again
+    assert len(nxt) == 1
+    stall = st.on_tick(T0 + 60 * MS + 100_000)  # a 47 ms stall: beyond TICK_CATCHUP periods
+    assert len(stall) == 1 and st.counters.ticks_skipped == 46
+    published = st.counters.published
+    assert published == sum(map(len, outs)) + len(late) + len(nxt) + len(stall)
