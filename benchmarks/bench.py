@@ -50,6 +50,7 @@ from damper_ros.core.batch import BatchDamper
 from damper_ros.core.cases import CASES
 from damper_ros.core.model import coefficients, Damper, integrate_subpiston, midpoint_step, phi
 from damper_ros.core.params import ModelParams, NodeSettings
+from damper_ros.core.simulate import run_samples
 from damper_ros.core.stream import LiveStepper
 from damper_ros.ros import participant
 import numpy as np
@@ -1571,6 +1572,209 @@ def bench_faults(quick: bool, env: dict) -> Table:
 # ---------------------------------------------------------------------------
 
 
+class _HilListener:
+    """A separate process's view of the node: every WrenchStamped force, with its model time."""
+
+    def __init__(self) -> None:
+        import rclpy  # noqa: PLC0415
+        from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
+        from geometry_msgs.msg import WrenchStamped  # noqa: PLC0415
+        from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+
+        self.rclpy = rclpy
+        rclpy.init()
+        self.node = rclpy.create_node('damper_bench_listener')
+        self.forces: list[tuple[int, float, int]] = []  # (model time ns, F_d N, receipt ns)
+        self.diag: dict[str, str] = {}
+        self.sub = self.node.create_subscription(
+            WrenchStamped, 'force_stamped', self._on_force, 10000
+        )
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+
+    def _on_force(self, msg) -> None:
+        stamp = msg.header.stamp
+        self.forces.append(
+            (stamp.sec * 1_000_000_000 + stamp.nanosec, -msg.wrench.force.z, time.time_ns())
+        )
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            if st.hardware_id == 'damper_ros':
+                self.diag = {kv.key: kv.value for kv in st.values}
+
+    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.executor.spin_once(timeout_sec=0.005)
+        return cond()
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+#: The rows of the hil table: (label, node parameters, rig arguments, targets apply).
+_HIL_ROWS = (
+    ('clock, timer', ('input_stamp:=clock', 'step_on:=timer'), (), True),
+    ('clock, input', ('input_stamp:=clock', 'step_on:=input'), (), True),
+    ('header (JointState), timer', ('input_type:=joint_state', 'step_on:=timer'),
+     ('--type', 'joint_state'), True),
+    ('header (JointState), input', ('input_type:=joint_state', 'step_on:=input'),
+     ('--type', 'joint_state'), True),
+    ('source, timer', ('input_stamp:=source', 'step_on:=timer'), (), False),
+    ('source, input', ('input_stamp:=source', 'step_on:=input'), (), False),
+    ('receipt, timer', ('input_stamp:=receipt', 'step_on:=timer'), (), False),
+    ('receipt, input', ('input_stamp:=receipt', 'step_on:=input'), (), False),
+    ('irregular publisher, clock, timer', ('input_stamp:=clock', 'step_on:=timer'),
+     ('--irregular',), False),
+    ('rho 835 (real oil), clock, timer', ('input_stamp:=clock', 'step_on:=timer', 'rho:=835.0'),
+     (), True),
+)
+
+
+def _hil_run(listener: _HilListener, env: dict, node_args: tuple, rig_args: tuple,
+             duration: float, tmp: str) -> dict:
+    """One row: the node, the rig, the listener; each force against the offline model."""
+    import csv  # noqa: PLC0415
+
+    listener.forces.clear()
+    listener.diag = {}
+    params = {'rho': 835.0} if any(a.startswith('rho:=') for a in node_args) else {}
+    node_extra = ['-p', 'wrench_topic:=force_stamped', '-p', 'diagnostics_period:=0.25']
+    for a in node_args:
+        node_extra += ['-p', a]
+    proc = _start(_target('damper', 'events', tuple(node_extra)), env)
+    record = os.path.join(tmp, 'rig.csv')
+    try:
+        if not listener.spin_until(lambda: listener.sub.get_publisher_count() >= 1, 20.0):
+            raise RuntimeError('the node did not come up')
+        rig = _start(
+            ['damper_ros.ros.rig', '--case', '2', '--duration', str(duration),
+             '--late-share', '0.05', '--late-max', '0.002', '--seed', '11',
+             '--record', record, *rig_args],
+            env,
+        )
+        listener.spin_until(lambda: rig.poll() is not None, duration + 60.0)
+        rig_err = _stop(rig)
+        if rig.returncode != 0:
+            raise RuntimeError(f'the rig failed: {rig_err[-300:]}')
+        listener.spin_until(lambda: False, 0.6)  # the last forces and a diagnostics period
+    finally:
+        _stop(proc)
+    forces = list(listener.forces)
+    listener.spin_until(lambda: False, 0.3)  # what was in flight: not the next row's
+    with open(record, encoding='utf-8') as fh:
+        rows = list(csv.DictReader(fh))
+    t_true = np.array([int(r['t_ns']) for r in rows], dtype=np.int64)
+    u_true = np.array([float(r['u_m']) for r in rows])
+    ref = run_samples(ModelParams.from_mapping(params), (t_true - t_true[0]) * 1e-9, u_true)
+    scale = float(np.max(np.abs(ref['F_d'])))
+    f = np.array(forces, dtype=float) if forces else np.zeros((0, 3))
+    t_model = (f[:, 0] - t_true[0]) * 1e-9
+    valid = (t_model >= 0.0) & (t_model <= (t_true[-1] - t_true[0]) * 1e-9)
+    err = np.abs(f[valid, 1] - np.interp(t_model[valid], ref['t'], ref['F_d'])) / scale
+    dump = os.environ.get('DAMPER_BENCH_HIL_DUMP')
+    if dump:  # for a look at the worst messages: the forces, the reference, the rig's record
+        np.savez(dump, f=np.array(forces, dtype=np.int64), t_true=t_true, u_true=u_true,
+                 ref_t=ref['t'], ref_F=ref['F_d'])
+    # the forces the rig's stream was answered by: from the first to the last sample's time
+    window = (f[:, 2] >= f[0, 2]) & (f[:, 2] <= t_true[-1]) if len(f) else valid
+    span_s = (t_true[-1] - f[0, 2]) * 1e-9 if len(f) else 0.0
+    d = listener.diag
+    return {
+        'n': int(valid.sum()),
+        'max': float(err.max()) if err.size else math.nan,
+        'p999': float(np.percentile(err, 99.9)) if err.size else math.nan,
+        'over5': float((err > 0.05).mean()) if err.size else math.nan,
+        'largest': float(np.max(np.abs(f[valid, 1]))) if err.size else math.nan,
+        'offline': scale,
+        'ticks': float(window.sum() / (span_s * 1000.0)) if span_s > 0 else math.nan,
+        'samples': len(t_true),
+        'accepted': int(d.get('samples_accepted', '-1')),
+        'forces': len(f),
+        'in_use': d.get('input_stamp_in_use', '?'),
+    }
+
+
+def bench_hil(quick: bool, env: dict) -> Table:
+    """HIL timing: per-message force error against the model at the samples' true times."""
+    import tempfile  # noqa: PLC0415
+
+    duration = 2.0 if quick else 5.0
+    loads = ('quiet',) if quick else ('quiet', 'loaded')
+    table = Table(
+        'HIL timing: every force against the model at its own model time (Case 2, 1 kHz rig '
+        f'process, 5 % of samples 0-2 ms late, {duration:g} s per row)',
+        ['input, step_on', 'machine', 'forces', 'max error', 'p99.9 error', '> 5 %',
+         'largest force [N]', 'offline max [N]', 'ticks published', 'forces / accepted',
+         'timed by'],
+    )
+    listener = _HilListener()
+    burner = None
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for load in loads:
+                if load == 'loaded':  # a background process keeps one of the cores busy
+                    burner = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+                for label, node_args, rig_args, gated in _HIL_ROWS:
+                    r = _hil_run(listener, env, node_args, rig_args, duration, tmp)
+                    timer = 'step_on:=timer' in node_args
+                    table.rows.append([
+                        label, load, str(r['n']), f"{r['max'] * 100:.2f} %",
+                        f"{r['p999'] * 100:.2f} %", f"{r['over5'] * 100:.2f} %",
+                        f"{r['largest']:.0f}", f"{r['offline']:.0f}",
+                        f"{r['ticks'] * 100:.1f} %" if timer else '-',
+                        f"{r['forces']} / {r['accepted']}" if not timer else '-',
+                        r['in_use'],
+                    ])
+                    if gated:
+                        table.target(f'{label}, {load}: max error <= 5 % of max abs F',
+                                     f"{r['max'] * 100:.2f} %", r['max'] <= 0.05)
+                        table.target(f'{label}, {load}: p99.9 error <= 2 % of max abs F',
+                                     f"{r['p999'] * 100:.2f} %", r['p999'] <= 0.02)
+                        if timer:
+                            table.target(f'{label}, {load}: >= 99 % of the ticks published',
+                                         f"{r['ticks'] * 100:.1f} %", r['ticks'] >= 0.99)
+                        else:
+                            table.target(f'{label}, {load}: one force per accepted sample',
+                                         f"{r['forces']} / {r['accepted']}",
+                                         r['forces'] == r['accepted'] >= 0.99 * r['samples'])
+                    if label.startswith('irregular'):
+                        table.target(f'{label}, {load}: clock falls back to the source stamps',
+                                     r['in_use'], r['in_use'] == 'source')
+                if burner is not None:
+                    burner.kill()
+                    burner.wait()
+                    burner = None
+    finally:
+        if burner is not None:
+            burner.kill()
+            burner.wait()
+        listener.close()
+    table.notes += [
+        ('measured as a rig sees it: `damper_rig` (a separate process) samples Case 2 at its '
+         'own 1 kHz instants and publishes each then, 5 % of them after an extra 0-2 ms; '
+         '`damper_node` (a process, events executor) publishes WrenchStamped stamped with each '
+         "force's model time; this benchmark's listener (a third process) records every one."),
+        ("error: each force against `damper_sim` (the offline model) fed the rig's true "
+         "(sampling instant, value) pairs, at the force's model time, as a share of the "
+         "offline max abs F; only model times within the rig's stream count."),
+        ('ticks published: forces received per tick period of 1 ms, from the first force to '
+         'the last sample; forces / accepted: input mode publishes one force per accepted '
+         'sample (all samples, the first few once the sample clock is fitted).'),
+        ('source and receipt are the comparison rows; the irregular publisher samples at random '
+         'intervals of 0.3-1.7 ms, each value taken as it is published (its source stamps are '
+         'its true times), where clock must fall back to source; loaded: a background Python '
+         'process keeps one of the 2 cores busy.'),
+    ]
+    return table
+
+
 def _rss_kib(pid: int) -> int:
     with open(f'/proc/{pid}/status', encoding='ascii') as fh:
         for line in fh:
@@ -1706,7 +1910,7 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
 # Command line
 # ---------------------------------------------------------------------------
 
-SECTIONS = ('model', 'ivp', 'batch', 'node', 'faults')
+SECTIONS = ('model', 'ivp', 'batch', 'node', 'hil', 'faults')
 
 
 def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
@@ -1731,6 +1935,8 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
                     bench_node_latency(quick, env),
                     bench_node_rate(quick, env),
                 ]
+            elif section == 'hil':
+                tables.append(bench_hil(quick, env))
             elif section == 'faults':
                 tables.append(bench_faults(quick, env))
     finally:
