@@ -1604,18 +1604,8 @@ class _HilListener:
             if st.hardware_id == 'damper_ros':
                 self.diag = {kv.key: kv.value for kv in st.values}
 
-    def spin_until(self, cond: Callable[[], bool], timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if cond():
-                return True
-            self.executor.spin_once(timeout_sec=0.005)
-        return cond()
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        self.rclpy.try_shutdown()
+    spin_until = _Probe.wait_for
+    close = _Probe.close
 
 
 #: The rows of the hil table: (label, node parameters, rig arguments, targets apply).

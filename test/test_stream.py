@@ -255,14 +255,17 @@ def _jittered_arrivals(t_ns, rng, late_share=0.05, late_ns=3 * MS):
     return np.maximum.accumulate(np.asarray(t_ns) + d).astype(np.int64)
 
 
+def _jittered_case(seed, n):
+    """Return Case 2's sample instants, values and jittered arrival times."""
+    stamps = [T0 + k * MS for k in range(n)]
+    return stamps, case_samples(2, n), _jittered_arrivals(stamps, np.random.default_rng(seed))
+
+
 @pytest.mark.parametrize('step_on', ['timer', 'input'])
 def test_sample_knots_with_jittered_arrivals_equal_the_replay_on_the_stamps(step_on):
     """Each output is the offline model's force at the output's own model time, to 1e-9."""
-    rng = np.random.default_rng(6)
     n = 600
-    stamps = [T0 + k * MS for k in range(n)]
-    u = case_samples(2, n)
-    arrive = _jittered_arrivals(stamps, rng)
+    stamps, u, arrive = _jittered_case(6, n)
     st = LiveStepper(ModelParams(), NodeSettings(step_on=step_on), knots='sample')
     outs = []
     if step_on == 'input':
@@ -354,11 +357,8 @@ def test_max_force_clamps_counts_and_reports_and_is_off_by_default():
 @pytest.mark.parametrize('step_on', ['timer', 'input'])
 def test_joint_states_with_jittered_arrivals_equal_the_replay_on_their_stamps(step_on):
     """input_type joint_state: header.stamp times each sample, whatever its arrival."""
-    rng = np.random.default_rng(8)
     n = 500
-    stamps = [T0 + k * MS for k in range(n)]
-    u = case_samples(2, n)
-    arrive = _jittered_arrivals(stamps, rng)
+    stamps, u, arrive = _jittered_case(8, n)
     st = LiveStepper(ModelParams(), NodeSettings(step_on=step_on, input_type='joint_state',
                                                  joint_name='damper'))
     assert st.times.mode == 'header' and st.sample_knots

@@ -18,14 +18,14 @@
 
 Starts two processes that talk over DDS, as a user would run them::
 
-    damper_node --ros-args --params-file config/damper.yaml
+    damper_node --ros-args --params-file config/damper.yaml -p wrench_topic:=force_stamped
     damper_rig --case 2            # publishes the paper's Case 2 displacement at 1 kHz
 
-and listens in-process to ``displacement``, ``force``, ``energy/upper``,
-``energy/lower`` and ``/diagnostics``.  Prints a status line about twice a
-second, stops after the case's T (or Ctrl-C) and writes a PNG of F_d against
-v_m (the hysteresis loop) and F_d against t, with the offline simulator's run
-of the same case for comparison.
+and listens in-process to ``displacement``, ``force``, ``force_stamped`` (each force with
+its model time), ``energy/upper``, ``energy/lower`` and ``/diagnostics``.  Prints a status
+line about twice a second, stops after the case's T (or Ctrl-C) and writes a PNG of every
+force against its model time and against v_m (the hysteresis loop), over the offline
+simulator's run of the same case.
 """
 
 from __future__ import annotations
@@ -35,10 +35,12 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -70,12 +72,18 @@ class Listener(Node):
         self.create_subscription(
             Float64, 'force', lambda m: self.F.append((self._t(), m.data)), 100
         )
+        self.W: list[tuple[int, float]] = []  # (model time ns, F_d N)
+        self.create_subscription(WrenchStamped, 'force_stamped', self._on_wrench, 1000)
         self.create_subscription(Float64, 'energy/upper', self._on_eu, 100)
         self.create_subscription(Float64, 'energy/lower', self._on_el, 100)
         self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
 
     def _t(self) -> float:
         return time.monotonic()
+
+    def _on_wrench(self, m: WrenchStamped) -> None:
+        stamp = m.header.stamp
+        self.W.append((stamp.sec * 1_000_000_000 + stamp.nanosec, -m.wrench.force.z))
 
     def _on_eu(self, m: Float64) -> None:
         self.E_u = m.data
@@ -100,29 +108,28 @@ def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
     return proc.returncode
 
 
-def _plot(listener: Listener, case_no: int, params: ModelParams, path: str, rate: float) -> None:
+def _plot(listener: Listener, case_no: int, params: ModelParams, path: str, t0_ns: int,
+          duration: float) -> None:
     import matplotlib  # noqa: PLC0415
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    tu = np.array([x[0] for x in listener.u])
-    uu = np.array([x[1] for x in listener.u])
-    tF = np.array([x[0] for x in listener.F])
-    FF = np.array([x[1] for x in listener.F])
-    t0 = tu[0]
-    # v_m from the received displacement by sample index (the rig samples at a fixed rate;
-    # arrival times carry the transport's jitter), at the sample last received before each force
-    v = np.gradient(uu) * rate
-    v_at_F = v[np.clip(np.searchsorted(tu, tF, side='right') - 1, 0, len(v) - 1)]
+    # each force at the model time it belongs to (WrenchStamped), from the rig's t = 0 (its
+    # first sampling instant); v_m there is the case's own (the rig publishes u_m(t))
+    t_ns = np.array([w[0] for w in listener.W], dtype=np.int64)
+    tF = (t_ns - t0_ns) * 1e-9
+    FF = np.array([w[1] for w in listener.W])
+    within = tF <= duration  # after the last sample the node holds u_m (stale input)
+    tF, FF = tF[within], FF[within]
     case = CASES[case_no]
     ref = run_function(params.replace(**case.initial), case.u_m, case.v_m, case.T)
     fig, ax = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
-    ax[0].plot(tF - t0, FF, lw=1, label='damper_node (live, over DDS)')
-    ax[0].plot(ref['t'], ref['F_d'], lw=1, ls='--', label='damper_sim (offline)')
+    ax[0].plot(ref['t'], ref['F_d'], lw=2.5, color='0.7', label='damper_sim (offline)')
+    ax[0].plot(tF, FF, '.', ms=1.5, label='damper_node (live, over DDS): every force')
     ax[0].set(xlabel='t [s]', ylabel='F_d [N]', title=f'Case {case_no}: damper force against time')
-    ax[1].plot(v_at_F, FF, lw=1, label='damper_node (live)')
-    ax[1].plot(ref['v_m'], ref['F_d'], lw=1, ls='--', label='damper_sim (offline)')
+    ax[1].plot(ref['v_m'], ref['F_d'], lw=2.5, color='0.7', label='damper_sim (offline)')
+    ax[1].plot([case.v_m(t) for t in tF], FF, '.', ms=1.5, label='damper_node (live)')
     ax[1].set(xlabel='v_m [m/s]', ylabel='F_d [N]', title='hysteresis loop: F_d against v_m')
     for a in ax:
         a.grid(True, alpha=0.3)
@@ -156,7 +163,8 @@ def main(args: Optional[list[str]] = None) -> int:
 
     py = sys.executable
     node_proc = subprocess.Popen(
-        [py, '-m', 'damper_ros.ros.node', '--ros-args', '--params-file', params_file]
+        [py, '-m', 'damper_ros.ros.node', '--ros-args', '--params-file', params_file,
+         '-p', 'wrench_topic:=force_stamped']
     )
     rclpy.init()
     listener = Listener()
@@ -164,6 +172,7 @@ def main(args: Optional[list[str]] = None) -> int:
     executor.add_node(listener)
     rig_proc = None
     status = 0
+    record = os.path.join(tempfile.mkdtemp(prefix='damper_demo_'), 'rig.csv')
     try:
         # start the rig once the node is up (its force publisher is visible)
         deadline = time.monotonic() + 20.0
@@ -191,6 +200,8 @@ def main(args: Optional[list[str]] = None) -> int:
                 repr(duration),
                 '--wait-for',
                 'damper_node,damper_demo_listener',
+                '--record',
+                record,
             ]
         )
         print(
@@ -226,19 +237,27 @@ def main(args: Optional[list[str]] = None) -> int:
             status = 1
         listener.destroy_node()
         rclpy.try_shutdown()
-    if len(listener.F) < 10 or len(listener.u) < 10:
+    if len(listener.W) < 10 or len(listener.u) < 10:
         print(
             f'damper_demo: too little data to plot ({len(listener.u)} samples,'
             f' {len(listener.F)} forces)',
             file=sys.stderr,
         )
         return 1
-    _plot(listener, opts.case, params, opts.plot, rate=opts.rate)
+    try:
+        with open(record, encoding='utf-8') as fh:
+            t0_ns = int(fh.readlines()[1].split(',')[0])  # the rig's first sampling instant
+    except (OSError, IndexError, ValueError):
+        print(f'damper_demo: no record of the rig in {record}', file=sys.stderr)
+        return 1
+    _plot(listener, opts.case, params, opts.plot, t0_ns, duration)
     F = np.array([x[1] for x in listener.F])
+    case = CASES[opts.case]
+    ref = run_function(params.replace(**case.initial), case.u_m, case.v_m, duration)
     print(
         f'damper_demo: the listener received {len(listener.u)} samples and {len(F)} forces, F_d in'
-        f' [{F.min():.1f}, {F.max():.1f}] N, all finite: {bool(np.isfinite(F).all())}; wrote'
-        f' {opts.plot}'
+        f' [{F.min():.1f}, {F.max():.1f}] N (offline [{ref["F_d"].min():.1f}, '
+        f'{ref["F_d"].max():.1f}] N), all finite: {bool(np.isfinite(F).all())}; wrote {opts.plot}'
     )
     return status
 
