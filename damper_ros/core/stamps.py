@@ -59,17 +59,24 @@ __all__ = [
 ]
 
 
+def _percentile90(v: np.ndarray) -> float:
+    """Return the 90th percentile of ``v`` (the element at rank 0.9 (n - 1), no interpolation)."""
+    k = int(0.9 * (len(v) - 1))
+    return float(np.partition(v, k)[k])
+
+
 class LowerEnvelope:
     """
     The line ``y = a + b x`` under a window of points that only lie on or above it.
 
-    ``window`` points are kept; every ``block`` points the line is refitted: least squares
-    through the lowest point of each block (with the residuals of the previous slope), then
-    lowered to the lowest point of the window.  ``slope`` fixes ``b``.  ``spread`` is the
-    90th percentile of the points' heights above the line (the jitter), ``fit_error`` that
-    of the blocks' lowest points (how well the envelope is a line).  The first fit comes at
-    ``MIN_POINTS``, with blocks of a quarter of the points (at most ``block``), so a line is
-    there early and sharpens as the window fills.
+    ``window`` points are kept; every ``block`` points (every four blocks once the window
+    holds four) the line is refitted: least squares through the lowest point of each block
+    (with the residuals of the previous slope), then lowered to the lowest point of the
+    window.  ``slope`` fixes ``b``.  ``spread`` is the 90th percentile of the points' heights
+    above the line (the jitter), ``fit_error`` that of the blocks' lowest points (how well
+    the envelope is a line).  The first fit comes at ``MIN_POINTS``, with blocks of a quarter
+    of the points (at most ``block``), so a line is there early and sharpens as the window
+    fills.
     """
 
     MIN_POINTS = 16
@@ -84,6 +91,7 @@ class LowerEnvelope:
         self._y: deque = deque(maxlen=self.window)
         self._origin: Optional[tuple[int, int]] = None
         self._since_fit = 0
+        self.fits = getattr(self, 'fits', 0) + 1  # (a reset changes the line too)
         self.a = self.b = self.spread = self.fit_error = None
 
     def __len__(self) -> int:
@@ -103,11 +111,15 @@ class LowerEnvelope:
         self._y.append(y - y0)
         self._since_fit += 1
         count = len(self._x)
-        if count >= self.MIN_POINTS and self._since_fit >= min(self.block, count // 4):
-            self._fit(min(self.block, count // 4))
+        if count < self.MIN_POINTS:
+            return
+        block = min(self.block, count // 4)
+        if self._since_fit >= (block if count < 4 * self.block else 4 * self.block):
+            self._fit(block)
 
     def _fit(self, block: int) -> None:
         self._since_fit = 0
+        self.fits += 1
         X = np.fromiter(self._x, dtype=float, count=len(self._x))
         Y = np.fromiter(self._y, dtype=float, count=len(self._y))
         if self.fixed is not None:
@@ -123,14 +135,15 @@ class LowerEnvelope:
             idx = np.argmin(Yb - b * Xb, axis=1)
             xm = Xb[np.arange(len(idx)), idx]
             ym = Yb[np.arange(len(idx)), idx]
-            if self.fixed is None:
-                b = float(np.polyfit(xm, ym, 1)[0])
+            if self.fixed is None:  # least squares, the slope
+                dx = xm - xm.mean()
+                b = float(dx @ (ym - ym.mean()) / max(float(dx @ dx), 1e-300))
         r = Y - b * X
         low = float(r.min())
         self.a, self.b = low, b
-        self.spread = float(np.percentile(r - low, 90))
+        self.spread = _percentile90(r) - low
         # how well the envelope is a line: the blocks' lowest points above it
-        self.fit_error = float(np.percentile(ym - b * xm - low, 90))
+        self.fit_error = _percentile90(ym - b * xm) - low
 
     def value(self, x: int) -> float:
         """Return the line's y at ``x`` (absolute units)."""
@@ -178,11 +191,12 @@ class SampleClock:
         self._prev: Optional[tuple[int, int]] = None  # (k, stamp) of the previous sample
         self._out: Optional[tuple[int, float]] = None  # (k, time) of the previous locked output
         self._misfit_since: Optional[int] = None  # the stamp that began a run off the clock
+        self._judgement: tuple = (-1, False, math.inf)  # (fits, locked, bound) of the last fit
 
     @property
     def locked(self) -> bool:
         """Return True if the stamps fit a clock (the output is the fitted clock)."""
-        return self.env.ready and self.env.fit_error <= self.max_residual
+        return self._judged()[0]
 
     @property
     def max_residual(self) -> float:
@@ -192,11 +206,20 @@ class SampleClock:
         ``max_residual`` periods once the window holds four blocks; less on fewer points (by
         the square root of their share), as a random walk is nearer a line the shorter it is.
         """
-        b = self.env.b if self.env.ready else self.period
-        if not b:
-            return math.inf
-        young = min(1.0, len(self.env) / (4 * self.env.block))
-        return self.max_residual_periods * b * math.sqrt(young)
+        return self._judged()[1]
+
+    def _judged(self) -> tuple[bool, float]:
+        """Return (locked, bound), judged once per fit (they change only when the line does)."""
+        env = self.env
+        if self._judgement[0] != env.fits:
+            b = env.b if env.ready else self.period
+            if not b:
+                bound = math.inf
+            else:
+                young = min(1.0, len(env) / (4 * env.block))
+                bound = self.max_residual_periods * b * math.sqrt(young)
+            self._judgement = (env.fits, env.ready and env.fit_error <= bound, bound)
+        return self._judgement[1], self._judgement[2]
 
     def state(self) -> ClockState:
         """Return the state for diagnostics."""
@@ -323,6 +346,9 @@ class SequenceTracker:
         return gap
 
 
+#: Samples held back at most while the first fit does not fit (then the source stamps serve);
+#: well below ``input_timeout`` at the usual rates, so that the held samples are all stepped.
+HOLD_SAMPLES = 40
 #: The clock takes over from the source stamps after a sample stamped within this share of a
 #: period of the clock.
 SWITCH_TOLERANCE = 0.05
@@ -348,13 +374,14 @@ class SampleTimes:
 
     * ``clock``: the publisher's sample clock (:class:`SampleClock`) on the source stamps
       and sequence numbers, mapped by the :class:`OffsetEstimator`.  Until the first fit
-      (``LowerEnvelope.MIN_POINTS`` samples, after a start or a re-synchronisation) a sample
-      has no time (None: the caller holds it back, as a late stamp would put it up to the
-      publisher's jitter off and its velocity with it, and times it with :meth:`retime`
-      once a time comes).  Stamps that fit no clock (an
-      irregular publisher) are timed by their mapped source stamps, which is logged once;
-      the return to the clock waits for a sample stamped on time, so that no interval
-      between two samples is shortened by a late stamp.
+      (``LowerEnvelope.MIN_POINTS`` samples after a start or a re-synchronisation, up to
+      ``HOLD_SAMPLES`` while that fit does not fit) a sample has no time (None: the caller
+      holds it back, as a late stamp would put it up to the publisher's jitter off and its
+      velocity with it, and times it with :meth:`retime` once a time comes).  Stamps that
+      fit no clock (an irregular publisher) are timed by their mapped source stamps, which
+      is logged once; the return to the clock waits for a fit well within the bound and a
+      sample stamped on time, so that no interval between two samples is shortened by a
+      late stamp.
     * ``source``: the source stamp, mapped by the offset estimator (no time for the first
       ``LowerEnvelope.MIN_POINTS`` samples, on which the offset's first estimate rests).
     * ``header``: the message's own stamp, as it is (a stamped publisher's clock is the
@@ -375,6 +402,7 @@ class SampleTimes:
         self._log = log or (lambda level, message: None)
         self._fell_back = False
         self._prev: Optional[tuple[int, int]] = None  # (seq, source stamp) of the last sample
+        self._locking_from = 0  # the sequence number that began the current wait for a fit
 
     def time_of(self, receipt_ns: int, source_ns: Optional[int] = None,
                 seq: Optional[int] = None, header_ns: Optional[int] = None,
@@ -401,7 +429,13 @@ class SampleTimes:
         c = self.clock
         t = c.update(seq, source_ns)
         prev, self._prev = self._prev, (seq, source_ns)
-        if not (c.env.ready and self.offset.ready):
+        if self.in_use != 'locking':
+            self._locking_from = seq
+        if not (c.env.ready and self.offset.ready) or (
+                not c.locked and self.in_use == 'locking'
+                and seq - self._locking_from < HOLD_SAMPLES):
+            # no fit yet, or a first fit that does not fit: wait for a few more stamps rather
+            # than take a late source stamp for a sample's time (then: the source stamps)
             self.in_use = 'locking'
             return None
         locked = c.locked
@@ -429,7 +463,7 @@ class SampleTimes:
     def retime(self, limit_ns: int, source_ns: int, seq: Optional[int]) -> int:
         """Return the time of a sample that came before :meth:`time_of` could time it."""
         t = source_ns
-        if self.mode == 'clock' and seq is not None and self.clock.locked:
+        if self.mode == 'clock' and seq is not None and self.in_use == 'clock':
             t = min(self.clock.env.value(seq), float(source_ns))
         return self.offset.to_local(t, limit_ns)
 
