@@ -19,7 +19,6 @@
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_samples
-from damper_ros.core.stamps import LowerEnvelope
 from diagnostic_msgs.msg import DiagnosticStatus
 from harness import Harness, T0_NS
 import numpy as np
@@ -112,9 +111,10 @@ def test_energy_every_decimates_the_energy_topics_only(harness_st):
 def test_input_mode_stream_equals_offline_simulator(harness):
     """Step on input: each sample steps by its own elapsed time and publishes; same numbers."""
     h = harness(overrides={'step_on': 'input'})
-    # the SingleThreadedExecutor's callback takes each sample; with the events executor a
-    # steady poll at publish_rate does (its callbacks cannot take the message info)
-    assert (h.node.timer is None) == (h.node.reader is None)
+    # the SingleThreadedExecutor's callback takes each sample with its info; with the events
+    # executor (whose callbacks cannot take the info) a raw wake-up subscription has the
+    # Reader take it, backed up by a steady poll
+    assert (h.node.timer is None) == (h.node.reader is None) == (h.node.wake is None)
     samples = case_samples(2, 300)
     h.lockstep_input(samples)
     ref = run_samples(ModelParams(), [k * 1e-3 for k in range(len(samples))], samples)
@@ -126,7 +126,10 @@ def test_input_mode_stream_equals_offline_simulator(harness):
 
 
 def test_namespace_and_remapping(harness_st):
-    h = harness_st(namespace='/rig/front_left', driver_ns='/rig/front_left', sim_time=False)
+    # the names are the point here: samples timed by receipt, so that one sample streams
+    receipt = {'input_stamp': 'receipt'}
+    h = harness_st(namespace='/rig/front_left', driver_ns='/rig/front_left', sim_time=False,
+                   overrides=receipt)
     n = h.node
     assert n.sub.topic_name == '/rig/front_left/displacement'
     assert n.pub_force.topic_name == '/rig/front_left/force'
@@ -137,20 +140,19 @@ def test_namespace_and_remapping(harness_st):
         5.0,
         'the reset service under the namespace',
     )
-    for _ in range(LowerEnvelope.MIN_POINTS):  # the first ones fit the sample clock
-        h.send(0.0)
+    h.send(0.0)
     h.wait_outputs(3)
     h2 = harness_st(
         remaps=['displacement:=/shaker/position', 'force:=/shaker/load'],
         sim_time=False,
+        overrides=receipt,
         topics={'displacement': '/shaker/position', 'force': '/shaker/load'},
     )
     assert (
         h2.node.sub.topic_name == '/shaker/position'
         and h2.node.pub_force.topic_name == '/shaker/load'
     )
-    for _ in range(LowerEnvelope.MIN_POINTS):  # the first ones fit the sample clock
-        h2.send(0.0)
+    h2.send(0.0)
     h2.wait_outputs(3)
 
 

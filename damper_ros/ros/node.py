@@ -74,6 +74,9 @@ from ..core.stream import ERROR, LiveStepper, Output, WARN
 
 __all__ = ['DamperNode', 'ParameterStartupError', 'main']
 
+#: Input mode with a Reader: the period of the poll that backs up the wake-up subscription, s.
+WAKE_POLL_S = 0.01
+
 
 class DamperNode(Node):
     """The damper as a live force source; see the module docstring for the interfaces."""
@@ -128,8 +131,9 @@ class DamperNode(Node):
             self.reader = None
             self.sub = self.create_subscription(msg_type, topic, self._on_message, qos)
         else:
-            # taken by the tick (timer mode), or by a poll at publish_rate (input mode with the
-            # events executor, whose callbacks cannot take the message info): see reader.py
+            # taken by the tick (timer mode), or when a wake-up subscription says a message is
+            # there (input mode with the events executor, whose callbacks cannot take the
+            # message info): see reader.py
             self.reader = self.sub = Reader(self, msg_type, topic, qos)
         self.pub_force = self.create_publisher(Float64, 'force', 10)
         self.pub_e_u = self.create_publisher(Float64, 'energy/upper', 10)
@@ -154,11 +158,20 @@ class DamperNode(Node):
             self.pub_effort = self.create_publisher(Float64MultiArray, settings.effort_topic, 10)
             self._msg_effort = Float64MultiArray(data=[0.0])
         # timer mode: a tick at publish_rate steps and publishes; input mode: every sample does
+        self.wake = None
         if not input_mode:
             self.timer = self.create_timer(period, self._on_tick)
-        elif self.reader is not None:  # on the steady clock: samples come whatever /clock does
-            self.timer = self.create_timer(
-                period, self.take_samples, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        elif self.reader is not None:
+            # the executor runs this callback as a message arrives (raw bytes, never
+            # deserialised; best effort, depth 1: a lost wake-up is made good by the next one,
+            # or by the steady poll below); the callback takes every message with its info
+            wake_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                  reliability=ReliabilityPolicy.BEST_EFFORT)
+            self.wake = self.create_subscription(
+                msg_type, topic, lambda _raw: self.take_samples(), wake_qos, raw=True
+            )
+            self.timer = self.create_timer(  # steady: whatever /clock does
+                WAKE_POLL_S, self.take_samples, clock=Clock(clock_type=ClockType.STEADY_TIME)
             )
         else:
             self.timer = None
@@ -343,8 +356,12 @@ def usage() -> str:
         'usage: damper_node [-h] [--ros-args [--params-file FILE] [-p NAME:=VALUE] '
         '[-r FROM:=TO] ...]\n\n'
         'The sub-piston oil damper (Watanabe & Yoshikawa 2024) as a live force source: it '
-        "subscribes 'displacement'\n(std_msgs/Float64, m) and publishes 'force' (N), "
-        "'energy/upper', 'energy/lower' (J) and /diagnostics;\nservice '~/reset'.\n\n"
+        "subscribes 'displacement'\n(std_msgs/Float64, m; input_type:=joint_state: "
+        "'joint_states', sensor_msgs/JointState) and publishes 'force'\n(N), 'energy/upper', "
+        "'energy/lower' (J), optionally a WrenchStamped (wrench_topic) and an effort\ncommand "
+        "(effort_topic), and /diagnostics; service '~/reset'.  Samples are timed by "
+        'input_stamp\n(auto: the sample clock of a Float64 publisher, header.stamp of a '
+        'JointState).\n\n'
         '  --params-file FILE  a ROS 2 parameter file, keyed by the node name or /**\n'
         f'                      (every default: {default_parameter_file()})\n'
         '  -p NAME:=VALUE      one parameter; a double needs a decimal point (25240.0)\n'
