@@ -1184,8 +1184,11 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
     )
     cases = [
         ('bare relay (republish in the callback)', 'relay', ()),
-        ('damper_node, step_on: timer (1 kHz)', 'damper', ()),
-        ('damper_node, step_on: input', 'damper', ('-p', 'step_on:=input')),
+        # the probe stream takes each value as it publishes it and restarts its grid at each
+        # probe: a source-stamped publisher, not a sample clock (input_stamp: source)
+        ('damper_node, step_on: timer (1 kHz)', 'damper', ('-p', 'input_stamp:=source')),
+        ('damper_node, step_on: input', 'damper',
+         ('-p', 'step_on:=input', '-p', 'input_stamp:=source')),
     ]
     grid_s = 2.0 if quick else 5.0
     grid = _grid_wakeups(grid_s)  # before any node runs: the machine alone
@@ -1346,7 +1349,9 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
         ' probes; summed over the repetitions): a gap in its input beyond input_timeout, or a lag'
         ' beyond input_timeout + max_substeps dt (the node descheduled that long), is bridged by'
         ' a translation without a velocity impulse, by design, so a step inside such a gap is not'
-        ' answered by a force of its sign: a miss.  All with the EventsExecutor.'
+        ' answered by a force of its sign: a miss.  All with the EventsExecutor; damper_node'
+        ' with input_stamp: source, as the probe stream takes each value when it publishes it'
+        ' and restarts its 1 kHz grid at each probe (no sample clock to recover).'
     )
     table.notes.append(
         f'{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool'
