@@ -200,3 +200,18 @@ def test_every_spec_has_unit_description_and_a_default_inside_its_range():
         assert spec.description and spec.unit is not None
         spec.check(spec.default)
     assert [s.name for s in MODEL_SPECS][:3] == ['rho', 'mu', 'C_d']
+
+
+def test_input_stamp_and_input_type_must_agree():
+    """Header needs a stamped message; clock and source are for a Float64's DDS stamps."""
+    p = ModelParams()
+    validate_settings(p, NodeSettings(input_type='joint_state'))  # auto: header
+    validate_settings(p, NodeSettings(input_type='joint_state', input_stamp='receipt'))
+    with pytest.raises(ValueError, match="'input_stamp' = 'header' is not allowed"):
+        validate_settings(p, NodeSettings(input_stamp='header'))
+    with pytest.raises(ValueError, match="'input_stamp' = 'clock' is not allowed"):
+        validate_settings(p, NodeSettings(input_type='joint_state', input_stamp='clock'))
+    assert NodeSettings().stamp_mode == 'clock'
+    assert NodeSettings(input_type='joint_state').stamp_mode == 'header'
+    with pytest.raises(ValueError, match="'wrench_topic' = 'a b' is not allowed"):
+        NodeSettings(wrench_topic='a b')
