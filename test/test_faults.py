@@ -188,7 +188,8 @@ def test_non_finite_huge_and_jumping_samples(setup):
     assert int(kv['rejected_velocity']) == 1
     assert int(kv['samples_accepted']) == 293
     # the first samples waited for the publisher's sample clock to be fitted, then were taken
-    assert 0 < int(kv['samples_locking']) < 20 and kv['input_stamp_in_use'] == 'clock'
+    assert 0 < int(kv['samples_locking']) <= LowerEnvelope.MIN_POINTS
+    assert kv['input_stamp_in_use'] == 'clock'
     assert any(
         level == 1 and 'rejected' in msg
         for level, msg, _ in [(ord(a), b, c) for a, b, c in w.diags]

@@ -19,7 +19,7 @@ A simulated publisher samples at known instants and stamps each sample when it p
 a small jitter on every stamp, 5 % of the samples 0-2 ms late, as a real controller's are.
 """
 
-from damper_ros.core.stamps import LowerEnvelope, OffsetEstimator, SampleClock
+from damper_ros.core.stamps import LowerEnvelope, OffsetEstimator, SampleClock, SampleTimes
 import numpy as np
 import pytest
 
@@ -104,11 +104,15 @@ def test_an_irregular_publisher_is_not_locked_and_keeps_its_stamps():
     true = T0 + np.cumsum(rng.uniform(0.3, 1.7, len(ks)) * P).astype(np.int64)
     s = stamps(true, rng)
     c = SampleClock()
-    out = run(c, ks, s)
+    run(c, ks, s)
     assert not c.state().locked and c.state().residual_ns > 10 * P  # many periods
-    # a few early fits on a handful of points may pass; once the window holds the walk, the
-    # stamps themselves (the caller falls back to the source stamps)
-    assert list(out[500:]) == s[500:]
+    # the policy falls back to the source stamps once the window holds four blocks, and says so
+    logs = []
+    times = SampleTimes('clock', log=lambda level, msg: logs.append((level, msg)))
+    out = [times.time_of(x + 10_000, x, int(k), now_ns=x + 20_000) for k, x in zip(ks, s)]
+    assert times.state().in_use == 'source'
+    assert out[300:] == [x + 10_000 for x in s[300:]]  # the source stamp, mapped by the offset
+    assert [lv for lv, m in logs if 'fit no clock' in m] == [1]  # one WARN line
 
 
 def test_offset_estimator_maps_an_offset_drifting_clock_and_never_into_the_future():

@@ -26,6 +26,7 @@ import math
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams, NodeSettings
 from damper_ros.core.simulate import run_samples
+from damper_ros.core.stamps import LowerEnvelope
 from damper_ros.core.stream import ERROR, LiveStepper, OK, Verdict, WARN
 import numpy as np
 import pytest
@@ -433,7 +434,7 @@ def test_clock_input_holds_the_first_samples_then_takes_them_at_their_fitted_tim
     for k in range(n):
         outs += st.on_message(u[k], int(src[k]) + 30_000, int(src[k]), k + 1)[1]
     c = st.counters
-    assert 0 < c.samples_locking < 20 and c.accepted == n and len(outs) == n
+    assert 0 < c.samples_locking <= LowerEnvelope.MIN_POINTS and c.accepted == n == len(outs)
     assert st.times.in_use == 'clock'
     # each time is the true instant plus the least delay (30 us), well within 20 us
     t = np.array([o.t_ns for o in outs])

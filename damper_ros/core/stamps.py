@@ -79,7 +79,7 @@ class LowerEnvelope:
     fills.
     """
 
-    MIN_POINTS = 16
+    MIN_POINTS = 48
 
     def __init__(self, window: int, block: int, slope: Optional[float] = None) -> None:
         self.window, self.block, self.fixed = window, block, slope
@@ -103,12 +103,14 @@ class LowerEnvelope:
         return self.b is not None
 
     def add(self, x: int, y: int) -> None:
-        """Add a point; refit when a block is complete."""
+        """Add a point (the line drops to it if it lies below); refit when a block is complete."""
         if self._origin is None:
             self._origin = (x, y)
         x0, y0 = self._origin
         self._x.append(x - x0)
         self._y.append(y - y0)
+        if self.b is not None and (y - y0) - self.b * (x - x0) < self.a:
+            self.a = (y - y0) - self.b * (x - x0)  # the envelope stays under every point
         self._since_fit += 1
         count = len(self._x)
         if count < self.MIN_POINTS:
@@ -165,7 +167,8 @@ class SampleClock:
     """
     Sample k's instant from (sequence number k, source stamp s) pairs of a fixed-rate writer.
 
-    :meth:`update` returns the sample time: the fitted clock when locked, else the stamp.
+    :meth:`update` returns the sample time: the fitted clock once there is a fit, else the
+    stamp; :attr:`locked` says whether the fit is good enough to be used.
     ``rate_hz`` fixes the rate (0: estimate it).  Locked means an envelope within
     ``max_residual`` periods of a line: a regular publisher's on-time stamps lie on its
     clock whatever its publish jitter and stalls, an irregular one's wander off by many.
@@ -174,8 +177,9 @@ class SampleClock:
     """
 
     #: Stamps off the clock (later than 4 ``max_residual``, or earlier than one) for this many
-    #: periods of stamp time are a pause or a change of rate: re-synchronise.  The backlog of a
-    #: stalled publisher is late too, but published at one instant, and returns to the line.
+    #: periods of stamp time, their lateness not falling, are a pause or a change of rate:
+    #: re-synchronise.  The backlog of a stalled publisher is late too, but each of its samples
+    #: less so than the one before (it is being caught up), and it returns to the line.
     MISFIT_PERIODS = 20
 
     def __init__(self, rate_hz: float = 0.0, window: int = 2000, block: int = 50,
@@ -190,7 +194,8 @@ class SampleClock:
         self.env.reset()
         self._prev: Optional[tuple[int, int]] = None  # (k, stamp) of the previous sample
         self._out: Optional[tuple[int, float]] = None  # (k, time) of the previous locked output
-        self._misfit_since: Optional[int] = None  # the stamp that began a run off the clock
+        # (stamp, lateness) that began the current run off the clock
+        self._misfit_since: Optional[tuple[int, float]] = None
         self._judgement: tuple = (-1, False, math.inf)  # (fits, locked, bound) of the last fit
 
     @property
@@ -236,29 +241,34 @@ class SampleClock:
             self.resyncs += 1  # a restarted sequence
             self._restart()
         self._prev = (k, stamp_ns)
+        line = self.env.value(k) if self.env.ready else None  # before this point lowers it
         self.env.add(k, stamp_ns)
-        if not self.locked:
+        if not self.env.ready:
             self._out = None
             return stamp_ns
-        line = self.env.value(k)
+        if line is None:
+            line = self.env.value(k)
         late, bound = stamp_ns - line, self.max_residual
-        if late > 4 * bound or late < -bound:
-            if self._misfit_since is None:
-                self._misfit_since = stamp_ns
-            elif stamp_ns - self._misfit_since >= self.MISFIT_PERIODS * self.env.b:
-                self.resyncs += 1  # a pause or a change of rate
+        if self.locked and (late > 4 * bound or late < -bound):
+            run = self._misfit_since
+            if run is None or 0 < late < run[1] - self.env.b:
+                self._misfit_since = (stamp_ns, late)  # a new run, or a backlog caught up
+            elif stamp_ns - run[0] >= self.MISFIT_PERIODS * self.env.b:
+                self.resyncs += 1  # a pause or a change of rate: the lateness stays or grows
                 self._restart()
                 return self.update(k, stamp_ns)  # the first point of a new fit: the stamp
         else:
             self._misfit_since = None
-        target = min(line, float(stamp_ns))  # never after it was published
+        target = min(self.env.value(k), float(stamp_ns))  # never after it was published
         out = self._out
         if out is None:
             t = target
         else:
             step = self.env.b * (k - out[0])
             t = out[1] + step
-            bound = self.slew * abs(step)
+            # a young fit moves more: up to ten times the slew until the window has 4 blocks
+            young = 4 * self.env.block / max(len(self.env), 1)
+            bound = self.slew * min(max(young, 1.0), 10.0) * abs(step)
             t += min(max(target - t, -bound), bound)
         self._out = (k, t)
         return int(round(t))
@@ -304,7 +314,10 @@ class OffsetEstimator:
 
     def to_local(self, source_ns: float, limit_ns: int) -> int:
         """Return the receiver-clock time of ``source_ns`` (after ``observe``), not after limit."""
-        return min(int(round(source_ns + self.offset_ns)), limit_ns)
+        # an integer stamp stays exact (a float holds 1.8e18 ns only to 256 ns)
+        local = (source_ns + int(round(self.offset_ns)) if isinstance(source_ns, int)
+                 else int(round(source_ns + self.offset_ns)))
+        return min(local, limit_ns)
 
     def local(self, source_ns: int, receipt_ns: int) -> int:
         """Return the receiver-clock time of a sample stamped ``source_ns``, received then."""
@@ -346,9 +359,6 @@ class SequenceTracker:
         return gap
 
 
-#: Samples held back at most while the first fit does not fit (then the source stamps serve);
-#: well below ``input_timeout`` at the usual rates, so that the held samples are all stepped.
-HOLD_SAMPLES = 40
 #: The clock takes over from the source stamps after a sample stamped within this share of a
 #: period of the clock.
 SWITCH_TOLERANCE = 0.05
@@ -374,14 +384,14 @@ class SampleTimes:
 
     * ``clock``: the publisher's sample clock (:class:`SampleClock`) on the source stamps
       and sequence numbers, mapped by the :class:`OffsetEstimator`.  Until the first fit
-      (``LowerEnvelope.MIN_POINTS`` samples after a start or a re-synchronisation, up to
-      ``HOLD_SAMPLES`` while that fit does not fit) a sample has no time (None: the caller
-      holds it back, as a late stamp would put it up to the publisher's jitter off and its
-      velocity with it, and times it with :meth:`retime` once a time comes).  Stamps that
-      fit no clock (an irregular publisher) are timed by their mapped source stamps, which
-      is logged once; the return to the clock waits for a fit well within the bound and a
-      sample stamped on time, so that no interval between two samples is shortened by a
-      late stamp.
+      (``LowerEnvelope.MIN_POINTS`` samples after a start or a re-synchronisation) a sample
+      has no time (None: the caller holds it back, as a late stamp would put it up to the
+      publisher's jitter off and its velocity with it, and times it with :meth:`retime`
+      once a time comes).  The young fit is trusted until the window holds four blocks.
+      Stamps that then fit no clock (an irregular publisher) are timed by their mapped
+      source stamps, which is logged once; the return to the clock waits for a fit well
+      within the bound and a sample stamped on time, so that no interval between two
+      samples is shortened by a late stamp.
     * ``source``: the source stamp, mapped by the offset estimator (no time for the first
       ``LowerEnvelope.MIN_POINTS`` samples, on which the offset's first estimate rests).
     * ``header``: the message's own stamp, as it is (a stamped publisher's clock is the
@@ -402,7 +412,6 @@ class SampleTimes:
         self._log = log or (lambda level, message: None)
         self._fell_back = False
         self._prev: Optional[tuple[int, int]] = None  # (seq, source stamp) of the last sample
-        self._locking_from = 0  # the sequence number that began the current wait for a fit
 
     def time_of(self, receipt_ns: int, source_ns: Optional[int] = None,
                 seq: Optional[int] = None, header_ns: Optional[int] = None,
@@ -429,16 +438,15 @@ class SampleTimes:
         c = self.clock
         t = c.update(seq, source_ns)
         prev, self._prev = self._prev, (seq, source_ns)
-        if self.in_use != 'locking':
-            self._locking_from = seq
-        if not (c.env.ready and self.offset.ready) or (
-                not c.locked and self.in_use == 'locking'
-                and seq - self._locking_from < HOLD_SAMPLES):
-            # no fit yet, or a first fit that does not fit: wait for a few more stamps rather
-            # than take a late source stamp for a sample's time (then: the source stamps)
+        if not (c.env.ready and self.offset.ready):
             self.in_use = 'locking'
-            return None
+            return None  # no fit yet: the sample waits for one
         locked = c.locked
+        if not locked and self.in_use in ('locking', 'clock') and len(c.env) < 4 * c.env.block:
+            # a young fit that misses its bound is not yet evidence against the clock (a
+            # loaded publisher's first stamps are late and scattered); a late source stamp
+            # would be the worse time.  The window decides once it holds four blocks.
+            locked = True
         if locked and self.in_use == 'source' and prev is not None:
             # back from the source stamps to the clock: on a fit well within the bound (no
             # flapping at its edge), after a stamp on time (no interval shortened)
@@ -452,7 +460,7 @@ class SampleTimes:
                              'sample times from the clock')
             self.in_use = 'clock'
         else:
-            self.in_use = 'source'
+            self.in_use, t = 'source', source_ns
             if c.env.ready and not self._fell_back:
                 self._fell_back = True
                 self._log(1, f'input_stamp clock: the stamps fit no clock (residual '
