@@ -23,6 +23,7 @@ the ports of the RTPS port mapping) is checked against a real rclpy participant.
 import os
 import subprocess
 import sys
+import time
 import xml.etree.ElementTree as ET
 
 from damper_ros.ros import participant as P
@@ -36,35 +37,86 @@ def test_ports_follow_the_rtps_port_mapping():
 
 
 @pytest.mark.parametrize('domain', [0, 1, 100, 200, 232])
-def test_id_range_is_the_upper_half_with_ports_that_exist(domain):
+def test_id_range_is_the_discoverable_ids_with_ports_that_exist(domain):
     ids = P.id_range(domain)
-    assert len(ids) >= 30
+    assert list(ids) == list(range(P.DISCOVERABLE))  # the first ids a new peer announces to
     assert P.ports(domain, ids[-1])[1] <= 65535
-    assert ids[-1] == P.MAX_ID or P.ports(domain, ids[-1] + 1)[1] > 65535
-    assert ids[0] == ids[-1] // 2 + 1  # the lower half is what Fast DDS hands out first
 
 
-def test_choose_never_repeats_the_previous_id_and_wraps():
-    ids = list(P.id_range(0))
+def test_choose_takes_the_lowest_free_id_but_never_the_previous_one():
     every = lambda port: True  # noqa: E731
-    assert P.choose(0, None, every) == ids[0]
-    assert P.choose(0, ids[0], every) == ids[1]
-    assert P.choose(0, ids[-1], every) == ids[0]  # wraps
-    assert P.choose(0, 5, every) == ids[0]  # a previous id outside the range starts it over
-    seen, prev = set(), None
-    for _ in range(len(ids)):
-        prev = P.choose(0, prev, every)
-        seen.add(prev)
-    assert seen == set(ids)  # a full cycle before any id comes back
+    assert P.choose(0, None, every) == 0
+    assert P.choose(0, 0, every) == 1  # a restart after kill -9: not the killed one's ports
+    assert P.choose(0, 1, every) == 0
+    assert P.choose(0, 50, every) == 0  # a previous id outside the range
 
 
 def test_choose_skips_ids_with_a_port_taken_and_gives_up_when_all_are():
-    ids = list(P.id_range(7))
-    busy = set(P.ports(7, ids[1])[1:]) | set(P.ports(7, ids[2])[:1])  # one port of each is enough
-    assert P.choose(7, ids[0], lambda port: port not in busy) == ids[3]
-    assert P.choose(7, ids[0], lambda port: False) is None
-    only = ids[0]
-    assert P.choose(7, only, lambda port: port in P.ports(7, only)) == only  # the only free one
+    busy = set(P.ports(7, 0)[1:]) | set(P.ports(7, 1)[:1])  # one port of each is enough
+    assert P.choose(7, None, lambda port: port not in busy) == 2
+    assert P.choose(7, 2, lambda port: port not in busy) == 3
+    assert P.choose(7, 0, lambda port: False) is None
+    assert P.choose(7, 3, lambda port: port in P.ports(7, 3)) == 3  # the only free one
+
+
+def test_the_state_directory_must_be_private(tmp_path):
+    home = tmp_path / 'home'
+    home.mkdir()
+    assert P.private_dir({'ROS_HOME': str(home)}) == str(home / 'damper_ros')
+    assert oct(os.stat(home / 'damper_ros').st_mode & 0o777) == '0o700'
+    # group- or world-writable: refused, and apply leaves the id to Fast DDS
+    os.chmod(home / 'damper_ros', 0o777)
+    env = _env(ROS_HOME=str(home))
+    note = P.apply(env, cwd=str(tmp_path))
+    assert 'is not private' in note and note.startswith('participant id left to Fast DDS')
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in env
+    # a link planted in its place: refused, nothing written through it
+    target = tmp_path / 'elsewhere'
+    target.mkdir()
+    link_home = tmp_path / 'linked'
+    link_home.mkdir()
+    os.symlink(target, link_home / 'damper_ros')
+    note = P.apply(_env(ROS_HOME=str(link_home)), cwd=str(tmp_path))
+    assert 'not a directory (a link?)' in note and os.listdir(target) == []
+
+
+def test_a_link_planted_for_a_state_file_is_not_followed(tmp_path):
+    state = tmp_path / 'state'
+    state.mkdir(mode=0o700)
+    victim = tmp_path / 'victim.txt'
+    victim.write_text('precious')
+    os.symlink(victim, state / 'participant_domain_9.lock')
+    note = P.apply(_env(), cwd=str(tmp_path), state_dir=str(state))
+    assert note.startswith('participant id left to Fast DDS'), note
+    assert victim.read_text() == 'precious'
+
+
+def test_a_held_lock_is_waited_for_a_bounded_time(tmp_path):
+    import fcntl  # noqa: PLC0415
+
+    state = tmp_path / 'state'
+    state.mkdir(mode=0o700)
+    with open(state / 'participant_domain_9.lock', 'w') as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        t0 = time.monotonic()
+        note = P.apply(_env(), cwd=str(tmp_path), state_dir=str(state))
+        waited = time.monotonic() - t0
+    assert 'stays locked' in note and note.startswith('participant id left to Fast DDS')
+    assert P.LOCK_WAIT_S <= waited < P.LOCK_WAIT_S + 1.0
+
+
+def test_an_unwritable_state_directory_leaves_the_id_to_fast_dds(tmp_path):
+    home = tmp_path / 'ro'
+    home.mkdir()
+    os.chmod(home, 0o500)
+    try:
+        if os.access(home, os.W_OK):  # root writes anyway: a file where the directory goes
+            os.chmod(home, 0o700)
+            (home / 'damper_ros').write_text('not a directory')
+        note = P.apply(_env(ROS_HOME=str(home)), cwd=str(tmp_path))
+    finally:
+        os.chmod(home, 0o700)
+    assert note.startswith('participant id left to Fast DDS ('), note
 
 
 def _env(**kv):

@@ -27,31 +27,37 @@ killed process did not have, the first sample arrives as soon as the endpoints m
 a clean exit.  A plain publisher does not see this: its samples go to the peers' unchanged
 ports.  ``bash scripts/bench.sh --only faults`` measures both ways against a plain publisher.
 
-What: before the participant exists (rclpy makes it with the first node), :func:`apply` picks the
-next id after the
-one the previous damper_node start in this domain took (kept in a small state file under a
-lock), skipping ids whose ports are taken, from the upper half of the ids the domain's port
-range allows (Fast DDS hands out the lower ones first), writes a Fast DDS XML profile that
-sets only that id, and points ``FASTRTPS_DEFAULT_PROFILES_FILE`` at it.  It does nothing when
-the RMW is not Fast DDS, when the user has a Fast DDS profile of their own (their file wins),
-when ``ROS_STATIC_PEERS`` is set (Fast DDS sends a static peer's discovery to the ports of the
-first few ids only), or when ``DAMPER_ROS_PARTICIPANT_ID=auto``; ``DAMPER_ROS_PARTICIPANT_ID=<n>``
-pins the id.
-If an id's port is taken after all (a race with another process), Fast DDS itself moves on
-to the next free ports.
+What: before the participant exists (rclpy makes it with the first node), :func:`apply` picks
+the lowest id of the first :data:`DISCOVERABLE` ids that is free and is not the one the
+previous damper_node start in this domain took (kept in a state file), writes a Fast DDS XML
+profile that sets only that id, and points ``FASTRTPS_DEFAULT_PROFILES_FILE`` at it.  These
+first ids are the ones whose ports a participant's discovery announces to first (Fast DDS's
+initial peers range), so a tool started after the node finds it as soon as it would find
+any node.  The state lives in a private directory (``$XDG_RUNTIME_DIR/damper_ros``, else
+``$ROS_HOME/damper_ros`` or ``~/.ros/damper_ros``) that must be a directory of this user's
+with mode 0700 (not a link); its files are opened without following links, the profile is
+written to a fresh file and moved into place, and the lock is waited for at most
+:data:`LOCK_WAIT_S`.  Any failure leaves the id to Fast DDS, with the reason in the one log
+line.  It does nothing when the RMW is not Fast DDS, when the user has a Fast DDS profile of
+their own (their file wins), when ``ROS_STATIC_PEERS`` is set, or when
+``DAMPER_ROS_PARTICIPANT_ID=auto``; ``DAMPER_ROS_PARTICIPANT_ID=<n>`` pins the id.  If an
+id's port is taken after all (a race with another process), Fast DDS itself moves on to
+the next free ports.
 
 No rclpy here: the node's ``main`` calls it and logs what it returns.
 """
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
 import socket
-import tempfile
+import stat
+import time
 from typing import Callable, Mapping, MutableMapping, Optional
 
-__all__ = ['apply', 'choose', 'id_range', 'ports', 'ENV_CHOICE']
+__all__ = ['apply', 'choose', 'id_range', 'ports', 'private_dir', 'ENV_CHOICE']
 
 #: Environment variable: ``auto`` leaves the id to Fast DDS, an integer pins it.
 ENV_CHOICE = 'DAMPER_ROS_PARTICIPANT_ID'
@@ -65,6 +71,11 @@ OFFSET_USER_UNICAST = 11  # d3: user data unicast
 PORT_MAX = 65535
 #: Fast DDS's own ceiling on automatic ids (the port mapping leaves 120 per domain).
 MAX_ID = 119
+#: The ids chosen from: Fast DDS's default initial peers range (``s_maximumInitialPeersRange``),
+#: the ids whose discovery ports a new participant announces itself to first.
+DISCOVERABLE = 4
+#: The longest wait for the state file's lock, s; then the id is left to Fast DDS.
+LOCK_WAIT_S = 1.0
 
 # Environment variables through which a user gives Fast DDS an XML profile of their own
 _USER_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
@@ -101,9 +112,8 @@ def _top(domain: int) -> int:
 
 
 def id_range(domain: int) -> range:
-    """Return the ids handed out in ``domain``: the upper half of those whose ports exist."""
-    top = _top(domain)
-    return range(top // 2 + 1, top + 1)
+    """Return the ids chosen from in ``domain``: the first :data:`DISCOVERABLE` with ports."""
+    return range(0, min(DISCOVERABLE, _top(domain) + 1))
 
 
 def port_free(port: int) -> bool:
@@ -120,25 +130,64 @@ def choose(
     domain: int, previous: Optional[int], is_free: Callable[[int], bool] = port_free
 ) -> Optional[int]:
     """
-    Return the first id after ``previous`` (cyclically in :func:`id_range`) with both ports free.
+    Return the lowest id of :func:`id_range` with both ports free that is not ``previous``.
 
-    Never ``previous`` itself unless it is the only one free; None if none is free.
+    ``previous`` itself only if it is the only one free; None if none is free.
     """
-    ids = list(id_range(domain))
-    if not ids:
-        return None
-    start = ids.index(previous) + 1 if previous in ids else 0
-    for k in range(len(ids)):
-        pid = ids[(start + k) % len(ids)]
-        if all(is_free(p) for p in ports(domain, pid)):
-            return pid
-    return None
+    free = [pid for pid in id_range(domain) if all(is_free(p) for p in ports(domain, pid))]
+    others = [pid for pid in free if pid != previous]
+    return (others or free or [None])[0]
 
 
-def _state_dir() -> str:
-    path = os.path.join(tempfile.gettempdir(), f'damper_ros_{os.getuid()}')
-    os.makedirs(path, mode=0o700, exist_ok=True)
+class _Refused(Exception):
+    """The state cannot be used safely; the message says why (for the one log line)."""
+
+
+def private_dir(environ: Mapping[str, str] = os.environ) -> str:
+    """
+    Return the state directory, created 0700; raise _Refused unless it is private.
+
+    ``$XDG_RUNTIME_DIR/damper_ros`` (a per-user tmpfs), else ``$ROS_HOME/damper_ros``, else
+    ``~/.ros/damper_ros``.  It must be a directory (not a link) owned by this user, with no
+    access for group or others: whoever could write it would choose the profile the node loads.
+    """
+    base = environ.get('XDG_RUNTIME_DIR') or environ.get('ROS_HOME') or os.path.join(
+        os.path.expanduser('~'), '.ros')
+    path = os.path.join(base, 'damper_ros')
+    try:
+        os.makedirs(path, mode=0o700, exist_ok=True)
+        st = os.lstat(path)
+    except OSError as exc:
+        raise _Refused(f'state directory {path}: {exc.strerror}') from None
+    if not stat.S_ISDIR(st.st_mode):
+        raise _Refused(f'state directory {path} is not a directory (a link?)')
+    if st.st_uid != os.getuid() or st.st_mode & 0o077:
+        raise _Refused(f'state directory {path} is not private (owner {st.st_uid}, mode '
+                       f'{stat.S_IMODE(st.st_mode):o}; needs this user and 0700)')
     return path
+
+
+def _open_private(path: str, flags: int) -> int:
+    """Open a file in the private directory without following a link; check it is ours."""
+    fd = os.open(path, flags | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+    st = os.fstat(fd)
+    if not stat.S_ISREG(st.st_mode) or st.st_uid != os.getuid():
+        os.close(fd)
+        raise _Refused(f'{path} is not a regular file of this user')
+    return fd
+
+
+def _lock(fd: int, wait_s: float) -> bool:
+    """Take an exclusive lock on ``fd`` within ``wait_s``; return False if it stays held."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except OSError as exc:
+            if exc.errno not in (errno.EAGAIN, errno.EACCES) or time.monotonic() > deadline:
+                return False
+        time.sleep(0.01)
 
 
 def apply(
@@ -160,55 +209,65 @@ def apply(
         domain = int(environ.get('ROS_DOMAIN_ID', '0') or '0')
     except ValueError:
         return 'participant id left to Fast DDS (ROS_DOMAIN_ID is not an integer)'
-    directory = state_dir or _state_dir()
-    if choice:
-        try:
-            pid = int(choice)
-        except ValueError:
-            return (
-                f"participant id left to Fast DDS ({ENV_CHOICE}={choice!r} is neither 'auto' nor"
-                ' an integer)'
-            )
-        if not 0 <= pid <= _top(domain):
-            return (
-                f'participant id left to Fast DDS ({ENV_CHOICE}={pid} has no ports in domain'
-                f' {domain})'
-            )
-        how = f'pinned by {ENV_CHOICE}'
-    else:
-        with open(
-            os.path.join(directory, f'participant_domain_{domain}.lock'), 'a+', encoding='ascii'
-        ) as fh:
-            fcntl.flock(
-                fh, fcntl.LOCK_EX
-            )  # one start at a time per domain reads and advances the state
-            fh.seek(0)
-            text = fh.read().strip()
-            previous = int(text) if text.isdigit() else None
-            pid = choose(domain, previous)
+    try:
+        directory = state_dir or private_dir(environ)
+        if choice:
+            try:
+                pid = int(choice)
+            except ValueError:
+                return (
+                    f"participant id left to Fast DDS ({ENV_CHOICE}={choice!r} is neither 'auto'"
+                    ' nor an integer)'
+                )
+            if not 0 <= pid <= _top(domain):
+                return (
+                    f'participant id left to Fast DDS ({ENV_CHOICE}={pid} has no ports in domain'
+                    f' {domain})'
+                )
+            how = f'pinned by {ENV_CHOICE}'
+        else:
+            pid, previous = _next_id(directory, domain)
             if pid is None:
                 return (
                     f'participant id left to Fast DDS (no free id in {id_range(domain)} of domain'
                     f' {domain})'
                 )
-            fh.seek(0)
-            fh.truncate()
-            fh.write(str(pid))
-        how = (
-            "the next after the previous start's"
-            if previous is not None
-            else 'the first of the range'
-        )
-    path = os.path.join(directory, f'fastdds_participant_{pid}.xml')
-    tmp = f'{path}.{os.getpid()}'
-    with open(tmp, 'w', encoding='ascii') as fh:
-        fh.write(_PROFILE.format(pid=pid))
-    os.replace(tmp, path)  # atomic: a concurrent start reads a whole file
+            how = (
+                "the lowest free one but the previous start's" if previous is not None
+                else 'the lowest free one'
+            )
+        path = os.path.join(directory, f'fastdds_participant_{pid}.xml')
+        tmp = f'{path}.{os.getpid()}'
+        fd = _open_private(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL)
+        with os.fdopen(fd, 'w', encoding='ascii') as fh:
+            fh.write(_PROFILE.format(pid=pid))
+        os.replace(tmp, path)  # atomic: a concurrent start reads a whole file
+    except _Refused as exc:
+        return f'participant id left to Fast DDS ({exc})'
+    except OSError as exc:
+        return f'participant id left to Fast DDS ({exc.filename or directory}: {exc.strerror})'
     environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = path
     return (
         f'Fast DDS participant id {pid} ({how}; a restart after a crash must not take the killed '
         f"process's ports; {ENV_CHOICE}=auto turns this off)"
     )
+
+
+def _next_id(directory: str, domain: int) -> tuple[Optional[int], Optional[int]]:
+    """Choose the id under the state file's lock and record it; return (id, previous)."""
+    fd = _open_private(os.path.join(directory, f'participant_domain_{domain}.lock'),
+                       os.O_RDWR | os.O_CREAT)
+    with os.fdopen(fd, 'r+', encoding='ascii') as fh:
+        if not _lock(fh.fileno(), LOCK_WAIT_S):
+            raise _Refused(f'the state of domain {domain} stays locked by another process')
+        text = fh.read(16).strip()
+        previous = int(text) if text.isdigit() else None
+        pid = choose(domain, previous)
+        if pid is not None:
+            fh.seek(0)
+            fh.truncate()
+            fh.write(str(pid))
+    return pid, previous
 
 
 def _left_alone(environ: Mapping[str, str], cwd: str, choice: str) -> str:
