@@ -50,7 +50,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
     ],
     # the model's hot loops, compiled; same numbers as the Python (damper_ros/core/_kernel.c)
     ext_modules=[
@@ -70,7 +70,7 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'damper_node = damper_ros.ros.node:main',
+            'damper_node = damper_ros.ros.signals:node_main',
             'damper_rig = damper_ros.ros.rig:main',
             'damper_demo = damper_ros.tools.demo:main',
             'damper_sim = damper_ros.tools.sim:main',

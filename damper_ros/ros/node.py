@@ -44,6 +44,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+# rclpy exports no public name for the error rclpy.init raises on arguments rcl refuses
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -53,15 +55,18 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from . import participant
-from .diagnostics import build_status
+from .diagnostics import add_graph_checks, build_status
 from .parameters import (
+    check_parameter_files,
     check_parameters,
     descriptor,
+    first_line,
     ParameterStartupError,
-    warn_foreign_parameter_files,
+    section_warnings,
 )
 from .reader import Reader
 from .spin import spin, StopRequest
+from ..core.eventlog import EventLog
 from ..core.params import (
     default_parameter_file,
     ModelParams,
@@ -70,7 +75,7 @@ from ..core.params import (
     SPECS,
     validate_settings,
 )
-from ..core.stream import ERROR, LiveStepper, Output, WARN
+from ..core.stream import ERROR, LiveStepper, OK, Output, WARN
 
 __all__ = ['DamperNode', 'ParameterStartupError', 'main']
 
@@ -82,7 +87,10 @@ class DamperNode(Node):
     """The damper as a live force source; see the module docstring for the interfaces."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
-        super().__init__(node_name, **kwargs)
+        try:
+            super().__init__(node_name, **kwargs)
+        except ParameterException as exc:  # e.g. use_sim_time of the wrong type
+            raise ParameterStartupError(first_line(exc)) from None
         # validate before declaring, so values from the parameter file are checked too
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
@@ -106,7 +114,9 @@ class DamperNode(Node):
             raise ParameterStartupError(str(exc)) from None
         self._clock_handle = self.get_clock().handle  # ROS time: /clock with use_sim_time
         self._sim_time = bool(self.get_parameter('use_sim_time').value)  # post-set keeps it
-        self.stepper = LiveStepper(params, settings, log=self._log_event, sim_time=self._sim_time)
+        # every event line through a rate limit: no peer can drive the log (see eventlog.py)
+        self.events = EventLog(self._log_event, time.monotonic)
+        self.stepper = LiveStepper(params, settings, log=self.events, sim_time=self._sim_time)
         self._period_mark = self.stepper.counters.copy()
         self._last_diag_ns: Optional[int] = None
         self.diagnostics_published = 0
@@ -184,6 +194,15 @@ class DamperNode(Node):
             if input_mode
             else None
         )
+        # with sim time, a watchdog on the steady clock: without /clock nothing else runs
+        self._clock_seen: Optional[int] = None
+        self._clock_stopped = False
+        self.graph_logged: set = set()  # the odd publishers already logged (once each)
+        self.watchdog = (
+            self.create_timer(settings.diagnostics_period, self._check_clock,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+            if self._sim_time else None
+        )
         self.get_logger().info(
             f'damper model ready: dt = {params.dt:g} s, publish_rate = '
             f"{settings.publish_rate:g} Hz, waiting for '{self.sub.topic_name}'"
@@ -214,8 +233,8 @@ class DamperNode(Node):
         self.stepper.update_settings(NodeSettings.from_mapping(values))
         if any(SPECS[n].group != 'node' for n in names):
             self.stepper.set_params(ModelParams.from_mapping(values))
-        self.get_logger().info(
-            'parameters changed: ' + ', '.join(f'{n} = {values[n]!r}' for n in sorted(names))
+        self.events(
+            OK, 'parameters changed: ' + ', '.join(f'{n} = {values[n]!r}' for n in sorted(names))
         )
 
     # -- time, input and output ------------------------------------------------------
@@ -317,14 +336,14 @@ class DamperNode(Node):
             f'u_m = {u!r} m; model time, energy ledgers, projection and lock counters '
             'cleared; input statistics kept'
         )
-        self.get_logger().info(response.message)
+        self.events(OK, response.message)
         return response
 
     def diagnostics(self) -> DiagnosticStatus:
         """Return the node's status: level, message and the figures a rig operator needs."""
         now = self.now_ns()
         span = (now - self._last_diag_ns) * 1e-9 if self._last_diag_ns is not None else 0.0
-        return build_status(
+        status = build_status(
             self.get_fully_qualified_name(),
             self.stepper,
             now,
@@ -333,9 +352,28 @@ class DamperNode(Node):
             self.sub.topic_name,
             self.sub.get_publisher_count(),
         )
+        return add_graph_checks(status, self, self.events)
+
+    def _check_clock(self) -> None:
+        """With sim time: publish WARN diagnostics while /clock does not advance."""
+        now = self.now_ns()
+        stopped, was = now == self._clock_seen, self._clock_stopped
+        self._clock_seen, self._clock_stopped = now, stopped
+        if not stopped:
+            return
+        status = self.diagnostics()
+        status.level = bytes([max(WARN, ord(status.level))])
+        status.message = 'no /clock: use_sim_time is true and the clock does not advance; ' + \
+            status.message
+        if not was:  # once per stop of the clock
+            self.get_logger().warning('no /clock: use_sim_time is true and /clock does not '
+                                      'advance; nothing is stepped or published until it does')
+        self._send_diagnostics(status)
 
     def _publish_diagnostics(self) -> None:
-        status = self.diagnostics()
+        self._send_diagnostics(self.diagnostics())
+
+    def _send_diagnostics(self, status: DiagnosticStatus) -> None:
         self._period_mark = self.stepper.counters.copy()
         self._last_diag_ns = self.now_ns()
         msg = DiagnosticArray(status=[status])
@@ -372,23 +410,36 @@ def usage() -> str:
     )
 
 
-def main(args: Optional[list[str]] = None) -> int:
-    """``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0); ``-h``: usage."""
+def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None) -> int:
+    """
+    ``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0); ``-h``: usage.
+
+    Exit 1 with one line on a parameter file that cannot be used or parameters out of range.
+    ``stop``: the stop request the console script installed before its imports.
+    """
     argv = sys.argv if args is None else list(args)
     own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
     if '-h' in own or '--help' in own:
         print(usage())
         return 0
-    stop = StopRequest()  # first: a signal during start-up is honoured too
-    participant_note = participant.apply()  # before the DDS participant exists
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = stop or StopRequest()  # first: a signal during start-up is honoured too
     node = None
     status = 0
     try:
+        notes = check_parameter_files(argv)  # one line for what rcl would refuse at length
+        if stop.requested:
+            return 0
+        participant_note = participant.apply()  # before the DDS participant exists
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except _rclpy.RCLError as exc:  # the arguments rcl refuses (ours have been checked)
+            raise ParameterStartupError(first_line(exc)) from None
         node = DamperNode()
         node.get_logger().info(participant_note)
-        warn_foreign_parameter_files(sys.argv if args is None else args, node)
-        spin(node, stop, node.stepper.settings.executor)
+        for note in notes + section_warnings(argv, node.get_fully_qualified_name()):
+            node.get_logger().warning(note)
+        if not stop.requested:
+            spin(node, stop, node.stepper.settings.executor)
     except ParameterStartupError as exc:
         print(f'damper_node: error: invalid parameters: {exc}', file=sys.stderr)
         status = 1

@@ -17,39 +17,14 @@
 
 from __future__ import annotations
 
-import signal
-from typing import Any
-
 from rclpy.executors import SingleThreadedExecutor
 # rclpy exports no public name for the error a shut-down context raises inside spin_once
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 
+from .signals import StopRequest
+
 __all__ = ['spin', 'StopRequest']
-
-
-class StopRequest:
-    """
-    SIGINT/SIGTERM handler that only records the request.
-
-    rclpy's own handler chains to Python's default SIGINT handler, which raises
-    KeyboardInterrupt inside whatever callback runs; the EventsExecutor then logs it
-    as a callback failure with a stack trace.  Recording the signal and leaving the
-    spin loop between callbacks gives a clean exit with status 0.
-    """
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._old = {
-            sig: signal.signal(sig, self._handle) for sig in (signal.SIGINT, signal.SIGTERM)
-        }
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        self.requested = True
-
-    def restore(self) -> None:
-        for sig, handler in self._old.items():
-            signal.signal(sig, handler)
 
 
 def spin(node: Node, stop: StopRequest, executor_name: str) -> None:
