@@ -19,10 +19,11 @@ from __future__ import annotations
 import math
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.qos import ReliabilityPolicy
 
 from ..core.stream import LiveStepper, StreamCounters, WARN
 
-__all__ = ['build_status']
+__all__ = ['add_graph_checks', 'build_status']
 
 
 def build_status(
@@ -106,4 +107,52 @@ def build_status(
         hardware_id='damper_ros',
     )
     status.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+    return status
+
+
+def add_graph_checks(status: DiagnosticStatus, node, events) -> DiagnosticStatus:
+    """
+    Add what the ROS graph shows of the node's inputs: the odd publishers, the /clock count.
+
+    A publisher on the input topic of another type, or best effort against the node's
+    reliable subscription, never matches: it is invisible to ``input_publishers``.  The graph
+    gives each publisher's type and QoS; such publishers are counted and named (WARN), and
+    logged once each.  With sim time, more than one ``/clock`` publisher is a WARN too.
+    """
+    level, msgs, kv = ord(status.level), [], {}
+    topic = node.sub.topic_name
+    expected = 'sensor_msgs/msg/JointState' if node.stepper.settings.input_type == \
+        'joint_state' else 'std_msgs/msg/Float64'
+    reliable = node.stepper.settings.input_qos != 'sensor_data'
+    wrong, incompatible = [], []
+    for info in node.get_publishers_info_by_topic(topic):
+        who = f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+        if info.topic_type != expected:
+            wrong.append(f'{who} ({info.topic_type})')
+        elif reliable and info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT:
+            incompatible.append(f'{who} (best effort)')
+    for label, found in (('of another type than ' + expected, wrong),
+                         ('with a QoS that cannot match (the node is reliable)', incompatible)):
+        if found:
+            level = max(level, WARN)
+            msgs.append(f"{len(found)} publishers on {topic} {label}: {', '.join(found)}")
+            for who in found:
+                if (topic, who) not in node.graph_logged:
+                    node.graph_logged.add((topic, who))
+                    node.get_logger().warning(f'publisher on {topic} {label}: {who}; its '
+                                              'messages never reach the node')
+    kv['input_publishers_wrong_type'] = str(len(wrong))
+    kv['input_publishers_incompatible_qos'] = str(len(incompatible))
+    if node.get_parameter('use_sim_time').value:
+        clocks = node.count_publishers('/clock')
+        kv['clock_publishers'] = str(clocks)
+        if clocks > 1:
+            level = max(level, WARN)
+            msgs.append(f'{clocks} publishers on /clock: sim time jumps between them')
+    kv['log_lines_suppressed'] = str(events.suppressed)
+    if msgs:
+        status.level = bytes([level])
+        status.message = '; '.join(([status.message] if status.message != 'running' else [])
+                                   + msgs)
+    status.values = list(status.values) + [KeyValue(key=k, value=v) for k, v in kv.items()]
     return status

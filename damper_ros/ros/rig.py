@@ -225,7 +225,10 @@ def main(args: Optional[list[str]] = None) -> int:
                 )
         time.sleep(opts.settle)
         node.run()
-        node.get_logger().info(f'done: {node.sent} samples published')
+        if node.context.ok():  # after a signal the context (and its rosout) is gone
+            node.get_logger().info(f'done: {node.sent} samples published')
+        else:
+            print(f'damper_rig: stopped: {node.sent} samples published', file=sys.stderr)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
