@@ -1462,6 +1462,7 @@ def bench_faults(quick: bool, env: dict) -> Table:
     probe = _Probe()
     rows: dict[str, list[float]] = {}
     shm_left = []
+    discovery: dict[str, tuple[int, int]] = {}
 
     def first_message_after_start(kind: str, run_env: dict) -> float:
         """Start ``kind``, feed it samples; return the seconds from start to the first force."""
@@ -1505,6 +1506,18 @@ def bench_faults(quick: bool, env: dict) -> Table:
             rows[f'{label}: restart after kill -9, start -> first message [s]'] = [
                 first_message_after_start(kind, run_env) for _ in range(reps)
             ]
+        tries = 4 if quick else 8
+        for kind, label in (('bare1', 'a plain rclpy node'), ('damper', 'damper_node')):
+            found = 0
+            for _ in range(tries):
+                proc = _start(_target(kind, 'events'), env)
+                try:
+                    probe.wait_for(lambda: probe.node.count_publishers('force') > 0, 20.0)
+                    found += _found_by_a_later_tool(env)
+                finally:
+                    _stop(proc)
+                probe.wait_for(lambda: probe.node.count_publishers('force') == 0, 10.0)
+            discovery[label] = (found, tries)
         for sig, name in ((signal.SIGINT, 'SIGINT'), (signal.SIGTERM, 'SIGTERM')):
             times, codes = [], []
             for _ in range(reps):
@@ -1531,6 +1544,13 @@ def bench_faults(quick: bool, env: dict) -> Table:
     table = Table('Process faults', ['scenario', 'median (min..max)', 'repetitions'])
     for label, vals in rows.items():
         table.rows.append([label, _spread(vals, '{:.3f}'), str(len(vals))])
+    for label, (found, tries) in discovery.items():
+        table.rows.append([f'a tool started after {label} finds it (graph query, 0.5 s spin)',
+                           f'{found} of {tries}', str(tries)])
+    if len(discovery) == 2:
+        (plain, _), (node, tries) = discovery['a plain rclpy node'], discovery['damper_node']
+        table.target('a tool started after damper_node finds it as often as a plain node',
+                     f'{node} of {tries} against {plain} of {tries}', node >= plain)
     table.notes += [
         (
             'restart: the process is started again at once after `kill -9` of the previous one,'
@@ -1538,18 +1558,21 @@ def bench_faults(quick: bool, env: dict) -> Table:
             ' to the first `force` received.'
         ),
         (
-            f'Fast DDS shared-memory files left in /dev/shm by each kill -9: {shm_left}; none'
-            ' stopped a restart (Fast DDS reclaims segments whose owner is gone; `fastdds shm'
-            ' clean` in a ROS install removes them).'
+            f'Fast DDS shared-memory files left in /dev/shm by each kill -9: {shm_left}; they'
+            ' are not reclaimed by the next start and stopped no restart (`fastdds shm clean` in'
+            ' a ROS install removes them).'
         ),
+        ('discovery: a separate process started once the node is up creates a node, spins 0.5 s'
+         ' and looks for the node in its graph (as `ros2 node list --no-daemon` does), with'
+         ' ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.'),
         (
             'damper_node, like the relay, publishes only once a sample has reached it (nothing'
             ' before the first sample), so a sample must reach the restarted process; the plain'
             " publisher's samples go to the probe's unchanged ports.  Started again at once, a"
             " process gets the killed one's participant id and ports from Fast DDS, and the"
             ' probe, which still holds the killed participant, reaches a reader there only seconds'
-            " later (the relay's and the `auto` row); damper_node takes the next id of its own"
-            ' (damper_ros/ros/participant.py).'
+            " later (the relay's and the `auto` row); damper_node takes the lowest free id but"
+            " its previous start's (damper_ros/ros/participant.py)."
         ),
     ]
     restart = {k: statistics.median(v) for k, v in rows.items() if 'restart after kill -9' in k}
@@ -1575,6 +1598,22 @@ def bench_faults(quick: bool, env: dict) -> Table:
 # ---------------------------------------------------------------------------
 # 6. Soak (RELIABILITY.md)
 # ---------------------------------------------------------------------------
+
+
+def _found_by_a_later_tool(env: dict) -> bool:
+    """Start a separate process that spins 0.5 s and looks for damper_node or the peer."""
+    code = (
+        'import rclpy, time\n'
+        'rclpy.init()\n'
+        "n = rclpy.create_node('damper_bench_tool')\n"
+        'end = time.monotonic() + 0.5\n'
+        'while time.monotonic() < end:\n'
+        '    rclpy.spin_once(n, timeout_sec=0.05)\n'
+        "print(' '.join(name for name, _ in n.get_node_names_and_namespaces()))\n"
+    )
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
+                         timeout=30).stdout
+    return any(name in out.split() for name in ('damper_node', 'damper_bare'))
 
 
 class _HilListener:

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
+from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
@@ -349,3 +350,66 @@ def test_joint_states_in_and_a_stamped_wrench_and_effort_command_out(harness):
     assert all(w.header.frame_id == 'rod' and w.wrench.force.x == 0.0 for w in wrenches)
     assert stamps == sorted(stamps) and stamps[-1] == t0 + 299 * 1_000_000  # the latest sample
     assert scale > 100.0 and len(wrenches) >= 299
+
+
+# -- floods, silent failure modes (hardening) --------------------------------------------
+
+
+def test_event_floods_are_rate_limited_and_counted(harness_st):
+    """50 resets: 5 log lines per kind and window, the rest counted in the diagnostics."""
+    h = harness_st(overrides={'diagnostics_period': 0.1})
+    h.set_clock(T0_NS)
+    h.lockstep(case_samples(2, 5))
+    client = h.driver.create_client(Trigger, '/damper_node/reset')
+    for _ in range(50):
+        assert _call(h, client, Trigger.Request()).success
+    assert h.node.events.suppressed == 45
+    h.set_clock(T0_NS + 400_000_000)  # a diagnostics period on the node's clock
+    h.wait_diagnostics()
+    kv = {v.key: v.value for v in h.diag[-1].status[0].values}
+    assert kv['log_lines_suppressed'] == '45'
+
+
+def test_no_clock_with_sim_time_is_reported(harness_st):
+    """use_sim_time and no /clock: a steady-clock watchdog publishes WARN diagnostics."""
+    h = harness_st(overrides={'diagnostics_period': 0.2})
+    h.spin_until(
+        lambda: any('no /clock' in m.status[0].message for m in h.diag), 5.0, 'the watchdog'
+    )
+    status = next(m.status[0] for m in h.diag if 'no /clock' in m.status[0].message)
+    assert ord(status.level) == WARN and h.node.stepper.counters.published == 0
+
+
+def test_wrong_type_and_incompatible_publishers_are_reported(harness_st):
+    from rclpy.qos import qos_profile_sensor_data  # noqa: PLC0415
+    from std_msgs.msg import Float32, String  # noqa: PLC0415
+
+    h = harness_st(overrides={'diagnostics_period': 0.1}, sim_time=False)
+    h.driver.create_publisher(String, 'displacement', 10)
+    h.driver.create_publisher(Float32, 'displacement', 10)
+    h.driver.create_publisher(Float64, 'displacement', qos_profile_sensor_data)  # best effort
+
+    def reported() -> bool:
+        if not h.diag:
+            return False
+        kv = {v.key: v.value for v in h.diag[-1].status[0].values}
+        return kv['input_publishers_wrong_type'] == '2' and \
+            kv['input_publishers_incompatible_qos'] == '1'
+
+    h.spin_until(reported, 10.0, 'the odd publishers in the diagnostics')
+    status = h.diag[-1].status[0]
+    assert ord(status.level) == WARN
+    assert 'std_msgs/msg/String' in status.message and 'std_msgs/msg/Float32' in status.message
+    assert 'best effort' in status.message and '/test_driver' in status.message
+    assert len(h.node.graph_logged) == 3  # each logged once
+
+
+def test_a_coupled_rule_refusal_says_what_to_do(harness_st):
+    """ros2 param load sets one parameter at a time: the refusal says how to get there."""
+    h = harness_st()
+    results = _set_params(h, {'R_u0': 0.004})  # beyond the current R_u1
+    assert not results[0].successful
+    assert 'R_u1 > R_u0' in results[0].reason
+    assert 'set them in one set_parameters call' in results[0].reason
+    assert all(r.successful for r in _set_params(h, {'R_u1': 0.005}))  # the other first
+    assert all(r.successful for r in _set_params(h, {'R_u0': 0.004}))

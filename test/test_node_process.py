@@ -158,10 +158,10 @@ def test_parameter_file_for_another_node_is_warned_about(domain_id, tmp_path):
             if not line:
                 break
             err_lines.append(line)
-            if 'no section for node' in line:
+            if 'no section for' in line:
                 break
         assert any(
-            "no section for node 'damper_node'" in x and str(other) in x for x in err_lines
+            'has no section for /damper_node' in x and str(other) in x for x in err_lines
         ), err_lines
     finally:
         code, _, _, err = stop(proc, signal.SIGINT)
@@ -175,3 +175,142 @@ def test_help_prints_the_usage_and_exits_0_without_starting_the_node():
     for text in ('usage: damper_node', '--params-file', 'max_force', 'docs/PARAMETERS.md'):
         assert text in r.stdout, text
     assert 'damper model ready' not in r.stderr  # no node was started
+
+
+def _stderr_until(proc, needle, timeout=20.0):
+    """Return the node's stderr lines up to the first holding ``needle`` (or all, at exit)."""
+    deadline = time.monotonic() + timeout
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        if needle in line:
+            break
+    return lines
+
+
+@pytest.mark.parametrize('name,text,needle', [
+    ('list.yaml', '- 1\n- 2\n', 'found a list'),
+    ('garbage.yaml', None, 'not text'),
+    ('rpl.yaml', 'damper_node:\n  ros__parameters: [1, 2]\n', 'is a list, not a mapping'),
+    ('extra.yaml', 'damper_node:\n  ros__parameters:\n    rho: 1.0\n  extra: 1\n',
+     "'extra' beside 'ros__parameters'"),
+    ('adir', 'dir', 'is a directory'),
+    ('missing.yaml', 'missing', 'not found'),
+    ('simtime.yaml', 'damper_node:\n  ros__parameters:\n    use_sim_time: 1\n',
+     "'use_sim_time' = 1"),
+    ('yaml.yaml', 'damper_node: [unclosed\n', 'not valid YAML at line'),
+])
+def test_parameter_files_rcl_cannot_read_exit_1_with_one_line(
+    domain_id, tmp_path, name, text, needle
+):
+    path = tmp_path / name
+    if text == 'dir':
+        path.mkdir()
+    elif text is None:
+        path.write_bytes(bytes(range(256)) * 4)
+    elif text != 'missing':
+        path.write_text(text)
+    proc = start('--params-file', str(path))
+    _, err = proc.communicate(timeout=30)
+    lines = [x for x in err.strip().splitlines() if x.strip()]
+    assert proc.returncode == 1 and len(lines) == 1, err
+    assert lines[0].startswith('damper_node: error: invalid parameters: parameter file')
+    assert str(path) in lines[0] and needle in lines[0], lines[0]
+
+
+def test_unknown_and_duplicate_keys_and_a_namespaced_node_are_warned_about(domain_id,
+                                                                           tmp_path):
+    f = tmp_path / 'typo.yaml'
+    f.write_text('damper_node:\n  ros__parameters:\n    rhoo: 835.0\n    M_u: 0.04\n'
+                 '    M_u: 0.05\n')
+    proc = start('--params-file', str(f))
+    try:
+        lines = _stderr_until(proc, "unknown parameter 'rhoo'")
+        text = ''.join(lines)
+        assert "unknown parameter 'rhoo'" in text and "did you mean 'rho'?" in text, text
+        assert "'M_u' is given twice" in text, text
+    finally:
+        assert stop(proc, signal.SIGINT)[0] == 0
+    # namespaced: ROS matches the key 'damper_node' only to /damper_node
+    proc = start('--params-file', str(CONFIG), '-r', '__ns:=/rig/front_left')
+    try:
+        lines = _stderr_until(proc, 'has no section for /rig/front_left/damper_node')
+        assert any('has no section for /rig/front_left/damper_node' in x for x in lines), lines
+    finally:
+        assert stop(proc, signal.SIGINT)[0] == 0
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize('after', [0.05, 0.2, 0.5])
+def test_a_signal_early_in_start_up_exits_0_without_a_traceback(domain_id, sig, after):
+    proc = start()
+    time.sleep(after)  # the point: a signal at a given moment of the start-up
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0 and 'Traceback' not in err, (proc.returncode, err)
+
+
+def _udp_sockets(pid):
+    """Return (address, port) of every UDP socket the process holds."""
+    inodes = set()
+    for fd in os.listdir(f'/proc/{pid}/fd'):
+        try:
+            target = os.readlink(f'/proc/{pid}/fd/{fd}')
+        except OSError:
+            continue
+        if target.startswith('socket:['):
+            inodes.add(target[8:-1])
+    out = []
+    for line in open('/proc/net/udp', encoding='ascii').read().splitlines()[1:]:
+        f = line.split()
+        if f[9] in inodes:
+            ip, port = f[1].split(':')
+            addr = '.'.join(str(int(ip[i:i + 2], 16)) for i in (6, 4, 2, 0))
+            out.append((addr, int(port, 16)))
+    return out
+
+
+@pytest.mark.parametrize('profile', [False, True])
+def test_the_loopback_profile_keeps_the_rtps_ports_on_loopback(context, domain_id, profile):
+    """config/fastdds_loopback.xml: every RTPS port of the node on 127.0.0.1 (else 0.0.0.0)."""
+    env = dict(os.environ)
+    if profile:
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = os.path.join(
+            ROOT, 'config', 'fastdds_loopback.xml'
+        )
+    proc = subprocess.Popen(node_command(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env)
+    try:
+        n = Node('probe', context=context)
+        ex = SingleThreadedExecutor(context=context)
+        ex.add_node(n)
+        deadline = time.monotonic() + 20.0
+        while n.count_publishers('force') < 1 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        assert n.count_publishers('force') >= 1  # it talks to us over loopback
+        base = 7400 + 250 * domain_id
+        rtps = [(a, p) for a, p in _udp_sockets(proc.pid) if base <= p < base + 250]
+        assert rtps
+        if profile:
+            assert all(a == '127.0.0.1' for a, _ in rtps), rtps
+        else:
+            assert any(a == '0.0.0.0' for a, _ in rtps), rtps
+        ex.shutdown(timeout_sec=1.0)
+        n.destroy_node()
+    finally:
+        assert stop(proc, signal.SIGINT)[0] == 0
+
+
+def test_the_rig_stops_on_sigint_without_a_rosout_error(domain_id):
+    proc = subprocess.Popen([sys.executable, '-m', 'damper_ros.ros.rig', '--duration', '30',
+                             '--wait-for', '', '--wait-timeout', '0.5', '--settle', '0'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = _stderr_until(proc, 'publishing Case')
+    assert any('publishing Case' in x for x in lines), lines
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0 and 'Traceback' not in err, err
+    assert 'Failed to publish log message' not in err and 'stopped:' in err, err
