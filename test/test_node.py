@@ -16,6 +16,8 @@
 """damper_node in-process with real rclpy: the central sim-time test and the node's behaviour."""
 
 
+import os
+
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_samples
@@ -377,31 +379,45 @@ def test_no_clock_with_sim_time_is_reported(harness_st):
         lambda: any('no /clock' in m.status[0].message for m in h.diag), 5.0, 'the watchdog'
     )
     status = next(m.status[0] for m in h.diag if 'no /clock' in m.status[0].message)
-    assert ord(status.level) == WARN and h.node.stepper.counters.published == 0
+    assert status.level == WARN and h.node.stepper.counters.published == 0
 
 
 def test_wrong_type_and_incompatible_publishers_are_reported(harness_st):
     from rclpy.qos import qos_profile_sensor_data  # noqa: PLC0415
     from std_msgs.msg import Float32, String  # noqa: PLC0415
 
+    import rclpy  # noqa: PLC0415
+
     h = harness_st(overrides={'diagnostics_period': 0.1}, sim_time=False)
-    h.driver.create_publisher(String, 'displacement', 10)
-    h.driver.create_publisher(Float32, 'displacement', 10)
+    # a participant allows one type per topic: the odd ones each have their own
+    others = []
+    for msg_type in (String, Float32):
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+        node = rclpy.create_node('odd_publisher', context=ctx)
+        node.create_publisher(msg_type, 'displacement', 10)
+        others.append((ctx, node))
     h.driver.create_publisher(Float64, 'displacement', qos_profile_sensor_data)  # best effort
 
     def reported() -> bool:
         if not h.diag:
             return False
         kv = {v.key: v.value for v in h.diag[-1].status[0].values}
-        return kv['input_publishers_wrong_type'] == '2' and \
-            kv['input_publishers_incompatible_qos'] == '1'
+        return (kv['input_publishers_wrong_type'] == '2'
+                and kv['input_publishers_incompatible_qos'] == '1'
+                # the graph knows an endpoint before the name of its node
+                and h.diag[-1].status[0].message.count('/odd_publisher') == 2)
 
     h.spin_until(reported, 10.0, 'the odd publishers in the diagnostics')
     status = h.diag[-1].status[0]
-    assert ord(status.level) == WARN
+    assert status.level == WARN
     assert 'std_msgs/msg/String' in status.message and 'std_msgs/msg/Float32' in status.message
     assert 'best effort' in status.message and '/test_driver' in status.message
+    assert '/odd_publisher' in status.message, status.message
     assert len(h.node.graph_logged) == 3  # each logged once
+    for ctx, node in others:
+        node.destroy_node()
+        ctx.try_shutdown()
 
 
 def test_a_coupled_rule_refusal_says_what_to_do(harness_st):

@@ -137,7 +137,8 @@ def add_graph_checks(status: DiagnosticStatus, node, events) -> DiagnosticStatus
             level = max(level, WARN)
             msgs.append(f"{len(found)} publishers on {topic} {label}: {', '.join(found)}")
             for who in found:
-                if (topic, who) not in node.graph_logged:
+                # logged once each, by name: the graph knows an endpoint before its node's name
+                if '_UNKNOWN_' not in who and (topic, who) not in node.graph_logged:
                     node.graph_logged.add((topic, who))
                     node.get_logger().warning(f'publisher on {topic} {label}: {who}; its '
                                               'messages never reach the node')

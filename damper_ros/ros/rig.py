@@ -55,9 +55,11 @@ from rclpy.executors import ExternalShutdownException
 # rclpy exports no public name for the error publish() raises once a signal shut the context
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
+from .signals import StopRequest
 from ..core.cases import CASES
 
 __all__ = ['RigNode', 'Schedule', 'main']
@@ -124,11 +126,16 @@ class RigNode(Node):
         )
         self.sent = 0
         self.record: list[tuple[int, float]] = []  # (sampling instant ns, u_m m)
+        self.stop: Optional[StopRequest] = None
+
+    def running(self) -> bool:
+        """Return False once a stop was requested (SIGINT, SIGTERM) or the context is down."""
+        return self.context.ok() and not (self.stop is not None and self.stop.requested)
 
     def wait_for_subscribers(self, node_names: list[str], timeout: float) -> bool:
         """Wait until every node in ``node_names`` subscribes to the topic (empty: any)."""
         deadline = time.monotonic() + timeout
-        while self.context.ok() and time.monotonic() < deadline:
+        while self.running() and time.monotonic() < deadline:
             subs = {s.node_name for s in self.get_subscriptions_info_by_topic(self.pub.topic_name)}
             if (subs and not node_names) or (node_names and set(node_names) <= subs):
                 return True
@@ -145,7 +152,7 @@ class RigNode(Node):
         )
         mono0, wall0 = time.monotonic(), time.time_ns()
         for t, t_pub in self.schedule.times():
-            if t > self.duration or not self.context.ok():
+            if t > self.duration or not self.running():
                 break
             due = mono0 + t_pub
             delay = due - time.monotonic()
@@ -212,10 +219,15 @@ def main(args: Optional[list[str]] = None) -> int:
     opts = ap.parse_args(own_args)
     schedule = Schedule(opts.rate, opts.late_share, opts.late_max, opts.stall_every, opts.stall,
                         opts.irregular, opts.seed)
-    rclpy.init(args=['damper_rig', *argv])
+    # our handler, not rclpy's: rclpy's shuts the context down at once, and a log line being
+    # written at that moment fails to reach /rosout ("publisher's context is invalid")
+    stop = StopRequest()
+    rclpy.init(args=['damper_rig', *argv], signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    done = False
     try:
         node = RigNode(opts.case, opts.rate, opts.duration, schedule, opts.type, opts.joint)
+        node.stop = stop
         names = [n for n in opts.wait_for.split(',') if n]
         if not node.wait_for_subscribers(names, opts.wait_timeout):
             if node.context.ok():
@@ -225,13 +237,15 @@ def main(args: Optional[list[str]] = None) -> int:
                 )
         time.sleep(opts.settle)
         node.run()
-        if node.context.ok():  # after a signal the context (and its rosout) is gone
+        if node.running():
             node.get_logger().info(f'done: {node.sent} samples published')
-        else:
-            print(f'damper_rig: stopped: {node.sent} samples published', file=sys.stderr)
+            done = True
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if not done:  # stopped by a signal
+            print(f'damper_rig: stopped: {node.sent if node else 0} samples published',
+                  file=sys.stderr)
         if node is not None:
             if opts.record:
                 with open(opts.record, 'w', encoding='utf-8') as fh:
@@ -239,6 +253,7 @@ def main(args: Optional[list[str]] = None) -> int:
                     fh.writelines(f'{t},{u!r}\n' for t, u in node.record)
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.restore()
     return 0
 
 
