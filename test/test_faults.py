@@ -378,3 +378,37 @@ def test_kill9_restart_streams_fresh(setup, tmp_path):
     # the restart did not take the killed process's ports (damper_ros.participant): its peers still
     # hold the killed one's locators, and a reader on them is reached only seconds later
     assert participant_id(err) != killed_id
+
+
+def test_a_reset_flood_with_nobody_reading_the_log_does_not_freeze_the_node(setup):
+    """300 resets with the stderr of the node on a pipe nobody reads (64 KiB: ~220 lines)."""
+    from std_srvs.srv import Trigger  # noqa: PLC0415
+
+    proc, w = setup()
+    w.stream(ramp(100))
+    client = w.node.create_client(Trigger, '/damper_node/reset')
+    assert client.wait_for_service(timeout_sec=10.0)
+    for _ in range(300):
+        future = client.call_async(Trigger.Request())
+        w.spin_until(future.done, 10.0, 'a reset reply')  # a frozen node answers none
+        assert future.result().success
+    n0 = len(w.outputs['force'])
+    w.stream(ramp(200, start=0.005))
+    w.spin_until(lambda: len(w.outputs['force']) > n0 + 100, 10.0, 'forces after the flood')
+    w.spin_until(lambda: w.diags and int(w.diags[-1][2]['log_lines_suppressed']) >= 290, 10.0,
+                 'the suppressed lines counted')
+    assert proc.poll() is None
+
+
+def test_a_huge_parameter_file_is_refused_at_once(setup, tmp_path):
+    """100k keys would keep rcl parsing for many seconds, deaf to signals: refused first."""
+    big = tmp_path / 'big.yaml'
+    with open(big, 'w', encoding='utf-8') as fh:
+        fh.write('/**:\n  ros__parameters:\n')
+        fh.writelines(f'    p{k}: 1.0\n' for k in range(100_000))
+    t0 = time.monotonic()
+    proc = start_node('--params-file', str(big))
+    _, err = proc.communicate(timeout=60)
+    lines = [x for x in err.strip().splitlines() if x.strip()]
+    assert proc.returncode == 1 and len(lines) == 1 and '100000 parameters' in lines[0], err
+    assert time.monotonic() - t0 < 10.0
