@@ -151,15 +151,7 @@ def test_parameter_file_for_another_node_is_warned_about(domain_id, tmp_path):
     other.write_text('damper:\n  ros__parameters:\n    M_u: 0.05\n')
     proc = start('--params-file', str(other))
     try:
-        deadline = time.monotonic() + 20.0
-        err_lines = []
-        while time.monotonic() < deadline:
-            line = proc.stderr.readline()
-            if not line:
-                break
-            err_lines.append(line)
-            if 'no section for' in line:
-                break
+        err_lines = _stderr_until(proc, 'no section for')
         assert any(
             'has no section for /damper_node' in x and str(other) in x for x in err_lines
         ), err_lines
