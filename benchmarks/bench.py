@@ -1378,16 +1378,21 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
 def bench_node_rate(quick: bool, env: dict) -> Table:
     duration = 1.5 if quick else 3.0
     rates = (1000, 5000, 10000, 20000)
+    configs = (('events', 'reliable'),) if quick else (
+        ('events', 'reliable'), ('events', 'sensor_data'),
+        ('single_threaded', 'reliable'), ('single_threaded', 'sensor_data'))
     table = Table(
-        'Highest input rate without losing samples (damper_node, default parameters,'
-        f' {duration:g} s per rate)',
-        ['offered rate [samples/s]', 'sent', 'received by the node', 'lost', 'rejected'],
+        'Highest input rate without losing samples (damper_node, default parameters but the'
+        f' executor and input_qos, {duration:g} s per rate)',
+        ['executor', 'input_qos', 'offered rate [samples/s]', 'sent', 'received by the node',
+         'lost', 'lost, as the node counts them (sequence gaps)', 'rejected'],
     )
     from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
     import rclpy  # noqa: PLC0415
 
     probe = _Probe()
     latest: dict[str, str] = {}
+    highest: dict[tuple[str, str], int] = {}
 
     def on_diag(msg) -> None:
         for s in msg.status:
@@ -1397,55 +1402,57 @@ def bench_node_rate(quick: bool, env: dict) -> Table:
 
     probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
     try:
-        for rate in rates:
-            proc = _start(_target('damper', 'events', ('-p', 'diagnostics_period:=0.25')), env)
-            rig = _start(
-                [
-                    'damper_ros.ros.rig',
-                    '--case',
-                    '2',
-                    '--rate',
-                    str(rate),
-                    '--duration',
-                    str(duration),
-                ],
-                env,
-            )
-            try:
-                rig.wait(duration + 30)
-                text = rig.stderr.read() if rig.stderr else ''
-                m = re.search(r'done: (\d+) samples', text)
-                sent = int(m.group(1)) if m else -1
-                latest.clear()
-                probe.wait_for(
-                    lambda: bool(latest) and int(latest.get('samples_received', '0')) >= sent, 3.0
+        for executor, qos in configs:
+            highest[(executor, qos)], lossless = 0, True
+            for rate in rates:
+                proc = _start(_target('damper', executor, (
+                    '-p', 'diagnostics_period:=0.25', '-p', f'input_qos:={qos}')), env)
+                rig = _start(
+                    ['damper_ros.ros.rig', '--case', '2', '--rate', str(rate), '--duration',
+                     str(duration)],
+                    env,
                 )
-                probe.spin_for(0.6)  # one more diagnostics period
-                recv = int(latest.get('samples_received', '0'))
-                rej = sum(
-                    int(latest.get(k, '0'))
-                    for k in ('rejected_nonfinite', 'rejected_displacement', 'rejected_velocity')
-                )
-                table.rows.append(
-                    [str(rate), str(sent), str(recv), str(max(sent - recv, 0)), str(rej)]
-                )
-                if rate == 10000:
-                    table.target(
-                        '10k samples/s reach the node without loss',
-                        f'{max(sent - recv, 0)} lost of {sent}',
-                        sent > 0 and recv >= sent,
+                try:
+                    rig.wait(duration + 30)
+                    text = rig.stderr.read() if rig.stderr else ''
+                    m = re.search(r'done: (\d+) samples', text)
+                    sent = int(m.group(1)) if m else -1
+                    latest.clear()
+                    probe.wait_for(
+                        lambda: bool(latest)
+                        and int(latest.get('samples_received', '0')) >= sent, 3.0
                     )
-            finally:
-                _stop(rig)
-                _stop(proc)
+                    probe.spin_for(0.6)  # one more diagnostics period
+                    recv = int(latest.get('samples_received', '0'))
+                    rej = sum(int(latest.get(k, '0')) for k in (
+                        'rejected_nonfinite', 'rejected_displacement', 'rejected_velocity',
+                        'rejected_order'))
+                    lost = max(sent - recv, 0)
+                    table.rows.append([executor, qos, str(rate), str(sent), str(recv), str(lost),
+                                       latest.get('samples_lost', '-'), str(rej)])
+                    lossless = lossless and sent > 0 and lost == 0  # this and every lower rate
+                    if lossless:
+                        highest[(executor, qos)] = rate
+                    if rate == 10000 and (executor, qos) == ('events', 'reliable'):
+                        table.target(
+                            '10k samples/s reach the node without loss',
+                            f'{lost} lost of {sent}',
+                            sent > 0 and recv >= sent,
+                        )
+                finally:
+                    _stop(rig)
+                    _stop(proc)
     finally:
         probe.close()
     del rclpy
-    table.notes.append(
-        'the rig publishes from its own process with a sleep-paced loop (reliable QoS; depth 10000'
-        " on the rig, the node's default input_depth 10000); `received` is the node's"
-        ' `samples_received` diagnostic.'
-    )
+    table.notes += [
+        ('the rig publishes from its own process with a sleep-paced loop (reliable QoS, depth'
+         " 10000; the node's input_depth 10000); `received` is the node's `samples_received`"
+         ' diagnostic, `counted` its `samples_lost` (gaps in the publication sequence numbers).'),
+        'highest offered rate without loss, every lower rate lossless too: ' + ', '.join(
+            f'{e} / {q}: {r or "none"}' + (' samples/s' if r else '')
+            for (e, q), r in highest.items()) + '.',
+    ]
     return table
 
 
