@@ -1902,7 +1902,8 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
         probe.close()
     g = lambda k: int(latest.get(k, '0'))  # noqa: E731
     received, accepted = g('samples_received'), g('samples_accepted')
-    rejected = g('rejected_nonfinite') + g('rejected_displacement') + g('rejected_velocity')
+    rejected = sum(g(k) for k in ('rejected_nonfinite', 'rejected_displacement',
+                                  'rejected_velocity', 'rejected_order', 'rejected_message'))
     dropped = sent - received
     warm = min(max(5.0, 0.1 * seconds), 60.0)
     after = [kib for t, kib in rss if t >= warm]
