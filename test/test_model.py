@@ -396,7 +396,7 @@ def test_cases_table1_domain_and_finite_force(case):
 
 
 def test_case2_force_plateau_and_hysteresis():
-    """With Table 1 and the whole-domain projection, F_d rises to a plateau (MODEL-NOTES)."""
+    """With Table 1 and the whole-domain projection, F_d rises to a plateau (docs/MODEL.md)."""
     c = CASES[2]
     run = run_function(TABLE1, c.u_m, c.v_m, c.T)
     F, v = run['F_d'], run['v_m']
