@@ -426,7 +426,8 @@ def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None) -
     node = None
     status = 0
     try:
-        notes = check_parameter_files(argv)  # one line for what rcl would refuse at length
+        # one line for what rcl would refuse at length
+        notes, files = check_parameter_files(argv)
         if stop.requested:
             return 0
         participant_note = participant.apply()  # before the DDS participant exists
@@ -436,7 +437,7 @@ def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None) -
             raise ParameterStartupError(first_line(exc)) from None
         node = DamperNode()
         node.get_logger().info(participant_note)
-        for note in notes + section_warnings(argv, node.get_fully_qualified_name()):
+        for note in notes + section_warnings(files, node.get_fully_qualified_name()):
             node.get_logger().warning(note)
         if not stop.requested:
             spin(node, stop, node.stepper.settings.executor)

@@ -229,19 +229,25 @@ def _flat(params: dict, prefix: str = '') -> dict:
     return out
 
 
-def check_parameter_files(argv: list[str]) -> list[str]:
+#: The sections of each parameter file of a command line: ``(path, [(node key, parameters)])``.
+ParameterFiles = list[tuple[str, list[tuple[str, dict]]]]
+
+
+def check_parameter_files(argv: list[str]) -> tuple[list[str], ParameterFiles]:
     """
-    Check the ``--params-file`` files before rcl reads them; return warnings to log.
+    Check the ``--params-file`` files before rcl reads them; return warnings and the sections.
 
     Raises ParameterStartupError with one line naming the file and what is wrong, where rcl
     would refuse the file with a long trace: missing, a directory, not YAML, not a mapping of
     node sections, a key beside ``ros__parameters``, ``use_sim_time`` not a boolean, or more
     than ``MAX_FILE_PARAMETERS`` parameters.  Duplicate keys (the last one wins) are warned of.
+    The sections go to :func:`section_warnings` once the node exists (each file read once).
     """
-    warnings = []
+    warnings, files = [], []
     for path in params_files(argv):
         doc, duplicates = read_parameter_file(path)
         sections = _sections(doc, path)
+        files.append((path, sections))
         count = sum(len(_flat(p)) for _, p in sections)
         if count > MAX_FILE_PARAMETERS:
             raise ParameterStartupError(
@@ -258,7 +264,7 @@ def check_parameter_files(argv: list[str]) -> list[str]:
         for key, line in duplicates:
             warnings.append(f"parameter file {path}: '{key}' is given twice (line {line} is "
                             'the one used)')
-    return warnings
+    return warnings, files
 
 
 def _applies(key: str, fqn: str) -> bool:
@@ -271,7 +277,7 @@ def _applies(key: str, fqn: str) -> bool:
     return re.fullmatch(pattern, fqn) is not None
 
 
-def section_warnings(argv: list[str], fqn: str) -> list[str]:
+def section_warnings(files: ParameterFiles, fqn: str) -> list[str]:
     """
     Return warnings about the node's parameter files, given its fully qualified name.
 
@@ -282,12 +288,7 @@ def section_warnings(argv: list[str], fqn: str) -> list[str]:
     import difflib  # noqa: PLC0415
 
     out = []
-    for path in params_files(argv):
-        try:
-            doc, _ = read_parameter_file(path)
-            sections = _sections(doc, path)
-        except ParameterStartupError:
-            continue  # refused before the node started
+    for path, sections in files:
         applying = [(k, p) for k, p in sections if _applies(k, fqn)]
         if not applying:
             keys = ', '.join(k for k, _ in sections) or 'none'
