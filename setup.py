@@ -58,7 +58,15 @@ setup(
             f'{package_name}.core._kernel',
             [f'{package_name}/core/_kernel.c'],
             extra_compile_args=['-O2', '-ffp-contract=off'],
-        )
+        ),
+        # the batch stepper's loop over arrays, vectorised (damper_ros/core/_batch.c)
+        Extension(
+            f'{package_name}.core._batch',
+            [f'{package_name}/core/_batch.c'],
+            extra_compile_args=[
+                '-O3', '-fno-math-errno', '-fno-trapping-math', '-ffp-contract=off'
+            ],
+        ),
     ],
     cmdclass={'build_ext': OptionalBuildExt},
     install_requires=['setuptools'],

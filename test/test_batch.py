@@ -19,7 +19,7 @@ import os
 import subprocess
 import sys
 
-from damper_ros.core.batch import BatchDamper
+from damper_ros.core.batch import BatchDamper, compiled_batch_available
 from damper_ros.core.cases import CASES
 from damper_ros.core.model import Damper
 from damper_ros.core.params import ModelParams
@@ -71,6 +71,68 @@ def test_batch_equals_scalar_per_damper():
         res_u, res_l = b.residuals()
         assert res_u[j] == pytest.approx(d.ledger_u.residual, rel=1e-9, abs=1e-9)
     assert sum(int(v.sum()) for v in b.proj.values()) > 1000  # projections were exercised
+
+
+BATCH_BACKENDS = [
+    'numpy',
+    pytest.param(
+        'c',
+        marks=pytest.mark.skipif(
+            not compiled_batch_available() and os.environ.get('DAMPER_ROS_REQUIRE_KERNEL') != '1',
+            reason='the compiled batch loop is not built (no C compiler)',
+        ),
+    ),
+]
+
+
+@pytest.mark.parametrize('backend', BATCH_BACKENDS)
+def test_batch_run_equals_scalar_per_damper(backend):
+    """``run`` (compiled or numpy): forces, states, counts and ledgers of the scalar stepper."""
+    c = CASES[2]
+    dt, steps, every = 1e-4, 4000, 7
+    amp = np.array([1.0, 0.7, 1.2, 0.3, 0.9, 0.05])
+    k = np.arange(steps)[:, None]
+    uh, ue, v = (
+        amp * np.vectorize(c.u_m)((k + 0.5) * dt),
+        amp * np.vectorize(c.u_m)((k + 1) * dt),
+        amp * np.vectorize(c.v_m)((k + 1) * dt),
+    )
+    b = BatchDamper(SETS, backend=backend)
+    assert b.backend == backend
+    half = 2100  # two calls: the state carries over from one to the next
+    F1, E1 = b.run(uh[:half], ue[:half], v[:half], every=every, ledger=True, work_out=True)
+    F2, E2 = b.run(uh[half:], ue[half:], v[half:], every=every, ledger=True, work_out=True)
+    assert b.n == steps
+    F_b = np.vstack([F1, F2])
+    for j, p in enumerate(SETS):
+        d = Damper(p)
+        F_s, W = [], 0.0
+        for m, rows in enumerate((slice(0, half), slice(half, steps))):
+            _, f = d.advance_with_forces(list(uh[rows, j]), list(ue[rows, j]), list(v[rows, j]))
+            F_s += [f[i] for i in range(every - 1, len(f), every)]
+            W_rows = np.cumsum(np.array(f) * v[rows, j] * dt) + W
+            W = W_rows[-1]
+            E = (E1, E2)[m][:, j]
+            np.testing.assert_allclose(E, W_rows[every - 1::every], rtol=1e-9, atol=1e-12)
+        scale = max(np.max(np.abs(F_s)), 1.0)
+        assert np.max(np.abs(F_b[:, j] - np.array(F_s))) / scale <= 1e-12
+        assert b.U_u[j] == pytest.approx(d.U_u, rel=1e-12, abs=1e-15)
+        assert b.V_l[j] == pytest.approx(d.V_l, rel=1e-9, abs=1e-12)
+        assert b.E_d[j] == pytest.approx(W, rel=1e-9)
+        assert b.lock_steps[j] == d.lock_steps
+        for key, counts in b.proj.items():
+            assert counts[j] == d.proj_counts[key], (j, key)
+        res_u, _ = b.residuals()
+        assert res_u[j] == pytest.approx(d.ledger_u.residual, rel=1e-9, abs=1e-9)
+    assert sum(int(x.sum()) for x in b.proj.values()) > 1000  # projections were exercised
+
+
+def test_batch_run_refuses_bad_shapes():
+    b = BatchDamper(SETS[:2])
+    with pytest.raises(ValueError, match=r'shape \(steps, 2\)'):
+        b.run(np.zeros((5, 3)), np.zeros((5, 3)), np.zeros((5, 3)))
+    with pytest.raises(ValueError, match='every'):
+        b.run(np.zeros((5, 2)), np.zeros((5, 2)), np.zeros((5, 2)), every=0)
 
 
 def test_batch_refuses_mixed_dt():

@@ -28,12 +28,18 @@ equal the scalar stepper's (tested to 1e-12).
     b = BatchDamper([ModelParams(r_u=r, r_l=r) for r in radii])
     for n in range(N):
         F = b.step(u_half, u_end, v_end)    # arrays of shape (N,) in m, m, m/s; F in N
+    F, E = b.run(U_half, U_end, V_end, every=10)   # (steps, N) inputs: all steps in one call
+
+``run`` takes all steps at once; where ``_batch.c`` is built it is one compiled loop
+over the arrays (vectorised, the dampers in cache-sized blocks), otherwise ``step`` in a
+loop.  Both give the scalar stepper's numbers to rounding (test/test_batch.py).
 
 No rclpy.
 """
 
 from __future__ import annotations
 
+import os
 from typing import Optional, Sequence
 
 import numpy as np
@@ -41,7 +47,57 @@ import numpy as np
 from .model import coefficients, PROJ_CLOSED, PROJ_OPEN
 from .params import ModelParams
 
-__all__ = ['BatchDamper']
+__all__ = ['BatchDamper', 'COEF_ROWS', 'STATE_ROWS', 'COUNT_ROWS', 'compiled_batch_available']
+
+#: The rows of the coefficient table, per sub-piston (suffix u, l) then per channel, then the
+#: main piston; the order of the enums of ``_batch.c``.
+COEF_ROWS = tuple(
+    [
+        name + side
+        for side in 'ul'
+        for name in ('K', 'tM', 'nha', 'qa2', 'qc4', 'Cdt', 'Ctdt', 'lo', 'hi', 'hK', 'C', 'Ct')
+    ]
+    + [
+        name.format(side)
+        for side in 'ul'
+        for name in ('t0{}', 's{}', 'tm{}', 'g{}', 'c1{}', 'c2{}', 'n{}', 'e{}_pos', 'e{}_neg')
+    ]
+    + ['S_lock', 'A2', 'k_dyn']
+)
+#: The state rows (attributes of the same names): sub-pistons, ``u_m`` and the F_d ledger.
+STATE_ROWS = ('U_u', 'V_u', 'D_u', 'W_u', 'P_u', 'U_l', 'V_l', 'D_l', 'W_l', 'P_l', 'u_m', 'E_d')
+#: The counter rows: projections per side and bound, and steps in hydraulic lock.
+COUNT_ROWS = ('_n_ulo', '_n_uhi', '_n_llo', '_n_lhi', 'lock_steps')
+
+
+def _compiled():
+    try:
+        from . import _batch  # noqa: PLC0415
+    except ImportError:  # not built (no C compiler where the package was installed)
+        return None
+    assert (_batch.NCOEF, _batch.NSTATE, _batch.NCOUNT) == (
+        len(COEF_ROWS),
+        len(STATE_ROWS),
+        len(COUNT_ROWS),
+    )
+    return _batch
+
+
+def compiled_batch_available() -> bool:
+    """Return True if the compiled batch loop (``_batch.c``) is built."""
+    return _compiled() is not None
+
+
+def _batch_backend(name: Optional[str]) -> str:
+    """``'c'`` or ``'numpy'`` (None: ``'c'`` where built, unless ``DAMPER_ROS_BACKEND=python``)."""
+    if name is None:
+        python = os.environ.get('DAMPER_ROS_BACKEND') == 'python'
+        name = 'numpy' if python or not compiled_batch_available() else 'c'
+    if name not in ('c', 'numpy'):
+        raise ValueError(f"batch backend {name!r}: expected 'c' or 'numpy'")
+    if name == 'c' and not compiled_batch_available():
+        raise ValueError("batch backend 'c': the compiled loop is not built (no C compiler)")
+    return name
 
 
 class BatchDamper:
@@ -50,10 +106,16 @@ class BatchDamper:
 
     Attributes after each step: ``U_u, V_u, U_l, V_l`` (m, m/s), ``u_m`` (m),
     ``D_u, W_u, P_u, D_l, W_l, P_l`` (J, see :class:`damper_ros.core.model.Ledger`),
-    ``proj`` (counts per damper, keyed like ``Damper.proj_counts``), ``lock_steps``.
+    ``proj`` (counts per damper, keyed like ``Damper.proj_counts``), ``lock_steps`` (locked
+    at the steps where F_d is evaluated), ``E_d`` (J, the work of F_d, see :meth:`run`).
     """
 
-    def __init__(self, params: Sequence[ModelParams], u_m0: np.ndarray | float = 0.0) -> None:
+    def __init__(
+        self,
+        params: Sequence[ModelParams],
+        u_m0: np.ndarray | float = 0.0,
+        backend: Optional[str] = None,
+    ) -> None:
         if not params:
             raise ValueError('BatchDamper needs at least one parameter set')
         coefs = [coefficients(p) for p in params]
@@ -61,98 +123,53 @@ class BatchDamper:
         if len(dts) != 1:
             raise ValueError(f'all dampers of a batch share one dt; got {sorted(dts)}')
         self.params = list(params)
-        self.dt = dts.pop()
+        self.dt = dt = dts.pop()
         self.N = len(params)
-        col = lambda values: np.array(values, dtype=float)  # noqa: E731
-        # coefficient rows as contiguous arrays (rows of a transposed (N, k) array would be
-        # strided views, and every operation on them markedly slower: docs/OPTIMISATION.md)
-        rows = lambda table: np.ascontiguousarray(np.array(table, dtype=float).T)  # noqa: E731
-        sub = ('K', 'two_M_dt', 'a', 'a2', 'c4', 'C', 'Ct', 'rel_lo', 'rel_hi')
-        ku = rows([[getattr(c.kern_u, f) for f in sub] for c in coefs])
-        kl = rows([[getattr(c.kern_l, f) for f in sub] for c in coefs])
-        (
-            self._Ku,
-            self._tMu,
-            self._au,
-            self._a2u,
-            self._c4u,
-            self._Cu,
-            self._Ctu,
-            self._lou,
-            self._hiu,
-        ) = ku
-        (
-            self._Kl,
-            self._tMl,
-            self._al,
-            self._a2l,
-            self._c4l,
-            self._Cl,
-            self._Ctl,
-            self._lol,
-            self._hil,
-        ) = kl
+        self.backend = _batch_backend(backend)
+        # Structure of arrays: one contiguous row per coefficient (COEF_ROWS), per state
+        # variable (STATE_ROWS) and per counter (COUNT_ROWS); the attributes are views of the
+        # rows (rows of a transposed (N, k) array would be strided views, and every operation
+        # on them markedly slower: docs/OPTIMISATION.md).  The compiled loop takes the tables.
+        table = []
+        for c in coefs:
+            row = []
+            for k in (c.kern_u, c.kern_l):  # pre-scaled for _sub: -a/2, a^2/4, C~, C dt, C~ dt
+                row += [k.K, k.two_M_dt, -0.5 * k.a, 0.25 * k.a2, 0.25 * k.c4]
+                row += [k.C * dt, k.Ct * dt, k.rel_lo, k.rel_hi, 0.5 * k.K, k.C, k.Ct]
+            table.append(row + list(c.main_flat))
+        self._coef = np.ascontiguousarray(np.array(table, dtype=float).T)
+        assert self._coef.shape[0] == len(COEF_ROWS)
+        for name, values in zip(COEF_ROWS, self._coef):
+            setattr(self, '_' + name, values)
+        self._pre_u = (self._nhau, self._qa2u, self._qc4u, self._Cdtu, self._Ctdtu)
+        self._pre_l = (self._nhal, self._qa2l, self._qc4l, self._Cdtl, self._Ctdtl)
+        self._deu, self._del = self._eu_pos - self._eu_neg, self._el_pos - self._el_neg
         k0 = coefs[0]  # the projection codes are the same for every valid geometry
         self._code_u = (k0.kern_u.code_lo, k0.kern_u.code_hi)
         self._code_l = (k0.kern_l.code_lo, k0.kern_l.code_hi)
-        km = rows([c.main_flat for c in coefs])  # MainKernel: each channel, S_lock, A2, k_dyn
-        (
-            self._t0u,
-            self._su,
-            self._tmu,
-            self._gu,
-            self._c1u,
-            self._c2u,
-            self._nu,
-            self._eu_pos,
-            self._eu_neg,
-            self._t0l,
-            self._sl,
-            self._tml,
-            self._gl,
-            self._c1l,
-            self._c2l,
-            self._nl,
-            self._el_pos,
-            self._el_neg,
-            self._S_lock,
-            self._A2,
-            self._k_dyn,
-        ) = km
-        self._hKu, self._hKl = 0.5 * self._Ku, 0.5 * self._Kl
-        dt = self.dt  # pre-scaled coefficients of _sub: -a/2, a^2/4, 4C~/4, C dt, C~ dt
-        self._pre_u = (
-            -0.5 * self._au,
-            0.25 * self._a2u,
-            0.25 * self._c4u,
-            self._Cu * dt,
-            self._Ctu * dt,
+        self._Mu = np.array([c.upper.M for c in coefs], dtype=float)
+        self._Ml = np.array([c.lower.M for c in coefs], dtype=float)
+        self._init = np.ascontiguousarray(
+            np.array([[p.u_u0, p.v_u0, p.u_l0, p.v_l0] for p in params], dtype=float).T
         )
-        self._pre_l = (
-            -0.5 * self._al,
-            0.25 * self._a2l,
-            0.25 * self._c4l,
-            self._Cl * dt,
-            self._Ctl * dt,
-        )
-        self._deu, self._del = self._eu_pos - self._eu_neg, self._el_pos - self._el_neg
-        self._Mu = col([c.upper.M for c in coefs])
-        self._Ml = col([c.lower.M for c in coefs])
-        self._init = rows([[p.u_u0, p.v_u0, p.u_l0, p.v_l0] for p in params])
+        self._state = np.zeros((len(STATE_ROWS), self.N))
+        self._counts = np.zeros((len(COUNT_ROWS), self.N), dtype=np.int64)
+        for name, values in zip(STATE_ROWS, self._state):
+            setattr(self, name, values)
+        for name, values in zip(COUNT_ROWS, self._counts):
+            setattr(self, name, values)
         self.reset(u_m0)
 
     def reset(self, u_m0: np.ndarray | float = 0.0) -> None:
         """Set the initial state relative to ``u_m0`` (m); clear the ledgers and counters."""
         N = self.N
-        self.u_m = np.broadcast_to(np.asarray(u_m0, dtype=float), (N,)).copy()
+        self._state[:] = 0.0
+        self._counts[:] = 0
+        self.u_m[:] = np.broadcast_to(np.asarray(u_m0, dtype=float), (N,))
         u0, v0, l0, w0 = self._init
-        self.U_u, self.V_u = self.u_m + u0, v0.copy()
-        self.U_l, self.V_l = self.u_m + l0, w0.copy()
-        self.D_u, self.W_u, self.P_u = np.zeros(N), np.zeros(N), np.zeros(N)
-        self.D_l, self.W_l, self.P_l = np.zeros(N), np.zeros(N), np.zeros(N)
-        self._n_ulo, self._n_uhi = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
-        self._n_llo, self._n_lhi = np.zeros(N, dtype=np.int64), np.zeros(N, dtype=np.int64)
-        self.lock_steps = np.zeros(N, dtype=np.int64)
+        np.add(self.u_m, u0, out=self.U_u)
+        np.add(self.u_m, l0, out=self.U_l)
+        self.V_u[:], self.V_l[:] = v0, w0
         self.n = 0
         (
             self._f,
@@ -358,6 +375,54 @@ class BatchDamper:
             t1 *= Vs
             out += t1
         return out
+
+    # -- many steps ----------------------------------------------------------------
+    def run(
+        self,
+        u_half: np.ndarray,
+        u_end: np.ndarray,
+        v_end: np.ndarray,
+        every: int = 1,
+        ledger: bool = False,
+        work_out: bool = False,
+    ) -> tuple[np.ndarray, Optional[np.ndarray]]:
+        """
+        Step every damper through the rows of ``u_half``, ``u_end``, ``v_end`` (m, m, m/s).
+
+        The inputs are arrays of shape ``(steps, N)``.  Returns ``(F, E)``: F_d (2.9), N,
+        after every ``every``-th step, shape ``(steps // every, N)``; and, with
+        ``work_out``, the F_d ledger ``E_d`` (J) at the same steps, else None.  With
+        ``ledger`` F_d is evaluated at every step and its work ``E_d += F_d V_m dt`` (J)
+        accumulated (the energy the damper takes from the input: over a cycle, the area of
+        the force-displacement loop).  The compiled loop (``_batch.c``) runs where it is
+        built; the numpy steps otherwise, with the same numbers to rounding.
+        """
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (u_half, u_end, v_end)]
+        steps = arrays[0].shape[0]
+        if any(a.shape != (steps, self.N) for a in arrays):
+            raise ValueError(f'inputs of shape (steps, {self.N}) expected')
+        if every < 1:
+            raise ValueError(f'every = {every}: at least 1 expected')
+        n_out = steps // every
+        F = np.empty((n_out, self.N))
+        E = np.empty((n_out, self.N)) if work_out else None
+        if self.backend == 'c':
+            _compiled().run(
+                self._coef, self._state, self._counts, *arrays, F, E, steps, every, ledger, self.dt
+            )
+            self.n += steps
+            return F, E
+        uh, ue, ve = arrays
+        for k in range(steps):
+            out = (k + 1) % every == 0
+            Fk = self.step(uh[k], ue[k], ve[k] if (out or ledger) else None)
+            if ledger:
+                self.E_d += Fk * ve[k] * self.dt
+            if out:
+                F[(k + 1) // every - 1] = Fk
+                if E is not None:
+                    E[(k + 1) // every - 1] = self.E_d
+        return F, E
 
     # -- reporting ----------------------------------------------------------------
     def energies(self) -> tuple[np.ndarray, np.ndarray]:
