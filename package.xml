@@ -26,6 +26,13 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- the rig engineer's tools: damper_dyno, damper_fit, damper_sweep, bag replay -->
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
+  <!-- no rosdep key: rosbags (the pure Python bag reader and writer) and pyarrow (Parquet
+       tables of damper_sweep, optional): pip install rosbags pyarrow -->
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -82,6 +82,7 @@ setup(
             'damper_rig = damper_ros.ros.rig:main',
             'damper_demo = damper_ros.tools.demo:main',
             'damper_sim = damper_ros.tools.sim:main',
+            'damper_dyno = damper_ros.tools.dyno:main',
         ],
     },
 )

@@ -108,11 +108,13 @@ class Schedule:
 class RigNode(Node):
     """Publishes ``u_m(t)`` of a case on the system clock, by a :class:`Schedule`."""
 
-    def __init__(self, case: int, rate: float, duration: Optional[float] = None,
+    def __init__(self, case, rate: float, duration: Optional[float] = None,
                  schedule: Optional[Schedule] = None, msg_type: str = 'float64',
-                 joint: str = 'damper') -> None:
-        super().__init__('damper_rig')
-        self.case = CASES[case]
+                 joint: str = 'damper', node_name: str = 'damper_rig',
+                 context=None) -> None:
+        super().__init__(node_name, context=context)
+        # a case number, or any signal with u_m(t) (m), T (s) and a title
+        self.case = CASES[case] if isinstance(case, int) else case
         self.rate = rate
         self.duration = self.case.T if duration is None else duration
         self.schedule = schedule or Schedule(rate)
@@ -147,9 +149,8 @@ class RigNode(Node):
             msg = JointState(name=[self.joint], position=[0.0])
         else:
             msg = Float64()
-        self.get_logger().info(
-            f'publishing Case {self.case.number} at {self.rate:g} Hz for {self.duration:g} s'
-        )
+        what = f'Case {self.case.number}' if hasattr(self.case, 'number') else self.case.title
+        self.get_logger().info(f'publishing {what} at {self.rate:g} Hz for {self.duration:g} s')
         mono0, wall0 = time.monotonic(), time.time_ns()
         for t, t_pub in self.schedule.times():
             if t > self.duration or not self.running():

@@ -29,17 +29,15 @@ row or parameter; no traceback and no partial output file).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import csv
 import math
-import os
 import sys
-import tempfile
 import time
 from typing import Optional, Sequence
 
 import numpy as np
 
+from .common import atomic, InputError, parse_set, run_main, save_figure
 from ..core.cases import CASES
 from ..core.params import (
     default_parameter_file,
@@ -52,10 +50,6 @@ from ..core.params import (
 from ..core.simulate import COLUMNS, Run, run_function, run_samples, summarize
 
 __all__ = ['main', 'read_input_csv', 'write_csv']
-
-
-class InputError(ValueError):
-    """Bad user input; the message is printed as one line and the exit status is 2."""
 
 
 # ---------------------------------------------------------------------------
@@ -116,36 +110,12 @@ def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ts), np.array(us)
 
 
-@contextlib.contextmanager
-def _atomic(path: str):
-    """Yield a temporary path that replaces ``path`` on success, else is removed."""
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise InputError(f'{path}: output folder {folder} does not exist')
-    fd, tmp = tempfile.mkstemp(prefix='.damper_sim_', suffix=os.path.splitext(path)[1], dir=folder)
-    os.close(fd)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def write_csv(run: Run, path: str) -> None:
     """Write every column of :data:`COLUMNS` to ``path`` (atomically: all or nothing)."""
-    with _atomic(path) as tmp:
+    with atomic(path) as tmp:
         arr = np.column_stack([run[c] for c in COLUMNS])
         fmt = ['%.17g'] * (len(COLUMNS) - 2) + ['%d', '%d']
         np.savetxt(tmp, arr, delimiter=',', header=','.join(COLUMNS), comments='', fmt=fmt)
-
-
-def _save(fig, tmp: str, title: str) -> None:
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    fig.suptitle(title)
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
 
 
 def write_plot(run: Run, path: str, title: str) -> None:
@@ -155,7 +125,7 @@ def write_plot(run: Run, path: str, title: str) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    with _atomic(path) as tmp:
+    with atomic(path) as tmp:
         fig, ax = plt.subplots(2, 2, figsize=(11, 7.5), constrained_layout=True)
         t = run['t']
         ax[0, 0].plot(t, run['F_d'], lw=1)
@@ -174,7 +144,7 @@ def write_plot(run: Run, path: str, title: str) -> None:
         ax[1, 1].legend()
         for a in ax.flat:
             a.grid(True, alpha=0.3)
-        _save(fig, tmp, title)
+        save_figure(fig, tmp, title)
 
 
 # ---------------------------------------------------------------------------
@@ -202,30 +172,6 @@ class _Progress:
     def close(self) -> None:
         if self.shown:
             sys.stderr.write(f"\r[{'#' * 40}] 100.0 %\n")
-
-
-def _parse_set(items: Sequence[str]) -> dict:
-    out = {}
-    for item in items:
-        name, sep, text = item.partition('=')
-        name = name.strip()
-        if not sep:
-            raise InputError(f'--set {item!r}: expected NAME=VALUE')
-        if name not in SPECS:
-            raise InputError(f"--set {item!r}: unknown parameter '{name}'")
-        kind = SPECS[name].kind
-        try:
-            value = kind(text)
-        except ValueError:
-            raise InputError(
-                f"--set {item!r}: parameter '{name}' expects a "
-                f"{ {float: 'double', int: 'integer', str: 'string'}[kind] }"
-            ) from None
-        try:
-            out[name] = SPECS[name].check(value)
-        except ValueError as exc:
-            raise InputError(f'--set: {exc}') from None
-    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -314,7 +260,7 @@ def _parse_grid(items: Sequence[str]) -> dict[str, list]:
             raise InputError(f"--grid {item!r}: unknown parameter '{name}'")
         values = []
         for part in text.split(','):
-            one = _parse_set([f'{name}={part.strip()}'])
+            one = parse_set([f'{name}={part.strip()}'])
             values.append(one[name])
         grid[name] = values
     return grid
@@ -342,7 +288,7 @@ def _run_grid_cli(args, values: dict, path: str, case, label: str) -> int:
     progress.close()
     elapsed = time.monotonic() - start
     if args.out:
-        with _atomic(args.out) as tmp:
+        with atomic(args.out) as tmp:
             cols = [np.array([c[i] for c in combos], dtype=float) for i in range(len(names))]
             cols += [run.summary[k].astype(float) for k in GRID_COLUMNS]
             fmt = ['%.17g'] * len(names) + ['%.17g'] * 4 + ['%d'] * 5 + ['%.3g']
@@ -382,7 +328,7 @@ def _write_grid_plot(run, names, combos, path: str, title: str) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    with _atomic(path) as tmp:
+    with atomic(path) as tmp:
         fig, ax = plt.subplots(1, 2, figsize=(12, 4.8), constrained_layout=True)
         for i, combo in enumerate(combos[:12]):
             lab = ', '.join(f'{n}={v:g}' for n, v in zip(names, combo))
@@ -393,7 +339,8 @@ def _write_grid_plot(run, names, combos, path: str, title: str) -> None:
         for a in ax:
             a.grid(True, alpha=0.3)
         ax[1].legend(fontsize=7)
-        _save(fig, tmp, title + (f' (first 12 of {len(combos)})' if len(combos) > 12 else ''))
+        more = f' (first 12 of {len(combos)})' if len(combos) > 12 else ''
+        save_figure(fig, tmp, title + more)
 
 
 def run_cli(argv: Optional[Sequence[str]] = None) -> int:
@@ -403,7 +350,7 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
         values = load_parameter_file(path)
     except ParameterFileError as exc:
         raise InputError(str(exc)) from None
-    values.update(_parse_set(args.set))
+    values.update(parse_set(args.set))
     if args.dt is not None:
         values['dt'] = args.dt
     if args.case is not None:
@@ -450,14 +397,7 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Console-script entry point; returns the exit status."""
-    try:
-        return run_cli(argv)
-    except InputError as exc:
-        print(f'damper_sim: error: {exc}', file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print('damper_sim: interrupted', file=sys.stderr)
-        return 130
+    return run_main('damper_sim', run_cli, argv)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,119 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""Helpers the command-line tools share: errors, atomic output files, parameters, plots."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import tempfile
+from typing import Callable, Optional, Sequence
+
+from ..core.params import (
+    default_parameter_file,
+    load_parameter_file,
+    ModelParams,
+    ParameterFileError,
+    SPECS,
+)
+
+__all__ = ['atomic', 'InputError', 'load_values', 'model_params', 'parse_set', 'run_main',
+           'save_figure']
+
+
+class InputError(ValueError):
+    """Bad user input; the message is printed as one line and the exit status is 2."""
+
+
+@contextlib.contextmanager
+def atomic(path: str):
+    """Yield a temporary path that replaces ``path`` on success, else is removed."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f'{path}: output folder {folder} does not exist')
+    fd, tmp = tempfile.mkstemp(prefix='.damper_', suffix=os.path.splitext(path)[1], dir=folder)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def save_figure(fig, tmp: str, title: str) -> None:
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig.suptitle(title)
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
+def parse_set(items: Sequence[str]) -> dict:
+    out = {}
+    for item in items:
+        name, sep, text = item.partition('=')
+        name = name.strip()
+        if not sep:
+            raise InputError(f'--set {item!r}: expected NAME=VALUE')
+        if name not in SPECS:
+            raise InputError(f"--set {item!r}: unknown parameter '{name}'")
+        kind = SPECS[name].kind
+        try:
+            value = kind(text)
+        except ValueError:
+            raise InputError(
+                f"--set {item!r}: parameter '{name}' expects a "
+                f"{ {float: 'double', int: 'integer', str: 'string'}[kind] }"
+            ) from None
+        try:
+            out[name] = SPECS[name].check(value)
+        except ValueError as exc:
+            raise InputError(f'--set: {exc}') from None
+    return out
+
+
+def load_values(path: Optional[str], sets: Sequence[str] = ()) -> tuple[str, dict]:
+    """Return a parameter file's path and values (None: config/damper.yaml), ``--set``s applied."""
+    path = path or default_parameter_file()
+    try:
+        values = load_parameter_file(path)
+    except ParameterFileError as exc:
+        raise InputError(str(exc)) from None
+    values.update(parse_set(sets))
+    return path, values
+
+
+def model_params(path: str, values: dict) -> ModelParams:
+    """Return :class:`ModelParams` of ``values``; a refusal is an :class:`InputError`."""
+    try:
+        return ModelParams.from_mapping(values)
+    except ValueError as exc:
+        raise InputError(f'{path}: {exc}') from None
+
+
+def run_main(prog: str, run_cli: Callable[[Optional[Sequence[str]]], int],
+             argv: Optional[Sequence[str]]) -> int:
+    """Run a tool's ``run_cli``: bad input is one line on stderr and status 2, Ctrl-C 130."""
+    try:
+        return run_cli(argv)
+    except InputError as exc:
+        print(f'{prog}: error: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f'{prog}: interrupted', file=sys.stderr)
+        return 130
