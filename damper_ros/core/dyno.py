@@ -153,7 +153,7 @@ class Programme:
 
     @property
     def duration(self) -> float:
-        """The run time of every point, s: ``settle_cycles + 1`` cycles of the slowest one."""
+        """Return the run time of every point, s: ``settle_cycles + 1`` cycles of the slowest."""
         return (self.settle_cycles + 1) / min(p.frequency for p in self.points)
 
     def sequence(self) -> list[tuple[float, float, DynoPoint]]:
@@ -422,7 +422,7 @@ class LivePoint:
 
     @property
     def error(self) -> float:
-        """The larger relative difference of the two peaks, node against model."""
+        """Return the larger relative difference of the two peaks, node against model."""
         return max(
             abs(self.F_ext - self.model_ext) / max(abs(self.model_ext), 1e-300),
             abs(self.F_comp - self.model_comp) / max(abs(self.model_comp), 1e-300),
