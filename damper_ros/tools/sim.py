@@ -20,6 +20,7 @@ Examples::
 
     damper_sim --case 2 --out case2.csv --plot case2.png
     damper_sim --input rig.csv --params config/damper.yaml --out out.csv
+    damper_sim --input run.mcap --topic /rig/displacement --out-bag run_force
     python -m damper_ros.tools.sim --case 3 --set r_u=0.001 --set r_l=0.001
 
 Exit status 0 on success, 2 on bad input (one line on stderr naming the file,
@@ -37,6 +38,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .bags import is_bag, read_bag, write_bag
 from .common import atomic, InputError, parse_set, run_main, save_figure
 from ..core.cases import CASES
 from ..core.params import (
@@ -182,8 +184,20 @@ def build_parser() -> argparse.ArgumentParser:
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument('--case', type=int, metavar='N', help="the paper's Section 4 case: 1, 2 or 3")
     src.add_argument(
-        '--input', metavar='FILE.csv', help='replay a recorded displacement (columns t,u_m)'
+        '--input',
+        metavar='FILE',
+        help='replay a recorded displacement: a CSV (columns t,u_m) or a rosbag2 bag (a .mcap '
+        'or .db3 file, or a bag folder; see --topic)',
     )
+    ap.add_argument('--topic', default='/displacement',
+                    help='with a bag: the topic, std_msgs/Float64 (timed by its recorded time) or '
+                    'sensor_msgs/JointState (timed by header.stamp); default /displacement')
+    ap.add_argument('--joint', default='',
+                    help="with a JointState topic: the joint ('' = the only one)")
+    ap.add_argument('--out-bag', metavar='DIR',
+                    help='with a bag: write force, energy/upper and energy/lower '
+                    '(std_msgs/Float64) at publish_rate as a new bag folder, in the storage '
+                    'format of the input')
     ap.add_argument(
         '--params',
         metavar='FILE.yaml',
@@ -345,6 +359,7 @@ def _write_grid_plot(run, names, combos, path: str, title: str) -> None:
 
 def run_cli(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
+    bag = None
     path = args.params or default_parameter_file()
     try:
         values = load_parameter_file(path)
@@ -361,9 +376,16 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
         case = CASES[args.case]
         values.update(case.initial)
         label = f'Case {case.number}, {case.title}, T = {case.T:g} s'
+    elif is_bag(args.input):
+        bag = read_bag(args.input, args.topic, args.joint)
+        ts, us = (bag.t_ns - bag.t_ns[0]) * 1e-9, bag.u
+        label = (f'replay of {args.input} {bag.topic} ({bag.msgtype}, {len(ts)} samples, '
+                 f'{ts[-1]:g} s)')
     else:
         ts, us = read_input_csv(args.input)
         label = f'replay of {args.input} ({len(ts)} samples, {ts[-1] - ts[0]:g} s)'
+    if args.out_bag and bag is None:
+        raise InputError('--out-bag: needs a bag as --input')
     if args.grid:
         if args.case is None:
             raise InputError(
@@ -387,9 +409,17 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
         write_csv(run, args.out)
     if args.plot:
         write_plot(run, args.plot, label)
+    if args.out_bag:
+        settings = NodeSettings.from_mapping(values)
+        k = max(1, round(1.0 / (settings.publish_rate * params.dt)))  # the node's output rate
+        rows = slice(0, len(run), k)
+        t_out = bag.t_ns[0] + np.round(run['t'][rows] * 1e9).astype(np.int64)  # ns, exact
+        write_bag(args.out_bag, bag.storage, t_out,
+                  {'/force': run['F_d'][rows], '/energy/upper': run['E_u'][rows],
+                   '/energy/lower': run['E_l'][rows]})
     if not args.quiet:
         print(_format_summary(run, label, elapsed))
-        for what, where in (('csv', args.out), ('plot', args.plot)):
+        for what, where in (('csv', args.out), ('plot', args.plot), ('bag', args.out_bag)):
             if where:
                 print(f'  wrote {what}: {where}')
     return 0

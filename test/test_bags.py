@@ -1,0 +1,157 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Bag replay in damper_sim: bags of both formats built with rosbags, and read back."""
+
+import math
+import subprocess
+import sys
+
+from damper_ros.core.params import ModelParams
+from damper_ros.core.simulate import run_samples
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+SIM = [sys.executable, '-m', 'damper_ros.tools.sim', '--quiet']
+T0 = 1_765_000_000_123_456_789  # ns, an epoch time: integer arithmetic only
+RATE = 1000.0
+N = 1500
+PLUGINS = {'mcap': StoragePlugin.MCAP, 'sqlite3': StoragePlugin.SQLITE3}
+
+
+def _samples():
+    k = np.arange(N)
+    t = T0 + np.round(k * 1e9 / RATE).astype(np.int64) + (k % 7) * 13_000  # jittered instants
+    u = 0.02 * np.sin(2 * math.pi * 2.0 * (t - T0) * 1e-9)
+    return t, u
+
+
+def _build(path, storage, msgtype='float64', topic='/rig/displacement', joint='damper'):
+    t, u = _samples()
+    with Writer(path, version=9, storage_plugin=PLUGINS[storage]) as w:
+        if msgtype == 'float64':
+            name = 'std_msgs/msg/Float64'
+            conn = w.add_connection(topic, name, typestore=STORE)
+            F64 = STORE.types[name]
+            for tk, uk in zip(t, u):
+                w.write(conn, int(tk) + 250_000, STORE.serialize_cdr(F64(data=float(uk)), name))
+        else:
+            name = 'sensor_msgs/msg/JointState'
+            conn = w.add_connection(topic, name, typestore=STORE)
+            JS, Hdr, Time = (STORE.types[n] for n in (
+                name, 'std_msgs/msg/Header', 'builtin_interfaces/msg/Time'))
+            for tk, uk in zip(t, u):
+                sec, nsec = divmod(int(tk), 1_000_000_000)
+                msg = JS(header=Hdr(stamp=Time(sec=sec, nanosec=nsec), frame_id=''),
+                         name=['other', joint], position=np.array([0.5, uk]),
+                         velocity=np.array([], dtype=float), effort=np.array([], dtype=float))
+                # logged 3 ms after the stamp: the replay must use header.stamp
+                w.write(conn, int(tk) + 3_000_000, STORE.serialize_cdr(msg, name))
+    return t, u
+
+
+def _bag_file(folder):
+    files = [p for p in folder.iterdir() if p.suffix in ('.mcap', '.db3')]
+    assert len(files) == 1
+    return files[0]
+
+
+def _read_back(path):
+    out = {}
+    with Reader(path) as r:
+        for conn, stamp, raw in r.messages():
+            msg = STORE.deserialize_cdr(raw, conn.msgtype)
+            out.setdefault(conn.topic, []).append((stamp, msg))
+    return out
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+@pytest.mark.parametrize('msgtype', ['float64', 'joint_state'])
+def test_bag_replay_equals_the_model_and_is_written_back(tmp_path, storage, msgtype):
+    bag = tmp_path / 'run'
+    t, u = _build(bag, storage, msgtype)
+    single = _bag_file(bag)  # the single file works as well as the folder
+    out = tmp_path / 'forces'
+    args = ['--input', str(single), '--topic', '/rig/displacement', '--out-bag', str(out)]
+    if msgtype == 'joint_state':
+        args += ['--joint', 'damper']
+    r = subprocess.run(SIM + args, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    # the model on the samples at their times: the recorded time for Float64 (logged 0.25 ms
+    # after sampling), header.stamp for JointState
+    times = t + 250_000 if msgtype == 'float64' else t
+    ref = run_samples(ModelParams(), (times - times[0]) * 1e-9, u)
+    back = _read_back(out)
+    assert set(back) == {'/force', '/energy/upper', '/energy/lower'}
+    assert _bag_file(out).suffix == single.suffix  # the input's storage format
+    stamps = np.array([s for s, _ in back['/force']])
+    F = np.array([m.data for _, m in back['/force']])
+    assert stamps[0] == times[0] and np.all(np.diff(stamps) == 1_000_000)  # 1 kHz, bag clock
+    rows = np.round((stamps - times[0]) * 1e-9 / 1e-4).astype(int)
+    np.testing.assert_allclose(F, ref['F_d'][rows], rtol=1e-12, atol=1e-9)
+    E_u = np.array([m.data for _, m in back['/energy/upper']])
+    np.testing.assert_allclose(E_u, ref['E_u'][rows], rtol=1e-12, atol=1e-15)
+    assert np.max(np.abs(F)) > 100.0
+
+
+def test_bag_folder_input(tmp_path):
+    bag = tmp_path / 'run'
+    _build(bag, 'mcap')
+    r = subprocess.run(SIM + ['--input', str(bag), '--topic', '/rig/displacement'],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+def _one_line_exit_2(args, match):
+    r = subprocess.run(SIM + args, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and match in lines[0], r.stderr
+
+
+def test_bag_without_the_topic(tmp_path):
+    bag = tmp_path / 'run'
+    _build(bag, 'mcap')
+    _one_line_exit_2(['--input', str(_bag_file(bag)), '--topic', '/nope'],
+                     'no topic /nope; the bag holds /rig/displacement (std_msgs/msg/Float64)')
+
+
+def test_bag_of_the_wrong_type(tmp_path):
+    bag = tmp_path / 'run'
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        name = 'std_msgs/msg/String'
+        conn = w.add_connection('/displacement', name, typestore=STORE)
+        w.write(conn, T0, STORE.serialize_cdr(STORE.types[name](data='x'), name))
+    _one_line_exit_2(['--input', str(_bag_file(bag))],
+                     'topic /displacement is std_msgs/msg/String; expected std_msgs/msg/Float64')
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_truncated_bag(tmp_path, storage):
+    bag = tmp_path / 'run'
+    _build(bag, storage)
+    f = _bag_file(bag)
+    data = f.read_bytes()
+    f.write_bytes(data[: len(data) // 2])
+    _one_line_exit_2(['--input', str(f), '--topic', '/rig/displacement'], 'cannot read the bag')
+
+
+def test_joint_state_without_the_joint(tmp_path):
+    bag = tmp_path / 'run'
+    _build(bag, 'mcap', 'joint_state')
+    _one_line_exit_2(['--input', str(_bag_file(bag)), '--topic', '/rig/displacement',
+                      '--joint', 'knee'], "has no joint 'knee' (names: other, damper)")
