@@ -58,6 +58,7 @@ __all__ = [
     'knee_velocity',
     'live_points',
     'LivePoint',
+    'peak_forces',
     'loop_area',
     'Programme',
     'ProgrammeError',
@@ -344,6 +345,40 @@ class DynoResult:
         )
 
 
+def _simulate(
+    param_columns: Sequence[ModelParams],
+    point_columns: Sequence[DynoPoint],
+    programme: Programme,
+    ledger: bool,
+    progress: Optional[Callable[[int, int], None]] = None,
+    backend: Optional[str] = None,
+    chunk_steps: int = CHUNK_STEPS,
+):
+    """Run column j (``param_columns[j]`` at ``point_columns[j]``) for the programme's time."""
+    dt = param_columns[0].dt
+    fastest = max(p.frequency for p in programme.points)
+    every = max(1, int(1.0 / (fastest * dt * programme.samples_per_cycle)))
+    steps = math.ceil(programme.duration / (dt * every) - 1e-9) * every  # whole output rows
+    b = BatchDamper(list(param_columns), backend=backend)
+    A = np.array([p.amplitude for p in point_columns])
+    w = np.array([p.omega for p in point_columns])
+    Fs, Es = [], []
+    chunk = max(1, chunk_steps // every) * every  # whole output rows in every chunk
+    for k0 in range(0, steps, chunk):
+        k = np.arange(k0, min(steps, k0 + chunk))[:, None]
+        uh = A * np.sin(w * ((k + 0.5) * dt))
+        ue = A * np.sin(w * ((k + 1) * dt))
+        ve = A * w * np.cos(w * ((k + 1) * dt))
+        F, E = b.run(uh, ue, ve, every=every, ledger=ledger, work_out=ledger)
+        Fs.append(F)
+        Es.append(E if ledger else np.zeros_like(F))
+        if progress is not None:
+            progress(min(steps, k0 + chunk), steps)
+    F, E = np.vstack(Fs), np.vstack(Es)
+    t = (np.arange(F.shape[0]) + 1) * every * dt
+    return t, F, E, steps, every, b
+
+
 def run_dyno(
     params: ModelParams,
     programme: Programme,
@@ -359,30 +394,34 @@ def run_dyno(
     at least; the work ledger runs at every step.
     """
     pts = programme.points
-    N = len(pts)
-    dt = params.dt
-    fastest = max(p.frequency for p in pts)
-    every = max(1, int(1.0 / (fastest * dt * programme.samples_per_cycle)))
-    steps = math.ceil(programme.duration / (dt * every) - 1e-9) * every  # whole output rows
-    b = BatchDamper([params] * N, backend=backend)
-    A = np.array([p.amplitude for p in pts])
-    w = np.array([p.omega for p in pts])
-    Fs, Es = [], []
-    chunk = max(1, chunk_steps // every) * every  # whole output rows in every chunk
-    for k0 in range(0, steps, chunk):
-        k = np.arange(k0, min(steps, k0 + chunk))[:, None]
-        uh = A * np.sin(w * ((k + 0.5) * dt))
-        ue = A * np.sin(w * ((k + 1) * dt))
-        ve = A * w * np.cos(w * ((k + 1) * dt))
-        F, E = b.run(uh, ue, ve, every=every, ledger=True, work_out=True)
-        Fs.append(F)
-        Es.append(E)
-        if progress is not None:
-            progress(min(steps, k0 + chunk), steps)
-    F, E = np.vstack(Fs), np.vstack(Es)
-    t = (np.arange(F.shape[0]) + 1) * every * dt
-    curves = [_measure(p, t, F[:, j], E[:, j], every * dt) for j, p in enumerate(pts)]
+    t, F, E, steps, every, b = _simulate(
+        [params] * len(pts), pts, programme, True, progress, backend, chunk_steps
+    )
+    curves = [_measure(p, t, F[:, j], E[:, j], every * params.dt) for j, p in enumerate(pts)]
     return DynoResult(programme, params, curves, steps, every, b.backend, b.lock_steps.copy())
+
+
+def peak_forces(
+    designs: Sequence[ModelParams], programme: Programme, backend: Optional[str] = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the extension and compression peak forces (N), shape ``(designs, points)``.
+
+    Every design at every point of ``programme`` in one batch (no work ledger: F_d only
+    at the output rows); the measured cycle as in :func:`run_dyno`.
+    """
+    pts = programme.points
+    cols_p = [d for d in designs for _ in pts]
+    t, F, E, _, every, _ = _simulate(cols_p, list(pts) * len(designs), programme, False,
+                                     backend=backend)
+    h = every * designs[0].dt
+    ext = np.empty((len(designs), len(pts)))
+    comp = np.empty_like(ext)
+    for i in range(len(designs)):
+        for j, p in enumerate(pts):
+            c = _measure(p, t, F[:, i * len(pts) + j], E[:, 0], h)
+            ext[i, j], comp[i, j] = c.F_ext, c.F_comp
+    return ext, comp
 
 
 def _measure(p: DynoPoint, t, F, E, h) -> DynoCurve:

@@ -1,0 +1,224 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+Parameter identification: chosen model parameters fitted to measurements by least squares.
+
+The fitted parameters are positive, so the fit runs on their logarithms (a relative step is
+the same everywhere, and the confidence intervals are multiplicative).  The bounds are the
+parameter definitions' ranges (:data:`damper_ros.core.params.SPECS`) within
+:data:`SPAN` times the start value either way.  Each Jacobian is one batch of the batch
+stepper: the current design and one design per parameter, moved by :data:`STEP` in log.
+
+Measurements:
+
+* a peak-force curve (:func:`peak_model`): extension and compression peaks at the points of
+  a dyno programme, compared relative to the measured value;
+* force-time records (:func:`record_model`): ``u_m(t)`` in, ``F_d(t)`` compared, in N.
+
+Reported (:class:`FitResult`): the values with their confidence intervals (linearised,
+Student t), the residuals, the correlation matrix (how well the parameters can be told
+apart), the cost.  No rclpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from .batch import BatchDamper
+from .dyno import peak_forces, Programme
+from .params import ModelParams, SPECS
+
+__all__ = ['FitError', 'FitResult', 'fit', 'peak_model', 'record_model', 'SPAN', 'STEP']
+
+#: The bounds are at most this factor from the start value, either way.
+SPAN = 1000.0
+#: The finite-difference step of the Jacobian, in log of the parameter.
+STEP = 1e-4
+#: The confidence level of the intervals.
+LEVEL = 0.95
+
+
+class FitError(ValueError):
+    """A fit that cannot be set up or run; the message names the parameter."""
+
+
+@dataclass
+class FitResult:
+    """The outcome of :func:`fit`."""
+
+    names: list[str]
+    start: np.ndarray
+    values: np.ndarray
+    ci_low: np.ndarray
+    ci_high: np.ndarray
+    corr: np.ndarray  # correlations of the log parameters
+    residuals: np.ndarray  # scaled, as minimised
+    measured: np.ndarray
+    predicted: np.ndarray
+    params: ModelParams
+    cost: float
+    nfev: int
+    message: str
+
+    @property
+    def rms(self) -> float:
+        """Return the RMS of the scaled residuals."""
+        return float(np.sqrt(np.mean(self.residuals ** 2)))
+
+
+def _bounds(base: ModelParams, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = [], []
+    for n in names:
+        if n not in SPECS:
+            raise FitError(f"unknown parameter '{n}'")
+        s = SPECS[n]
+        x0 = getattr(base, n)
+        if s.kind is not float or not x0 > 0.0:
+            raise FitError(f"parameter '{n}' = {x0!r}: only positive doubles can be fitted")
+        a = max(s.lo, x0 / SPAN) if s.lo > 0 else x0 / SPAN
+        b = min(s.hi, x0 * SPAN)
+        if s.hi_open and b == s.hi:
+            b = s.hi * (1 - 1e-9)
+        lo.append(math.log(a))
+        hi.append(math.log(b))
+    return np.array(lo), np.array(hi)
+
+
+def _design(base: ModelParams, names: Sequence[str], z: np.ndarray) -> ModelParams:
+    try:
+        return base.replace(**{n: float(math.exp(v)) for n, v in zip(names, z)})
+    except ValueError as exc:
+        raise FitError(f'a trial design is not a valid model: {exc}') from None
+
+
+def fit(
+    base: ModelParams,
+    names: Sequence[str],
+    model: Callable[[list[ModelParams]], np.ndarray],
+    measured: np.ndarray,
+    scale: np.ndarray,
+    progress: Optional[Callable[[int], None]] = None,
+) -> FitResult:
+    """
+    Fit ``names`` of ``base`` so that ``model`` matches ``measured``.
+
+    ``model(designs)`` returns the predictions of every design, shape ``(designs, m)``;
+    the residuals are ``(predicted - measured) / scale``.
+    """
+    from scipy.optimize import least_squares  # noqa: PLC0415
+    from scipy.stats import t as student_t  # noqa: PLC0415
+
+    names = list(names)
+    if not names:
+        raise FitError('no parameter to fit')
+    measured = np.asarray(measured, dtype=float)
+    if len(measured) <= len(names):
+        raise FitError(f'{len(measured)} measurements for {len(names)} parameters: too few')
+    lo, hi = _bounds(base, names)
+    z0 = np.log([getattr(base, n) for n in names])
+    cache: dict[bytes, np.ndarray] = {}
+    calls = [0]
+
+    def residual_rows(zs: list[np.ndarray]) -> np.ndarray:
+        pred = model([_design(base, names, z) for z in zs])
+        calls[0] += 1
+        if progress is not None:
+            progress(calls[0])
+        return (pred - measured) / scale
+
+    def fun(z):
+        key = z.tobytes()
+        if key not in cache:
+            cache[key] = residual_rows([z])[0]
+        return cache[key]
+
+    def jac(z):
+        steps = [z.copy() for _ in names]
+        for i, s in enumerate(steps):
+            s[i] += STEP if s[i] + STEP <= hi[i] else -STEP
+        rows = residual_rows([z] + steps)
+        cache[z.tobytes()] = rows[0]
+        return np.array([(rows[i + 1] - rows[0]) / (steps[i][i] - z[i])
+                         for i in range(len(names))]).T
+
+    sol = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method='trf', x_scale=1.0)
+    m, n = len(measured), len(names)
+    J = sol.jac
+    s2 = 2.0 * sol.cost / (m - n)
+    try:
+        cov = np.linalg.inv(J.T @ J) * s2
+    except np.linalg.LinAlgError:
+        cov = np.full((n, n), np.inf)
+    sigma = np.sqrt(np.abs(np.diag(cov)))
+    q = float(student_t.ppf(0.5 + LEVEL / 2, m - n))
+    with np.errstate(invalid='ignore', divide='ignore'):
+        corr = cov / np.outer(sigma, sigma)
+    values = np.exp(sol.x)
+    pred = sol.fun * scale + measured
+    return FitResult(
+        names, np.exp(z0), values, np.exp(sol.x - q * sigma), np.exp(sol.x + q * sigma), corr,
+        sol.fun, measured, pred, _design(base, names, sol.x), float(sol.cost),
+        int(sol.nfev), str(sol.message),
+    )
+
+
+def peak_model(programme: Programme) -> Callable[[list[ModelParams]], np.ndarray]:
+    """Predict the extension then the compression peaks at the programme's points."""
+
+    def model(designs: list[ModelParams]) -> np.ndarray:
+        ext, comp = peak_forces(designs, programme)
+        return np.hstack([ext, comp])
+
+    return model
+
+
+def record_model(
+    t: np.ndarray, u: np.ndarray, dt: float
+) -> Callable[[list[ModelParams]], np.ndarray]:
+    """
+    Predict F_d at the record's times ``t[1:]`` (s) for the input ``u`` (m).
+
+    The damper starts at rest relative to the first sample, whose force is not predicted
+    (it is the anchor's, at rest).  The input is linear between samples (as ``damper_sim
+    --input`` takes it), ``V_m`` the slope of the segment; each design is a damper of one
+    batch, all on the same input.
+    """
+    t = np.asarray(t, dtype=float) - float(t[0])
+    u = np.asarray(u, dtype=float)
+    steps = int(math.floor(t[-1] / dt + 1e-9))
+    k = np.arange(steps)
+    te = (k + 1) * dt
+    u_half, u_end = np.interp((k + 0.5) * dt, t, u), np.interp(te, t, u)
+    # the segment (t_{i-1}, t_i] holding each step's end, on integer ns (a step ending on a
+    # sample takes the segment before it, as the live stepper does)
+    dt_ns = round(dt * 1e9)
+    t_ns = np.round(t * 1e9).astype(np.int64)
+    seg = np.clip(np.searchsorted(t_ns, (k + 1) * dt_ns, side='left'), 1, len(t) - 1)
+    v_end = (u[seg] - u[seg - 1]) / (t[seg] - t[seg - 1])
+    rows = np.clip(np.round(t[1:] / dt).astype(int) - 1, 0, steps - 1)  # the step ending at t_i
+
+    def model(designs: list[ModelParams]) -> np.ndarray:
+        b = BatchDamper(designs, u_m0=u[0])
+        D = len(designs)
+        F, _ = b.run(np.repeat(u_half[:, None], D, 1), np.repeat(u_end[:, None], D, 1),
+                     np.repeat(v_end[:, None], D, 1))
+        return F[rows].T
+
+    return model

@@ -1,0 +1,203 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+``damper_fit``: fit model parameters to a measured damper.
+
+Examples::
+
+    damper_fit --peaks dyno_points.csv --fit C_d,K_u --out-params fitted.yaml
+    damper_fit --records rig.csv --fit r_u,r_l --plot fit.png
+
+``--peaks``: a peak-force curve, columns ``stroke``, ``frequency`` (or ``peak_velocity``),
+``F_ext``, ``F_comp`` (``damper_dyno``'s ``dyno_points.csv`` is one); the model runs the
+same sinusoidal points (``--settle-cycles``).  ``--records``: force-time records, columns
+``t`` (s), ``u_m`` (m), ``F_d`` (N).  The fitted values with their 95 % confidence
+intervals, the correlations and the residuals are printed; ``--out-params`` writes a ROS 2
+parameter file (every value of ``--params`` with the fitted ones) that ``damper_node``
+loads as it is; ``--plot`` draws measured against fitted.
+
+Exit status 0; 2 on bad input (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from typing import Optional, Sequence
+
+import numpy as np
+import yaml
+
+from .common import atomic, InputError, load_values, model_params, run_main, save_figure
+from ..core.dyno import DEFAULT_SETTLE_CYCLES, Programme, ProgrammeError
+from ..core.fit import fit, FitError, FitResult, peak_model, record_model
+from ..core.params import NODE_NAME
+
+__all__ = ['main', 'write_parameter_file']
+
+
+def _read_csv(path: str, need: Sequence[Sequence[str]]) -> list[dict]:
+    try:
+        with open(path, encoding='utf-8', newline='') as fh:
+            rows = list(csv.DictReader(fh))
+            header = [h.strip() for h in (rows[0].keys() if rows else [])]
+    except OSError as exc:
+        raise InputError(f'{path}: cannot read: {exc.strerror}') from None
+    for options in need:
+        if not set(options) & set(header):
+            raise InputError(f'{path}: header {",".join(header)!r}: expected a column '
+                             + ' or '.join(options))
+    return [{k.strip(): v for k, v in r.items() if k} for r in rows]
+
+
+def _num(path: str, i: int, row: dict, key: str) -> float:
+    try:
+        x = float(row[key])
+    except (TypeError, ValueError, KeyError):
+        raise InputError(f'{path}: row {i + 2}: {key} = {row.get(key)!r}: expected a number'
+                         ) from None
+    if not math.isfinite(x):
+        raise InputError(f'{path}: row {i + 2}: {key} = {row[key]!r}: expected a finite number')
+    return x
+
+
+def write_parameter_file(path: str, values: dict, fitted: dict) -> None:
+    """Write ``values`` with ``fitted`` as a ROS 2 parameter file for ``damper_node``."""
+    merged = {**values, **{k: float(v) for k, v in fitted.items()}}
+    with atomic(path) as tmp:
+        with open(tmp, 'w', encoding='utf-8') as fh:
+            fh.write('# written by damper_fit: ' + ', '.join(
+                f'{k} = {v!r}' for k, v in fitted.items()) + '\n')
+            yaml.safe_dump({NODE_NAME: {'ros__parameters': merged}}, fh, sort_keys=False)
+
+
+def _plot(result: FitResult, x: np.ndarray, xlabel: str, path: str, peaks: bool) -> None:
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    with atomic(path) as tmp:
+        fig, ax = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
+        if peaks:
+            n = len(x)
+            for sl, lab in ((slice(0, n), 'extension'), (slice(n, 2 * n), 'compression')):
+                ax[0].plot(x, result.measured[sl], 'o', label=f'measured, {lab}')
+                ax[0].plot(x, result.predicted[sl], '-', label=f'fitted, {lab}')
+            ax[0].set(xscale='log', yscale='log')
+            ax[1].plot(np.hstack([x, x]), result.residuals, 'o')
+        else:
+            ax[0].plot(x, result.measured, lw=1, label='measured')
+            ax[0].plot(x, result.predicted, lw=1, label='fitted')
+            ax[1].plot(x, result.residuals, lw=0.8)
+        ax[0].set(xlabel=xlabel, ylabel='F_d [N]', title='measured and fitted')
+        ax[1].set(xlabel=xlabel, ylabel='scaled residual', title='residuals')
+        ax[0].legend(fontsize=8)
+        for a in ax:
+            a.grid(True, alpha=0.3, which='both')
+        save_figure(fig, tmp, 'damper_fit: ' + ', '.join(
+            f'{n} = {v:.4g}' for n, v in zip(result.names, result.values)))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='damper_fit', description=__doc__.strip().splitlines()[1])
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument('--peaks', metavar='FILE.csv', help='a peak-force curve')
+    src.add_argument('--records', metavar='FILE.csv', help='force-time records: t, u_m, F_d')
+    ap.add_argument('--fit', default='C_d,K_u', metavar='NAME,NAME',
+                    help='the parameters to fit (default C_d,K_u)')
+    ap.add_argument('--params', metavar='FILE.yaml', help='the start values and every other '
+                    "parameter (default: the package's config/damper.yaml)")
+    ap.add_argument('--set', action='append', default=[], metavar='NAME=VALUE')
+    ap.add_argument('--settle-cycles', type=int, default=DEFAULT_SETTLE_CYCLES,
+                    help='--peaks: cycles run before the measured one')
+    ap.add_argument('--out-params', metavar='FILE.yaml', help='write the fitted parameter file')
+    ap.add_argument('--plot', metavar='FILE.png', help='draw measured against fitted')
+    ap.add_argument('--no-progress', action='store_true')
+    return ap
+
+
+def run_cli(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    path, values = load_values(args.params, args.set)
+    base = model_params(path, values)
+    names = [n.strip() for n in args.fit.split(',') if n.strip()]
+    if args.peaks:
+        rows = _read_csv(args.peaks, [['stroke'], ['frequency', 'peak_velocity'], ['F_ext'],
+                                      ['F_comp']])
+        try:
+            prog = Programme.from_mapping({
+                'points': [{k: r[k] for k in ('stroke', 'frequency', 'peak_velocity') if k in r
+                            and r[k] not in (None, '')} for r in rows],
+                'settle_cycles': args.settle_cycles}, where=args.peaks)
+        except ProgrammeError as exc:
+            raise InputError(str(exc)) from None
+        model = peak_model(prog)
+        measured = np.array([_num(args.peaks, i, r, 'F_ext') for i, r in enumerate(rows)]
+                            + [_num(args.peaks, i, r, 'F_comp') for i, r in enumerate(rows)])
+        scale = np.maximum(np.abs(measured), 1e-9)  # relative residuals
+        x, xlabel = np.array([p.peak_velocity for p in prog.points]), 'peak velocity [m/s]'
+    else:
+        rows = _read_csv(args.records, [['t'], ['u_m'], ['F_d']])
+        t, u, F = (np.array([_num(args.records, i, r, k) for i, r in enumerate(rows)])
+                   for k in ('t', 'u_m', 'F_d'))
+        if len(t) < 3 or np.any(np.diff(t) <= 0):
+            raise InputError(f'{args.records}: t must increase, over 3 rows at least')
+        model = record_model(t, u, base.dt)
+        measured = F[1:]  # the first sample is the anchor (at rest)
+        scale = np.full(len(measured), max(float(np.sqrt(np.mean(F ** 2))), 1e-9))  # N, RMS
+        x, xlabel = t[1:] - t[0], 't [s]'
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm  # noqa: PLC0415
+
+        bar = tqdm(desc='damper_fit batches', unit='batch', file=sys.stderr)
+    try:
+        result = fit(base, names, model, measured, scale,
+                     progress=(lambda n: bar.update(1)) if bar else None)
+    except FitError as exc:
+        raise InputError(f'--fit: {exc}') from None
+    finally:
+        if bar is not None:
+            bar.close()
+    print(f'damper_fit: {len(names)} parameters, {len(measured)} measurements, '
+          f'{result.nfev} evaluations: {result.message}')
+    print('  name          start         fitted        95 % interval')
+    for n, s, v, lo, hi in zip(names, result.start, result.values, result.ci_low, result.ci_high):
+        print(f'  {n:10s} {s:13.6g} {v:13.6g}   [{lo:.6g}, {hi:.6g}]')
+    print(f'  residual RMS (scaled): {result.rms:.3g}')
+    if len(names) > 1:
+        print('  correlations (|r| near 1: the data cannot tell those parameters apart)')
+        for n, row in zip(names, result.corr):
+            print(f'  {n:10s} ' + ' '.join(f'{c:7.3f}' for c in row))
+    if args.out_params:
+        write_parameter_file(args.out_params, values, dict(zip(names, result.values)))
+        print(f'  wrote {args.out_params}')
+    if args.plot:
+        _plot(result, x, xlabel, args.plot, bool(args.peaks))
+        print(f'  wrote {args.plot}')
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Console-script entry point; returns the exit status."""
+    return run_main('damper_fit', run_cli, argv)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

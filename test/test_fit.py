@@ -1,0 +1,129 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""damper_fit: known parameters recovered from noisy data, within their intervals."""
+
+import subprocess
+import sys
+
+from damper_ros.core.dyno import Programme
+from damper_ros.core.fit import fit, FitError, peak_model, record_model
+from damper_ros.core.params import load_parameter_file, ModelParams
+from damper_ros.core.simulate import run_samples
+import numpy as np
+import pytest
+
+PROG = Programme.fixed_stroke(0.05, list(np.geomspace(0.05, 1.0, 8)), settle_cycles=2,
+                              samples_per_cycle=100)
+BASE = ModelParams(rho=835.0)
+TRUTH = BASE.replace(C_d=0.75, K_u=28000.0)
+
+
+def _noisy_peaks(seed):
+    clean = peak_model(PROG)([TRUTH])[0]
+    return clean * (1 + 0.01 * np.random.default_rng(seed).standard_normal(clean.shape))
+
+
+@pytest.mark.parametrize('seed', [1, 2])
+def test_peak_curve_fit_recovers_known_parameters(seed):
+    meas = _noisy_peaks(seed)
+    r = fit(BASE, ['C_d', 'K_u'], peak_model(PROG), meas, np.abs(meas))
+    for name, lo, v, hi in zip(r.names, r.ci_low, r.values, r.ci_high):
+        truth = getattr(TRUTH, name)
+        assert lo <= truth <= hi, (name, lo, truth, hi)
+        assert abs(v - truth) / truth < 0.02
+        assert hi / lo < 1.1  # 1 % noise on 16 peaks pins both down
+    assert abs(r.corr[0, 1]) < 0.9  # C_d (fast points) and K_u (slow compression) apart
+    assert r.rms == pytest.approx(0.01, rel=0.5)  # the residuals are the noise
+
+
+def test_the_two_nominal_gaps_are_not_separately_identifiable():
+    """t_u0 and t_l0 move the peaks in opposite directions by the same amount."""
+    meas = _noisy_peaks(1)
+    r = fit(BASE, ['C_d', 'K_u', 't_u0', 't_l0'], peak_model(PROG), meas, np.abs(meas))
+    assert abs(r.corr[2, 3]) > 0.99
+    assert r.ci_high[2] / r.ci_low[2] > 2.0  # a wide interval is reported, not a false value
+
+
+def test_record_fit_recovers_known_parameters():
+    """
+    Force-time records from the scalar simulator (independent of the batch) plus noise.
+
+    The 95 % intervals of six noise draws hold the true value at least five times for each
+    parameter (an honest 95 % interval fails that with probability 0.03).
+    """
+    t = np.arange(0, 6001) * 1e-3
+    u = 0.025 * np.sin(2 * np.pi * 1.5 * t) + 0.01 * np.sin(2 * np.pi * 4.1 * t)
+    ref = run_samples(TRUTH, t, u)
+    F = np.interp(t, ref['t'], ref['F_d'])
+    model = record_model(t, u, BASE.dt)
+    np.testing.assert_allclose(model([TRUTH])[0], F[1:], rtol=1e-9, atol=1e-6)  # = the replay
+    rms = np.sqrt(np.mean(F ** 2))
+    covered = np.zeros(2, dtype=int)
+    for seed in range(6):
+        F_meas = F + 0.01 * rms * np.random.default_rng(seed).standard_normal(F.shape)
+        r = fit(BASE, ['C_d', 'K_u'], model, F_meas[1:], np.full(len(F) - 1, rms))
+        truth = np.array([getattr(TRUTH, n) for n in r.names])
+        covered += (r.ci_low <= truth) & (truth <= r.ci_high)
+        assert np.all(np.abs(r.values / truth - 1) < 2e-3)
+    assert np.all(covered >= 5), covered
+
+
+def test_fit_refuses_what_it_cannot_fit():
+    with pytest.raises(FitError, match="unknown parameter 'nope'"):
+        fit(BASE, ['nope'], peak_model(PROG), np.ones(16), np.ones(16))
+    with pytest.raises(FitError, match='only positive doubles'):
+        fit(BASE, ['n_s_u'], peak_model(PROG), np.ones(16), np.ones(16))
+    with pytest.raises(FitError, match='too few'):
+        fit(BASE, ['C_d', 'K_u'], peak_model(PROG), np.ones(2), np.ones(2))
+
+
+def test_cli_dyno_points_to_a_parameter_file_the_node_loads(tmp_path):
+    truth = tmp_path / 'truth.yaml'
+    truth.write_text('damper_node:\n  ros__parameters:\n    rho: 835.0\n    C_d: 0.75\n'
+                     '    K_u: 28000.0\n')
+    prog = tmp_path / 'p.yaml'
+    prog.write_text('stroke: 0.05\npeak_velocities: [0.05, 0.1, 0.2, 0.4, 0.7, 1.0]\n'
+                    'settle_cycles: 2\nsamples_per_cycle: 100\n')
+    out = tmp_path / 'dyno'
+    r = subprocess.run([sys.executable, '-m', 'damper_ros.tools.dyno', '--no-progress',
+                        '--programme', str(prog), '--params', str(truth), '--out', str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    fitted = tmp_path / 'fitted.yaml'
+    start = tmp_path / 'start.yaml'
+    start.write_text('damper_node:\n  ros__parameters:\n    rho: 835.0\n    publish_rate: 500.0\n')
+    r = subprocess.run([sys.executable, '-m', 'damper_ros.tools.fit', '--no-progress',
+                        '--peaks', str(out / 'dyno_points.csv'), '--fit', 'C_d,K_u',
+                        '--settle-cycles', '2', '--params', str(start),
+                        '--out-params', str(fitted), '--plot', str(tmp_path / 'fit.png')],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert 'correlations' in r.stdout
+    values = load_parameter_file(str(fitted))  # the loader damper_node's pre-check uses
+    assert values['C_d'] == pytest.approx(0.75, rel=1e-3)  # noise-free: exact to the solver
+    assert values['K_u'] == pytest.approx(28000.0, rel=1e-3)
+    assert values['publish_rate'] == 500.0 and values['rho'] == 835.0  # the rest kept
+    ModelParams.from_mapping(values)
+    assert (tmp_path / 'fit.png').stat().st_size > 10000
+
+
+def test_cli_bad_fit_name_exits_2(tmp_path):
+    rec = tmp_path / 'r.csv'
+    rec.write_text('t,u_m,F_d\n0,0,0\n0.001,0.0001,1\n0.002,0.0002,2\n0.003,0.0003,3\n')
+    r = subprocess.run([sys.executable, '-m', 'damper_ros.tools.fit', '--no-progress',
+                        '--records', str(rec), '--fit', 'C_d,bogus'],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "unknown parameter 'bogus'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
