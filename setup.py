@@ -83,6 +83,8 @@ setup(
             'damper_demo = damper_ros.tools.demo:main',
             'damper_sim = damper_ros.tools.sim:main',
             'damper_dyno = damper_ros.tools.dyno:main',
+            'damper_fit = damper_ros.tools.fit:main',
+            'damper_sweep = damper_ros.tools.sweep:main',
         ],
     },
 )

@@ -31,8 +31,16 @@ from ..core.params import (
     SPECS,
 )
 
-__all__ = ['atomic', 'InputError', 'load_values', 'model_params', 'parse_set', 'run_main',
-           'save_figure']
+__all__ = [
+    'atomic',
+    'entry_point',
+    'InputError',
+    'load_values',
+    'model_params',
+    'parse_set',
+    'run_main',
+    'save_figure',
+]
 
 
 class InputError(ValueError):
@@ -117,3 +125,13 @@ def run_main(prog: str, run_cli: Callable[[Optional[Sequence[str]]], int],
     except KeyboardInterrupt:
         print(f'{prog}: interrupted', file=sys.stderr)
         return 130
+
+
+def entry_point(prog: str, run_cli: Callable[[Optional[Sequence[str]]], int]):
+    """Return a tool's console-script ``main(argv=None)``, which returns the exit status."""
+
+    def main(argv: Optional[Sequence[str]] = None) -> int:
+        return run_main(prog, run_cli, argv)
+
+    main.__doc__ = f'Run {prog}; return its exit status.'
+    return main

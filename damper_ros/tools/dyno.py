@@ -44,10 +44,10 @@ import numpy as np
 
 from .common import (
     atomic,
+    entry_point,
     InputError,
     load_values,
     model_params,
-    run_main,
     save_figure,
 )
 from ..core.dyno import DynoResult, live_points, Programme, ProgrammeError, run_dyno
@@ -226,10 +226,7 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
     return status
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Console-script entry point; returns the exit status."""
-    return run_main('damper_dyno', run_cli, argv)
-
+main = entry_point('damper_dyno', run_cli)
 
 if __name__ == '__main__':
     sys.exit(main())

@@ -43,7 +43,14 @@ from typing import Optional, Sequence
 import numpy as np
 import yaml
 
-from .common import atomic, InputError, load_values, model_params, run_main, save_figure
+from .common import (
+    atomic,
+    entry_point,
+    InputError,
+    load_values,
+    model_params,
+    save_figure,
+)
 from ..core.dyno import DEFAULT_SETTLE_CYCLES, Programme, ProgrammeError
 from ..core.fit import fit, FitError, FitResult, peak_model, record_model
 from ..core.params import NODE_NAME
@@ -194,10 +201,7 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
     return 0
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Console-script entry point; returns the exit status."""
-    return run_main('damper_fit', run_cli, argv)
-
+main = entry_point('damper_fit', run_cli)
 
 if __name__ == '__main__':
     sys.exit(main())

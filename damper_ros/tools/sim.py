@@ -39,7 +39,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from .bags import is_bag, read_bag, write_bag
-from .common import atomic, InputError, parse_set, run_main, save_figure
+from .common import atomic, entry_point, InputError, parse_set, save_figure
 from ..core.cases import CASES
 from ..core.params import (
     default_parameter_file,
@@ -425,10 +425,7 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
     return 0
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Console-script entry point; returns the exit status."""
-    return run_main('damper_sim', run_cli, argv)
-
+main = entry_point('damper_sim', run_cli)
 
 if __name__ == '__main__':
     sys.exit(main())
