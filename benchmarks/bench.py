@@ -18,7 +18,7 @@
 
     scripts/bench.sh                 # everything, a few minutes
     scripts/bench.sh --quick         # the same tables on small sizes, under a minute
-    scripts/bench.sh --only model    # one section: model, ivp, batch, node, faults
+    scripts/bench.sh --only model    # one section: model, ivp, batch, toolkit, node, hil, faults
     scripts/bench.sh --soak 600      # the soak of RELIABILITY.md (node at 1 kHz, 5 kHz input)
 
 Every ratio is measured side by side in one run; absolute figures on a shared
@@ -46,7 +46,7 @@ import time
 from typing import Callable, Optional
 
 from damper_ros.core.backend import compiled_available
-from damper_ros.core.batch import BatchDamper
+from damper_ros.core.batch import BatchDamper, compiled_batch_available
 from damper_ros.core.cases import CASES
 from damper_ros.core.model import coefficients, Damper, integrate_subpiston, midpoint_step, phi
 from damper_ros.core.params import ModelParams, NodeSettings
@@ -614,6 +614,28 @@ def bench_batch(quick: bool) -> Table:
                         f'{statistics.median(vals) / scalar_med:.1f}',
                     ]
                 )
+    # the compiled loop over the arrays (BatchDamper.run), against the numpy steps, same run
+    if compiled_batch_available():
+        N = max(sizes)
+        amp = np.linspace(0.5, 1.5, N)
+        k = np.arange(steps)[:, None] * dt
+        run_in = (amp * np.vectorize(case.u_m)(k + 0.5 * dt), amp * np.vectorize(case.u_m)(k + dt),
+                  amp * np.vectorize(case.v_m)(k + dt))
+        rates = {}
+        for backend in ('c', 'numpy'):
+            def one(backend=backend) -> float:
+                b = BatchDamper([ModelParams()] * N, backend=backend)
+                t = time.perf_counter()
+                b.run(*run_in, every=10)
+                return N * steps / (time.perf_counter() - t)
+            rates[backend] = _reps(one, reps)
+        med = statistics.median(rates['c'])
+        table.rows.append([str(N), '0-30 ms (gaps free)', '0%', 'every 10th step, compiled run',
+                           _spread(rates['c']), _spread(rates['numpy']) + ' (numpy steps)',
+                           f"{med / statistics.median(rates['numpy']):.2f} (x numpy steps)",
+                           f'{med / scalar_med:.1f}'])
+        table.target(f'N = {N:,}, F_d every 10th step, compiled BatchDamper.run on one core: '
+                     '>= 1e8 damper-steps/s', f'{med:.3g}', med >= 1e8)
     # agreement with the scalar stepper, per damper
     ps = [
         ModelParams(),
@@ -1949,10 +1971,56 @@ def bench_soak(seconds: float, env: dict, input_rate: float = 5000.0) -> tuple[T
 
 
 # ---------------------------------------------------------------------------
+# 7. The rig engineer's toolkit: dyno and sweeps
+# ---------------------------------------------------------------------------
+
+
+def bench_toolkit(quick: bool) -> Table:
+    """Time the default dyno programme, and a sweep on 1 and 2 LocalCluster workers."""
+    import tempfile  # noqa: PLC0415
+
+    from damper_ros.core.dyno import Programme, run_dyno  # noqa: PLC0415
+    from damper_ros.core.sweep import lhs_designs  # noqa: PLC0415
+    from damper_ros.tools.sweep import run_sweep  # noqa: PLC0415
+
+    table = Table("The rig engineer's toolkit: damper_dyno and damper_sweep",
+                  ['job', 'size', 'wall time [s]', 'rate'])
+    base = ModelParams(rho=835.0)
+    prog = Programme.default()
+    t = time.perf_counter()
+    r = run_dyno(base, prog)
+    el = time.perf_counter() - t
+    table.rows.append(['damper_dyno, default programme (12 points, 4 cycles of 0.064 Hz)',
+                       f'{r.steps} steps x 12 dampers, F_d and ledger every step',
+                       f'{el:.2f}', f'{12 * r.steps / el:.3g} damper-steps/s'])
+    sweep_prog = Programme.fixed_stroke(0.05, [0.05, 0.1, 0.2, 0.4, 0.7, 1.0], settle_cycles=3)
+    n = 64 if quick else 192
+    designs = lhs_designs(base, {'C_d': (0.5, 0.9), 'K_u': (15000.0, 35000.0)}, n)
+    walls = {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as parts:
+            t = time.perf_counter()
+            table_w, _ = run_sweep(base, ['C_d', 'K_u'], designs, sweep_prog, parts, 16, workers)
+            walls[workers] = time.perf_counter() - t
+            if workers == 1:
+                ref = table_w
+            same = np.array_equal(ref, table_w)
+        table.rows.append([f'damper_sweep, LocalCluster of {workers} worker(s)',
+                           f'{n} designs x 6 points, chunks of 16',
+                           f'{walls[workers]:.2f}', f'{n / walls[workers]:.3g} designs/s'])
+    speedup = walls[1] / walls[2]
+    table.target('a sweep on 2 local workers at least 1.7x faster than on 1',
+                 f'{speedup:.2f}x', speedup >= 1.7)
+    table.target('the 2-worker table equal to the 1-worker table, bit for bit', str(same), same)
+    table.notes.append('wall times include starting the LocalCluster (its processes).')
+    return table
+
+
+# ---------------------------------------------------------------------------
 # Command line
 # ---------------------------------------------------------------------------
 
-SECTIONS = ('model', 'ivp', 'batch', 'node', 'hil', 'faults')
+SECTIONS = ('model', 'ivp', 'batch', 'toolkit', 'node', 'hil', 'faults')
 
 
 def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
@@ -1970,6 +2038,8 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
                 tables.append(bench_ivp(quick))
             elif section == 'batch':
                 tables.append(bench_batch(quick))
+            elif section == 'toolkit':
+                tables.append(bench_toolkit(quick))
             elif section == 'node':
                 tables += [
                     bench_node_cpu(quick, env),
