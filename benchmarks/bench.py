@@ -1994,25 +1994,35 @@ def bench_toolkit(quick: bool) -> Table:
                        f'{r.steps} steps x 12 dampers, F_d and ledger every step',
                        f'{el:.2f}', f'{12 * r.steps / el:.3g} damper-steps/s'])
     sweep_prog = Programme.fixed_stroke(0.05, [0.05, 0.1, 0.2, 0.4, 0.7, 1.0], settle_cycles=3)
-    n = 64 if quick else 192
+    n = 64 if quick else 384
+    reps = 1 if quick else 3
     designs = lhs_designs(base, {'C_d': (0.5, 0.9), 'K_u': (15000.0, 35000.0)}, n)
-    walls = {}
-    for workers in (1, 2):
-        with tempfile.TemporaryDirectory() as parts:
-            t = time.perf_counter()
-            table_w, _ = run_sweep(base, ['C_d', 'K_u'], designs, sweep_prog, parts, 16, workers)
-            walls[workers] = time.perf_counter() - t
-            if workers == 1:
-                ref = table_w
-            same = np.array_equal(ref, table_w)
-        table.rows.append([f'damper_sweep, LocalCluster of {workers} worker(s)',
-                           f'{n} designs x 6 points, chunks of 16',
-                           f'{walls[workers]:.2f}', f'{n / walls[workers]:.3g} designs/s'])
-    speedup = walls[1] / walls[2]
+    walls: dict[int, list[float]] = {0: [], 1: [], 2: []}
+    tables = {}
+    for _ in range(reps):  # alternating, so a change of the machine's load hits all alike
+        for workers in (0, 1, 2):
+            with tempfile.TemporaryDirectory() as parts:
+                t = time.perf_counter()
+                tables[workers], _ = run_sweep(base, ['C_d', 'K_u'], designs, sweep_prog, parts,
+                                               16, workers)
+                walls[workers].append(time.perf_counter() - t)
+    same = all(np.array_equal(tables[0], tables[w]) for w in (1, 2))
+    for workers in (0, 1, 2):
+        med = statistics.median(walls[workers])
+        where = (f'LocalCluster of {workers} worker(s)' if workers
+                 else 'in this process (--workers 0, no Dask)')
+        table.rows.append([f'damper_sweep, {where}', f'{n} designs x 6 points, chunks of 16',
+                           _spread(walls[workers], '{:.2f}'), f'{n / med:.3g} designs/s'])
+    speedup = statistics.median(walls[1]) / statistics.median(walls[2])
     table.target('a sweep on 2 local workers at least 1.7x faster than on 1',
                  f'{speedup:.2f}x', speedup >= 1.7)
-    table.target('the 2-worker table equal to the 1-worker table, bit for bit', str(same), same)
-    table.notes.append('wall times include starting the LocalCluster (its processes).')
+    table.target('the 1- and 2-worker tables equal to the in-process table, bit for bit',
+                 str(same), same)
+    table.notes += [
+        f'{reps} repetitions, medians (range); wall times include starting the LocalCluster '
+        '(its scheduler and worker processes) and the workers importing the package.',
+        'the in-process row is the peer: what Dask costs on one worker.',
+    ]
     return table
 
 

@@ -95,3 +95,21 @@ def test_bad_sweeps_exit_2(tmp_path, args, match):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and match in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_an_existing_scheduler(tmp_path):
+    """``--scheduler ADDRESS``: the chunks run on a cluster the sweep did not start."""
+    from dask.distributed import LocalCluster  # noqa: PLC0415
+
+    one = tmp_path / 'one.csv'
+    r = subprocess.run(SWEEP + ['--workers', '0', '--out', str(one)], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster:
+        out = tmp_path / 'remote.csv'
+        r = subprocess.run(SWEEP + ['--scheduler', cluster.scheduler_address, '--out', str(out)],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        assert cluster.scheduler_address in r.stdout
+    np.testing.assert_array_equal(_csv(out), _csv(one))

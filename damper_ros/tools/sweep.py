@@ -116,10 +116,15 @@ def run_sweep(base, names, designs, programme, parts: str, chunk: int, workers: 
         for k in todo:
             save(k, run_chunk(base, names, rows[k], programme))
     elif todo:
+        import dask  # noqa: PLC0415
         from dask.distributed import as_completed, Client, LocalCluster  # noqa: PLC0415
 
-        cluster = None if scheduler else LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        # one thread per worker process (a task is a compiled loop over arrays); no
+        # dashboard and no statistical profiler, whose sampling costs a share of each core
+        with dask.config.set({'distributed.worker.profile.enabled': False}):
+            cluster = None if scheduler else LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True,
+                dashboard_address=None)
         client = Client(scheduler or cluster)
         try:
             futures = {client.submit(run_chunk, base, list(names), rows[k], programme,
