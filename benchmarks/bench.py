@@ -1492,6 +1492,7 @@ def bench_faults(quick: bool, env: dict) -> Table:
     rows: dict[str, list[float]] = {}
     shm_left = []
     discovery: dict[str, tuple[int, int]] = {}
+    answers: dict[tuple[str, str], list[float]] = {}
 
     def first_message_after_start(kind: str, run_env: dict) -> float:
         """Start ``kind``, feed it samples; return the seconds from start to the first force."""
@@ -1535,6 +1536,11 @@ def bench_faults(quick: bool, env: dict) -> Table:
             rows[f'{label}: restart after kill -9, start -> first message [s]'] = [
                 first_message_after_start(kind, run_env) for _ in range(reps)
             ]
+        for step_on in ('timer', 'input'):
+            for order in ('rig first', 'node first'):
+                answers[(step_on, order)] = [
+                    _first_sample_answer(probe, env, step_on, order) for _ in range(reps)
+                ]
         tries = 4 if quick else 8
         for kind, label in (('bare1', 'a plain rclpy node'), ('damper', 'damper_node')):
             found = 0
@@ -1576,6 +1582,14 @@ def bench_faults(quick: bool, env: dict) -> Table:
     for label, (found, tries) in discovery.items():
         table.rows.append([f'a tool started after {label} finds it (graph query, 0.5 s spin)',
                            f'{found} of {tries}', str(tries)])
+    for (step_on, order), vals in answers.items():
+        table.rows.append([f'damper_node (step_on: {step_on}), {order}: a rig sample -> the '
+                           'first force that answers it [s]', _spread(vals, '{:.3f}'),
+                           str(len(vals))])
+    if answers:
+        worst = max(max(v) for v in answers.values())
+        table.target("a rig's first sample answered within 100 ms, rig started before or "
+                     'after the node (1 kHz)', f'{1e3 * worst:.1f} ms (slowest)', worst <= 0.1)
     if len(discovery) == 2:
         (plain, _), (node, tries) = discovery['a plain rclpy node'], discovery['damper_node']
         table.target('a tool started after damper_node finds it as often as a plain node',
@@ -1591,6 +1605,13 @@ def bench_faults(quick: bool, env: dict) -> Table:
             ' are not reclaimed by the next start and stopped no restart (`fastdds shm clean` in'
             ' a ROS install removes them).'
         ),
+        ('first sample: the benchmark samples and publishes at 1 kHz (an instant on the system'
+         ' clock per sample), before the node is started (rig first, 1 s ahead) or once the'
+         " node subscribes (node first); the node's WrenchStamped carries each force's model"
+         ' time, the sampling instant of the sample it answers.  The figure is the arrival of'
+         " the node's first force less the instant of the earliest sample its first"
+         ' publications answer: how long the first sample that reached the node waited (the'
+         ' sample clock holds its first 48 samples for its first fit).'),
         ('discovery: a separate process started once the node is up creates a node, spins 0.5 s'
          ' and looks for the node in its graph (as `ros2 node list --no-daemon` does), with'
          ' ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.'),
@@ -1627,6 +1648,56 @@ def bench_faults(quick: bool, env: dict) -> Table:
 # ---------------------------------------------------------------------------
 # 6. Soak (RELIABILITY.md)
 # ---------------------------------------------------------------------------
+
+
+def _first_sample_answer(probe: '_Probe', env: dict, step_on: str, order: str) -> float:
+    """
+    Publish at 1 kHz to a node started before or after; return the first sample's wait (s).
+
+    The wait is the arrival of the node's first WrenchStamped less the sampling instant of
+    the earliest sample that its first burst of messages (within 5 ms) answers.
+    """
+    from geometry_msgs.msg import WrenchStamped  # noqa: PLC0415
+
+    got: list[tuple[int, int]] = []  # (arrival ns, stamp ns), system clock
+    sub = probe.node.create_subscription(
+        WrenchStamped, 'force_stamped',
+        lambda m: got.append((time.time_ns(),
+                              m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)),
+        1000)
+    args = _target('damper', 'events', ('-p', 'wrench_topic:=force_stamped', '-p',
+                                        f'step_on:={step_on}'))
+    sent: list[int] = []
+    proc = None
+    try:
+        if order == 'node first':
+            proc = _start(args, env)
+            probe.wait_for(lambda: probe.node.count_subscribers('displacement') > 0, 20.0)
+            probe.spin_for(0.5)
+        start = time.monotonic()
+        k = 0
+        while time.monotonic() - start < 30.0:
+            due = start + k * 1e-3
+            while time.monotonic() < due:
+                probe.executor.spin_once(timeout_sec=0.0)
+            sent.append(time.time_ns())  # the sample's instant
+            probe.pub.publish(probe.Float64(data=1e-5 * math.sin(2 * math.pi * k * 1e-3)))
+            k += 1
+            if proc is None and time.monotonic() - start >= 1.0:
+                proc = _start(args, env)
+            if got and time.time_ns() - got[0][0] > 20_000_000:
+                break
+    finally:
+        probe.node.destroy_subscription(sub)
+        if proc is not None:
+            _stop(proc)
+        probe.wait_for(lambda: probe.node.count_publishers('force') == 0, 10.0)
+    if not got:
+        return float('nan')
+    first = min(stamp for arrival, stamp in got if arrival - got[0][0] <= 5_000_000)
+    t = np.array(sent)
+    k0 = int(np.argmin(np.abs(t - first)))
+    return (got[0][0] - t[k0]) * 1e-9
 
 
 def _found_by_a_later_tool(env: dict) -> bool:
