@@ -105,7 +105,7 @@ def test_an_irregular_publisher_is_not_locked_and_keeps_its_stamps():
     s = stamps(true, rng)
     c = SampleClock()
     run(c, ks, s)
-    assert not c.state().locked and c.state().residual_ns > 10 * P  # many periods
+    assert not c.state().locked and c.state().residual_ns > 5 * P  # many periods (bound: 1)
     # the policy falls back to the source stamps once the window holds four blocks, and says so
     logs = []
     times = SampleTimes('clock', log=lambda level, msg: logs.append((level, msg)))
@@ -146,3 +146,26 @@ def test_a_stalled_publisher_keeps_its_clock():
     assert c.state().locked and c.state().resyncs == 0
     assert np.abs(out[1000:] - true[1000:]).max() <= 20_000
     assert np.max(s[1000:] - true[1000:]) >= 29 * P  # what the stamps alone would give
+
+
+def test_a_loaded_publisher_keeps_its_clock():
+    """
+    The publisher falls behind by 1.5-3 ms for 400 ms (a loaded machine slows it down).
+
+    Whole blocks of its stamps are late, a fifth of the window's: the clock neither tilts nor
+    lets go of it (timed by the late source stamps, spacings went from -1.9 to 3.7 ms).
+    """
+    rng = np.random.default_rng(11)
+    ks = np.arange(8000)
+    true = T0 + ks * P
+    s = np.array(stamps(true, rng), dtype=np.int64)
+    lag = np.zeros(len(ks))
+    lag[3000:3400] = 1.5e6 + 1.5e6 * np.abs(np.sin(np.arange(400) / 37.0))
+    s = np.maximum(s, (true + lag).astype(np.int64) + rng.integers(0, 30_000, len(ks)))
+    logs = []
+    times = SampleTimes('clock', log=lambda level, msg: logs.append(msg))
+    out = np.array([times.time_of(int(x) + 50_000, int(x), int(k), now_ns=int(x) + 60_000) or 0
+                    for k, x in zip(ks, s)])
+    assert times.state().in_use == 'clock' and logs == []
+    assert np.abs(out[1000:] - true[1000:] - 50_000).max() <= 20_000
+    assert np.abs(np.diff(out[1000:]) - P).max() <= 0.01 * P

@@ -137,15 +137,20 @@ class LowerEnvelope:
             idx = np.argmin(Yb - b * Xb, axis=1)
             xm = Xb[np.arange(len(idx)), idx]
             ym = Yb[np.arange(len(idx)), idx]
-            if self.fixed is None:  # least squares, the slope
-                dx = xm - xm.mean()
-                b = float(dx @ (ym - ym.mean()) / max(float(dx @ dx), 1e-300))
+            if self.fixed is None:  # least squares, the slope, on the lower half of the blocks
+                h = ym - b * xm
+                low_half = h <= np.median(h)  # a block the publisher sent late all through
+                xl, yl = xm[low_half], ym[low_half]  # (a loaded machine) does not tilt it
+                dx = xl - xl.mean()
+                b = float(dx @ (yl - yl.mean()) / max(float(dx @ dx), 1e-300))
         r = Y - b * X
         low = float(r.min())
         self.a, self.b = low, b
         self.spread = _percentile90(r) - low
-        # how well the envelope is a line: the blocks' lowest points above it
-        self.fit_error = _percentile90(ym - b * xm) - low
+        # how well the envelope is a line: the median block's lowest point above it (late
+        # blocks, fewer than half, do not count: a loaded publisher is regular still; an
+        # irregular one's blocks wander off the line by many periods, most of them)
+        self.fit_error = float(np.median(ym - b * xm)) - low
 
     def value(self, x: int) -> float:
         """Return the line's y at ``x`` (absolute units)."""
@@ -158,7 +163,7 @@ class ClockState(NamedTuple):
 
     locked: bool
     rate_hz: float  # the estimated (or fixed) sample rate; 0 before the first fit
-    residual_ns: float  # the envelope's distance from the clock (90th percentile of blocks)
+    residual_ns: float  # the envelope's distance from the clock (median of the blocks)
     jitter_ns: float  # the stamps' spread above the clock (90th percentile)
     resyncs: int
 
