@@ -152,8 +152,9 @@ def test_a_loaded_publisher_keeps_its_clock():
     """
     The publisher falls behind by 1.5-3 ms for 400 ms (a loaded machine slows it down).
 
-    Whole blocks of its stamps are late, a fifth of the window's: the clock neither tilts nor
-    lets go of it (timed by the late source stamps, spacings went from -1.9 to 3.7 ms).
+    Whole blocks of its stamps are late, a fifth of the window's: the clock proven on a full
+    window is kept (one WARN line) and not tilted (timed by the late source stamps instead,
+    the spacings went from -1.9 to 3.7 ms).
     """
     rng = np.random.default_rng(11)
     ks = np.arange(8000)
@@ -166,6 +167,7 @@ def test_a_loaded_publisher_keeps_its_clock():
     times = SampleTimes('clock', log=lambda level, msg: logs.append(msg))
     out = np.array([times.time_of(int(x) + 50_000, int(x), int(k), now_ns=int(x) + 60_000) or 0
                     for k, x in zip(ks, s)])
-    assert times.state().in_use == 'clock' and logs == []
+    assert times.state().in_use == 'clock'
+    assert len(logs) == 1 and 'keeping the clock' in logs[0]
     assert np.abs(out[1000:] - true[1000:] - 50_000).max() <= 20_000
     assert np.abs(np.diff(out[1000:]) - P).max() <= 0.01 * P

@@ -71,8 +71,8 @@ class LowerEnvelope:
 
     ``window`` points are kept; every ``block`` points (every four blocks once the window
     holds four) the line is refitted: least squares through the lowest point of each block
-    (with the residuals of the previous slope), then lowered to the lowest point of the
-    window.  ``slope`` fixes ``b``.  ``spread`` is the 90th percentile of the points' heights
+    (with the residuals of the previous slope; on a full window, of the lower half of the
+    blocks), then lowered to the lowest point of the window.  ``slope`` fixes ``b``.  ``spread`` is the 90th percentile of the points' heights
     above the line (the jitter), ``fit_error`` that of the blocks' lowest points (how well
     the envelope is a line).  The first fit comes at ``MIN_POINTS``, with blocks of a quarter
     of the points (at most ``block``), so a line is there early and sharpens as the window
@@ -137,20 +137,21 @@ class LowerEnvelope:
             idx = np.argmin(Yb - b * Xb, axis=1)
             xm = Xb[np.arange(len(idx)), idx]
             ym = Yb[np.arange(len(idx)), idx]
-            if self.fixed is None:  # least squares, the slope, on the lower half of the blocks
-                h = ym - b * xm
-                low_half = h <= np.median(h)  # a block the publisher sent late all through
-                xl, yl = xm[low_half], ym[low_half]  # (a loaded machine) does not tilt it
-                dx = xl - xl.mean()
-                b = float(dx @ (yl - yl.mean()) / max(float(dx @ dx), 1e-300))
+            if self.fixed is None:  # least squares, the slope
+                if len(X) >= 4 * self.block:  # on a full window, through the lower half
+                    h = ym - b * xm  # of the blocks: blocks a loaded publisher sent late
+                    low_half = h <= np.median(h)  # all through do not tilt it
+                    xm, ym = xm[low_half], ym[low_half]
+                dx = xm - xm.mean()
+                b = float(dx @ (ym - ym.mean()) / max(float(dx @ dx), 1e-300))
+        idx = np.argmin(Yb - b * Xb, axis=1)  # every block's lowest point, for the fit error
+        xm, ym = Xb[np.arange(len(idx)), idx], Yb[np.arange(len(idx)), idx]
         r = Y - b * X
         low = float(r.min())
         self.a, self.b = low, b
         self.spread = _percentile90(r) - low
-        # how well the envelope is a line: the median block's lowest point above it (late
-        # blocks, fewer than half, do not count: a loaded publisher is regular still; an
-        # irregular one's blocks wander off the line by many periods, most of them)
-        self.fit_error = float(np.median(ym - b * xm)) - low
+        # how well the envelope is a line: the blocks' lowest points above it
+        self.fit_error = _percentile90(ym - b * xm) - low
 
     def value(self, x: int) -> float:
         """Return the line's y at ``x`` (absolute units)."""
@@ -163,7 +164,7 @@ class ClockState(NamedTuple):
 
     locked: bool
     rate_hz: float  # the estimated (or fixed) sample rate; 0 before the first fit
-    residual_ns: float  # the envelope's distance from the clock (median of the blocks)
+    residual_ns: float  # the envelope's distance from the clock (90th percentile of blocks)
     jitter_ns: float  # the stamps' spread above the clock (90th percentile)
     resyncs: int
 
@@ -238,6 +239,10 @@ class SampleClock:
         return ClockState(self.locked, 1e9 / b if b else 0.0,
                           self.env.fit_error if ready else 0.0,
                           self.env.spread if ready else 0.0, self.resyncs)
+
+    def clock_resyncs(self) -> int:
+        """Return the number of re-synchronisations so far."""
+        return self.resyncs
 
     def update(self, k: int, stamp_ns: int) -> int:
         """Take sample ``k``'s source stamp; return the sample's time, ns."""
@@ -394,7 +399,9 @@ class SampleTimes:
       publisher's jitter off and its velocity with it, and times it with :meth:`retime`
       once a time comes).  The young fit is trusted until the window holds four blocks.
       Stamps that then fit no clock (an irregular publisher) are timed by their mapped
-      source stamps, which is logged once; the return to the clock waits for a fit well
+      source stamps, which is logged once; a clock once locked on a full window is kept
+      through a misfit (a loaded publisher), also logged, until a pause or a new rate
+      re-synchronises it; the return to the clock waits for a fit well
       within the bound and a sample stamped on time, so that no interval between two
       samples is shortened by a late stamp.
     * ``source``: the source stamp, mapped by the offset estimator (no time for the first
@@ -417,6 +424,10 @@ class SampleTimes:
         self._log = log or (lambda level, message: None)
         self._fell_back = False
         self._prev: Optional[tuple[int, int]] = None  # (seq, source stamp) of the last sample
+        # the clock's re-synchronisation count when it was last locked on a full window (a
+        # clock proven so is kept through a misfit; None: not proven since the last resync)
+        self._proven: Optional[int] = None
+        self._held = False
 
     def time_of(self, receipt_ns: int, source_ns: Optional[int] = None,
                 seq: Optional[int] = None, header_ns: Optional[int] = None,
@@ -452,6 +463,23 @@ class SampleTimes:
             # loaded publisher's first stamps are late and scattered); a late source stamp
             # would be the worse time.  The window decides once it holds four blocks.
             locked = True
+        mature = len(c.env) >= 4 * c.env.block
+        if self._proven is not None and self._proven != c.clock_resyncs():
+            self._proven = None  # a new fit after a pause or a change of rate: prove it again
+        if locked and mature and self.in_use == 'clock':
+            self._proven = c.clock_resyncs()
+            self._held = False
+        elif not locked and self._proven is not None and self.in_use == 'clock':
+            # a publisher whose clock held over a full window and now misses its bound is a
+            # loaded one (whole blocks of its stamps late), not an irregular one: the late
+            # stamps would be the worse times (spikes), and a pause or a new rate
+            # re-synchronises the clock instead.  Said once per episode.
+            locked = True
+            if not self._held:
+                self._held = True
+                self._log(1, f'input_stamp clock: the stamps are off the clock (residual '
+                             f'{c.env.fit_error * 1e-3:.0f} us > {c.max_residual * 1e-3:.0f} us): '
+                             'keeping the clock (a loaded publisher sends late)')
         if locked and self.in_use == 'source' and prev is not None:
             # back from the source stamps to the clock: on a fit well within the bound (no
             # flapping at its edge), after a stamp on time (no interval shortened)
