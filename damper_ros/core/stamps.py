@@ -74,9 +74,9 @@ class LowerEnvelope:
     (with the residuals of the previous slope; on a full window, of the lower half of the
     blocks), then lowered to the lowest point of the window.  ``slope`` fixes ``b``.
     ``spread`` is the 90th percentile of the points' heights above the line (the jitter),
-    ``fit_error`` that of the blocks' lowest points (how well the envelope is a line).  The first fit comes at ``MIN_POINTS``, with blocks of a quarter
-    of the points (at most ``block``), so a line is there early and sharpens as the window
-    fills.
+    ``fit_error`` that of the blocks' lowest points (how well the envelope is a line).  The
+    first fit comes at ``MIN_POINTS``, with blocks of a quarter of the points (at most
+    ``block``), so a line is there early and sharpens as the window fills.
     """
 
     MIN_POINTS = 48
