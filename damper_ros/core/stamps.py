@@ -399,7 +399,7 @@ class SampleTimes:
       publisher's jitter off and its velocity with it, and times it with :meth:`retime`
       once a time comes).  The young fit is trusted until the window holds four blocks.
       Stamps that then fit no clock (an irregular publisher) are timed by their mapped
-      source stamps, which is logged once; a clock once locked on a full window is kept
+      source stamps, which is logged once; a clock once locked on a whole window is kept
       through a misfit (a loaded publisher), also logged, until a pause or a new rate
       re-synchronises it; the return to the clock waits for a fit well
       within the bound and a sample stamped on time, so that no interval between two
@@ -424,8 +424,8 @@ class SampleTimes:
         self._log = log or (lambda level, message: None)
         self._fell_back = False
         self._prev: Optional[tuple[int, int]] = None  # (seq, source stamp) of the last sample
-        # the clock's re-synchronisation count when it was last locked on a full window (a
-        # clock proven so is kept through a misfit; None: not proven since the last resync)
+        # the clock's re-synchronisation count when it was last locked on a full window of
+        # 2000 samples (a clock proven so is kept through a misfit; None: not proven)
         self._proven: Optional[int] = None
         self._held = False
 
@@ -463,14 +463,14 @@ class SampleTimes:
             # loaded publisher's first stamps are late and scattered); a late source stamp
             # would be the worse time.  The window decides once it holds four blocks.
             locked = True
-        mature = len(c.env) >= 4 * c.env.block
-        if self._proven is not None and self._proven != c.clock_resyncs():
+        full = len(c.env) >= c.env.window  # a whole window locked: an irregular publisher
+        if self._proven is not None and self._proven != c.clock_resyncs():  # wanders off
             self._proven = None  # a new fit after a pause or a change of rate: prove it again
-        if locked and mature and self.in_use == 'clock':
+        if locked and full and self.in_use == 'clock':
             self._proven = c.clock_resyncs()
             self._held = False
         elif not locked and self._proven is not None and self.in_use == 'clock':
-            # a publisher whose clock held over a full window and now misses its bound is a
+            # a publisher whose clock held over a whole window and now misses its bound is a
             # loaded one (whole blocks of its stamps late), not an irregular one: the late
             # stamps would be the worse times (spikes), and a pause or a new rate
             # re-synchronises the clock instead.  Said once per episode.
