@@ -240,10 +240,6 @@ class SampleClock:
                           self.env.fit_error if ready else 0.0,
                           self.env.spread if ready else 0.0, self.resyncs)
 
-    def clock_resyncs(self) -> int:
-        """Return the number of re-synchronisations so far."""
-        return self.resyncs
-
     def update(self, k: int, stamp_ns: int) -> int:
         """Take sample ``k``'s source stamp; return the sample's time, ns."""
         prev = self._prev
@@ -464,10 +460,10 @@ class SampleTimes:
             # would be the worse time.  The window decides once it holds four blocks.
             locked = True
         full = len(c.env) >= c.env.window  # a whole window locked: an irregular publisher
-        if self._proven is not None and self._proven != c.clock_resyncs():  # wanders off
+        if self._proven is not None and self._proven != c.resyncs:  # wanders off
             self._proven = None  # a new fit after a pause or a change of rate: prove it again
         if locked and full and self.in_use == 'clock':
-            self._proven = c.clock_resyncs()
+            self._proven = c.resyncs
             self._held = False
         elif not locked and self._proven is not None and self.in_use == 'clock':
             # a publisher whose clock held over a whole window and now misses its bound is a

@@ -40,7 +40,7 @@ from .params import ModelParams, SPECS
 __all__ = ['characteristic_columns', 'grid_designs', 'lhs_designs', 'run_chunk']
 
 
-def _check_names(base: ModelParams, ranges: dict[str, tuple[float, float]]) -> None:
+def _check_names(ranges: dict[str, tuple[float, float]]) -> None:
     for name, (lo, hi) in ranges.items():
         if name not in SPECS or SPECS[name].kind is not float:
             raise ValueError(f'--vary {name}: not a double parameter of the model')
@@ -52,7 +52,7 @@ def _check_names(base: ModelParams, ranges: dict[str, tuple[float, float]]) -> N
 
 def grid_designs(base: ModelParams, ranges: dict[str, tuple[float, float]], n: int) -> np.ndarray:
     """Return ``n`` even values per swept parameter, all combinations; (designs, names)."""
-    _check_names(base, ranges)
+    _check_names(ranges)
     axes = [np.linspace(lo, hi, n) for lo, hi in ranges.values()]
     return np.array(list(itertools.product(*axes)), dtype=float)
 
@@ -63,7 +63,7 @@ def lhs_designs(
     """``n`` designs of a Latin hypercube (scipy.stats.qmc) over the ranges; (n, names)."""
     from scipy.stats import qmc  # noqa: PLC0415
 
-    _check_names(base, ranges)
+    _check_names(ranges)
     unit = qmc.LatinHypercube(d=len(ranges), seed=seed).random(n)
     lo = np.array([r[0] for r in ranges.values()])
     hi = np.array([r[1] for r in ranges.values()])

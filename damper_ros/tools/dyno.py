@@ -182,7 +182,6 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
     close()
     write_points(result, os.path.join(args.out, 'dyno_points.csv'))
     write_loops(result, os.path.join(args.out, 'dyno_loops.csv'))
-    status = 0
     print(f'damper_dyno: {len(result.curves)} points in one batch ({result.backend}), '
           f'{result.steps} steps of {params.dt:g} s, F_d every {result.every} steps')
     print('  v_peak [m/s]  f [Hz]   F_ext [N]  F_comp [N]  loop area [J]  ledger [J]  '
