@@ -47,6 +47,7 @@ from .ivp import bench_ivp
 from .latency import bench_node_latency, bench_node_rate
 from .model import bench_model
 from .node import bench_node_callbacks, bench_node_cpu
+from .replay import bench_replay
 from .report import machine_info, met_text, Table
 from .soak import bench_soak
 from .toolkit import bench_toolkit
@@ -65,6 +66,7 @@ SECTIONS: dict[str, Callable[[bool, dict], list[Table]]] = {
     'ivp': lambda quick, env: [bench_ivp(quick)],
     'batch': lambda quick, env: [bench_batch(quick)],
     'toolkit': lambda quick, env: [bench_toolkit(quick)],
+    'replay': lambda quick, env: [bench_replay(quick)],
     'node': _node,
     'hil': lambda quick, env: [bench_hil(quick, env)],
     'faults': lambda quick, env: [bench_faults(quick, env)],

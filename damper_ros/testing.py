@@ -14,14 +14,17 @@
 
 
 """
-DDS isolation for launch-free tests: a ROS domain id no other process on this machine holds.
+Test helpers: DDS isolation for launch-free tests, and a hostile bag for a reader's tests.
 
-For the package's own tests and benchmarks, and for a rig's pytest that starts
+A ROS domain id no other process on this machine holds: for the package's own tests and benchmarks, and for a rig's pytest that starts
 ``damper_node`` in-process or as a process: claim an id, export it as ``ROS_DOMAIN_ID`` (or
 pass it to ``rclpy.init(domain_id=...)``), release it after.  A domain id is claimed with an
 ``flock`` on ``/tmp/damper_ros_domain_<id>.lock`` and held until released, so two test or
 benchmark runs never share a domain.  Pair it with
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` so nothing leaves loopback.  No ROS import here.
+
+:func:`write_inflating_mcap` writes a small ``.mcap`` whose one chunk inflates to any size
+(a compression bomb), to show that a bag reader refuses it without taking the memory.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import random
 import time
 from typing import IO
 
-__all__ = ['claim_domain', 'release_domain', 'DOMAIN_IDS']
+__all__ = ['claim_domain', 'release_domain', 'DOMAIN_IDS', 'write_inflating_mcap']
 
 #: Valid Fast DDS domain ids, without 0 (the default that an unconfigured process uses).
 DOMAIN_IDS = range(1, 233)
@@ -59,3 +62,40 @@ def release_domain(lock: IO) -> None:
     """Release a domain id claimed by :func:`claim_domain` (``lock`` is its lock file)."""
     fcntl.flock(lock, fcntl.LOCK_UN)
     lock.close()
+
+
+def _record(op: int, body: bytes) -> bytes:
+    return bytes([op]) + len(body).to_bytes(8, 'little') + body
+
+
+def _string(text: str) -> bytes:
+    raw = text.encode()
+    return len(raw).to_bytes(4, 'little') + raw
+
+
+def write_inflating_mcap(path: str, declared: int, inflated: int) -> int:
+    """
+    Write an unindexed ``.mcap`` of one zstd chunk of ``inflated`` zero bytes; return its size.
+
+    The chunk record states ``declared`` as its uncompressed size (the MCAP specification's
+    Chunk record: start and end time, uncompressed size and CRC, compression, records), so
+    ``declared < inflated`` is a chunk that lies about its size.  Zeros compress about
+    30,000:1: 2 GiB is a file of about 70 kB, built in about a second without holding it.
+    """
+    from backports import zstd  # noqa: PLC0415 - a dependency of rosbags on Python < 3.14
+
+    comp = zstd.ZstdCompressor()
+    block = bytes(1 << 20)
+    parts = [comp.compress(block) for _ in range(inflated >> 20)]
+    parts.append(comp.compress(bytes(inflated & ((1 << 20) - 1))))
+    parts.append(comp.flush())
+    data = b''.join(parts)
+    chunk = (b'\0' * 16 + declared.to_bytes(8, 'little') + b'\0' * 4 + _string('zstd')
+             + len(data).to_bytes(8, 'little') + data)
+    magic = b'\x89MCAP0\r\n'
+    blob = b''.join([magic, _record(0x01, _string('ros2') + _string('damper_ros.testing')),
+                     _record(0x06, chunk), _record(0x0F, b'\0' * 4),
+                     _record(0x02, b'\0' * 20), magic])
+    with open(path, 'wb') as f:
+        f.write(blob)
+    return len(blob)

@@ -206,3 +206,59 @@ def test_inputs_that_are_not_regular_files_are_refused_in_one_line(tmp_path, kin
     for args in (['--params', str(path), '--case', '1'],):
         r = subprocess.run(SIM + args, capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and (want in r.stderr or kind == 'folder'), r.stderr
+
+
+#: Runs argv[1:] and prints its peak RSS (kB): a child's own figure, whatever ran before.
+PEAK_RSS = ('import resource, subprocess, sys; '
+            'r = subprocess.run(sys.argv[1:], capture_output=True, text=True); '
+            'sys.stderr.write(r.stderr); '
+            'print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); '
+            'sys.exit(r.returncode)')
+
+
+@pytest.mark.parametrize('declared, what', [
+    (2 << 30, 'declares 2147483648 bytes decompressed, over the 256 MiB cap'),
+    (1 << 20, 'Chunk size mismatch: expected 1048576 bytes'),  # lies: 1 MiB that inflates to 2 GiB
+])
+def test_a_compression_bomb_is_refused_without_its_memory(tmp_path, declared, what):
+    """A 64 kB .mcap whose chunk inflates to 2 GiB: one line, exit 2, and little memory."""
+    from damper_ros.testing import write_inflating_mcap  # noqa: PLC0415
+
+    bomb = tmp_path / 'bomb.mcap'
+    assert write_inflating_mcap(str(bomb), declared, 2 << 30) < 100_000
+    r = subprocess.run([sys.executable, '-c', PEAK_RSS] + SIM
+                       + ['--input', str(bomb), '--topic', '/x'],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and what in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert int(r.stdout) < 200 * 1024, f'peak RSS {int(r.stdout)} kB'  # not the 2 GiB
+
+
+def _recording(path, seconds):
+    """Write a Float64 mcap of ``seconds`` at 1 kHz (a 2 Hz, 20 mm stroke), as a rig would."""
+    name = 'std_msgs/msg/Float64'
+    F64 = STORE.types[name]
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection('/rig/displacement', name, typestore=STORE)
+        for k in range(int(seconds * 1000)):
+            u = 0.02 * math.sin(2 * math.pi * 2.0 * k * 1e-3)
+            w.write(conn, T0 + k * 1_000_000, STORE.serialize_cdr(F64(data=u), name))
+
+
+def test_replay_memory_does_not_grow_with_the_recording(tmp_path):
+    """--out and --out-bag of a 10 s and a 40 s recording: the same peak memory (streamed)."""
+    peak = {}
+    for seconds in (10, 40):
+        bag = tmp_path / f'rec{seconds}'
+        _recording(bag, seconds)
+        r = subprocess.run([sys.executable, '-c', PEAK_RSS] + SIM + [
+            '--input', str(bag), '--topic', '/rig/displacement',
+            '--out', str(tmp_path / f'f{seconds}.csv'),
+            '--out-bag', str(tmp_path / f'f{seconds}')],
+            capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        peak[seconds] = int(r.stdout) / 1024  # MiB
+        back = _read_back(tmp_path / f'f{seconds}')
+        assert len(back['/force']) == seconds * 1000  # one force per 1 kHz tick, all written
+    # whole in memory, 30 s more of recording cost ~300 MiB (10.6 MB per recorded second)
+    assert peak[40] < peak[10] + 25, peak

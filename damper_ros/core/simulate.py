@@ -37,7 +37,11 @@ __all__ = [
     'Run',
     'GridRun',
     'run_function',
+    'PART_ROWS',
+    'SampleReplay',
+    'concat',
     'run_samples',
+    'SummaryAccumulator',
     'run_grid',
     'force_error',
     'Summary',
@@ -148,16 +152,14 @@ def run_function(
     return _finish(rows, d, P_u, P_l)
 
 
-def run_samples(
-    params: ModelParams,
-    t: Sequence[float],
-    u: Sequence[float],
-    progress: Optional[Callable[[float], None]] = None,
-    settings: Optional[NodeSettings] = None,
-    live: bool = False,
-) -> Run:
+#: Rows a replay hands on at once: 32,768 rows of 20 columns are ~5 MB as arrays (~25 MB
+#: while collected as Python tuples), so a replay's memory does not grow with its length.
+PART_ROWS = 32_768
+
+
+class SampleReplay:
     """
-    Replay recorded samples ``(t_k, u_k)`` (s, m) through the live stepper, on the ``dt`` grid.
+    Recorded samples ``(t_k, u_k)`` (ns, m) through the live stepper, fed in parts.
 
     The samples go through :class:`damper_ros.core.stream.LiveStepper`, the node's
     stream policy, so a replay equals the node fed the same samples at the same
@@ -170,46 +172,106 @@ def run_samples(
     ``t_0``, each after the samples up to its time.  Times in the output are relative
     to ``t_0``; the run ends at the last step at or before the last sample (timer mode
     with ``live``: the last tick).  One row per step.
+
+    :meth:`feed` takes the next samples, :meth:`finish` ends the run; the rows go to
+    ``sink`` as :class:`Run` parts of at most :data:`PART_ROWS` rows, in order, so a
+    recording of any length (or a long gap between two samples) is replayed in bounded
+    memory: ``damper_sim --input BAG`` streams, :func:`run_samples` joins the parts.
+    """
+
+    def __init__(self, params: ModelParams, sink: Callable[[Run], None],
+                 settings: Optional[NodeSettings] = None, live: bool = False) -> None:
+        settings = settings or NodeSettings()
+        self._sink = sink
+        self._rows: list = []
+        self._P_u: list = []
+        self._P_l: list = []
+        self._t0: Optional[int] = None
+        self._last: Optional[int] = None
+        self.rows = 0  # rows made so far
+        self.stepper = LiveStepper(params, settings, live=live, trace=self._trace)
+        self._timer = live and not self.stepper.input_mode
+        self._tick_each_sample = not live and not self.stepper.input_mode
+        self._tick_ns = settings.tick_ns
+        self._next_tick = 0
+
+    def _add(self, row: tuple, P_u: float, P_l: float) -> None:
+        self._rows.append(row)
+        self._P_u.append(P_u)
+        self._P_l.append(P_l)
+        self.rows += 1
+        if len(self._rows) >= PART_ROWS:
+            self._hand_on()
+
+    def _trace(self, model_ns: int, v_m: float, rep: StepReport) -> None:
+        d = self.stepper.damper
+        self._add(_row(d, (model_ns - self._t0) * 1e-9, d.u_m, v_m, d.force(v_m), rep.proj_u,
+                       rep.proj_l), d.ledger_u.P, d.ledger_l.P)
+
+    def feed(self, t_ns: Sequence[int], u: Sequence[float]) -> None:
+        """Step through samples ``t_ns`` (int ns, increasing), ``u`` (m); hand on their rows."""
+        stepper = self.stepper
+        for tk, uk in zip(t_ns, u):
+            tk = int(tk)
+            if self._t0 is None:
+                self._t0 = self._next_tick = tk
+            if self._timer:
+                while self._next_tick < tk:  # the ticks before this sample
+                    stepper.on_tick(self._next_tick)
+                    self._next_tick += self._tick_ns
+            stepper.on_sample(tk, float(uk))
+            if self._tick_each_sample:
+                stepper.on_tick(tk)
+            if not self.rows and stepper.anchored:  # the anchor: at rest at the first sample
+                d = stepper.damper
+                self._add(_row(d, 0.0, d.u_m, 0.0, d.force(0.0), 0, 0), 0.0, 0.0)
+            self._last = tk
+        self._hand_on()
+
+    def finish(self) -> None:
+        """End the run (timer mode with ``live``: the tick at or before the last sample)."""
+        if self._timer and self._last is not None and self._next_tick <= self._last:
+            self.stepper.on_tick(self._next_tick)
+            self._next_tick += self._tick_ns
+        self._hand_on()
+
+    def _hand_on(self) -> None:
+        if self._rows:
+            self._sink(_finish(self._rows, self.stepper.damper, self._P_u, self._P_l))
+            self._rows, self._P_u, self._P_l = [], [], []
+
+
+def concat(parts: Sequence[Run]) -> Run:
+    """Join the parts of a run (of :class:`SampleReplay`) into one."""
+    data = {name: np.concatenate([p.data[name] for p in parts]) for name in COLUMNS}
+    extra = {k: np.concatenate([p.extra[k] for p in parts]) for k in parts[-1].extra}
+    return Run(data=data, damper=parts[-1].damper, extra=extra)
+
+
+def run_samples(
+    params: ModelParams,
+    t: Sequence[float],
+    u: Sequence[float],
+    progress: Optional[Callable[[float], None]] = None,
+    settings: Optional[NodeSettings] = None,
+    live: bool = False,
+) -> Run:
+    """
+    Replay recorded samples ``(t_k, u_k)`` (s, m) through the live stepper, on the ``dt`` grid.
+
+    All at once: :class:`SampleReplay` with every sample, which states the rules.
+    ``progress(fraction)`` is called now and then if given.
     """
     t_ns = [round(float(x) * 1e9) for x in t]
-    t0 = t_ns[0]
-    rows: list = []
-    P_u: list = []
-    P_l: list = []
-    n_total = max((t_ns[-1] - t0) // params.dt_ns, 1)
-    every = max(1, n_total // 100)
-
-    def trace(model_ns: int, v_m: float, rep: StepReport) -> None:
-        d = stepper.damper
-        rows.append(
-            _row(d, (model_ns - t0) * 1e-9, d.u_m, v_m, d.force(v_m), rep.proj_u, rep.proj_l)
-        )
-        P_u.append(d.ledger_u.P)
-        P_l.append(d.ledger_l.P)
-        if progress is not None and len(rows) % every == 0:
-            progress(len(rows) / n_total)
-
-    settings = settings or NodeSettings()
-    stepper = LiveStepper(params, settings, live=live, trace=trace)
-    input_mode = stepper.input_mode
-    tick_ns = settings.tick_ns if live else None
-    next_tick = t0
-    for tk, uk in zip(t_ns, u):
-        if tick_ns is not None and not input_mode:
-            while next_tick < tk:  # the ticks before this sample
-                stepper.on_tick(next_tick)
-                next_tick += tick_ns
-        stepper.on_sample(tk, float(uk))
-        if tick_ns is None and not input_mode:
-            stepper.on_tick(tk)
-        if not rows and stepper.anchored:  # the anchor: at rest relative to the first sample
-            d = stepper.damper
-            rows.append(_row(d, 0.0, d.u_m, 0.0, d.force(0.0), 0, 0))
-            P_u.append(0.0)
-            P_l.append(0.0)
-    if tick_ns is not None and not input_mode and next_tick <= t_ns[-1]:
-        stepper.on_tick(next_tick)
-    return _finish(rows, stepper.damper, P_u, P_l)
+    parts: list = []
+    replay = SampleReplay(params, parts.append, settings, live=live)
+    every = max(1, len(t_ns) // 100)
+    for i in range(0, len(t_ns), every):
+        replay.feed(t_ns[i:i + every], u[i:i + every])
+        if progress is not None:
+            progress(min(1.0, (i + every) / len(t_ns)))
+    replay.finish()
+    return concat(parts)
 
 
 def force_error(t_ref: np.ndarray, F_ref: np.ndarray, t: np.ndarray, F: np.ndarray,
@@ -251,29 +313,64 @@ class Summary:
     E_max: dict
 
 
+class SummaryAccumulator:
+    """The :class:`Summary` of a run taken in parts (:class:`SampleReplay`), in O(1) memory."""
+
+    _LABELS = ((PROJ_CLOSED, 'closed (t=0)'), (PROJ_OPEN, 'open (t=min R)'))
+
+    def __init__(self) -> None:
+        self.rows = 0
+        self.F_min = math.inf
+        self.F_max = -math.inf
+        self.E_max = {'u': -math.inf, 'l': -math.inf}
+        self.counts = {(s, label): 0 for s in ('u', 'l') for _, label in self._LABELS}
+        self.first: dict = {key: None for key in self.counts}
+        self.res = {'u': 0.0, 'l': 0.0}
+        self._projected = {'u': False, 'l': False}
+
+    def add(self, part: Run) -> None:
+        """Take the rows of ``part`` into the figures."""
+        if not len(part):
+            return
+        t = part['t']
+        self.rows += len(part)
+        self.F_min = min(self.F_min, float(np.min(part['F_d'])))
+        self.F_max = max(self.F_max, float(np.max(part['F_d'])))
+        for side in ('u', 'l'):
+            self.E_max[side] = max(self.E_max[side], float(np.max(part[f'E_{side}'])))
+            proj = part[f'proj_{side}']
+            for code, label in self._LABELS:
+                hits = np.flatnonzero(proj == code)
+                self.counts[(side, label)] += int(hits.size)
+                if hits.size and self.first[(side, label)] is None:
+                    self.first[(side, label)] = float(t[hits[0]])
+            if not self._projected[side]:  # the residual before the first projection of a side
+                any_hit = np.flatnonzero(proj != 0)
+                stop = int(any_hit[0]) if any_hit.size else len(t)
+                if stop:
+                    self.res[side] = max(self.res[side],
+                                         float(np.max(np.abs(part[f'res_{side}'][:stop]))))
+                self._projected[side] = bool(any_hit.size)
+
+    def result(self, damper: Damper) -> Summary:
+        """Return the figures of the rows taken, with the final stepper's ``damper``."""
+        return Summary(
+            steps=self.rows - 1,
+            F_min=self.F_min,
+            F_max=self.F_max,
+            proj_counts=dict(self.counts),
+            proj_first_t=dict(self.first),
+            max_res_before_proj=dict(self.res),
+            lock_steps=damper.lock_steps,
+            E_max=dict(self.E_max),
+        )
+
+
 def summarize(run: Run) -> Summary:
-    d = run.damper
-    t = run['t']
-    counts, first, res = {}, {}, {}
-    for side in ('u', 'l'):
-        proj = run[f'proj_{side}']
-        for code, label in ((PROJ_CLOSED, 'closed (t=0)'), (PROJ_OPEN, 'open (t=min R)')):
-            hits = np.flatnonzero(proj == code)
-            counts[(side, label)] = int(hits.size)
-            first[(side, label)] = float(t[hits[0]]) if hits.size else None
-        any_hit = np.flatnonzero(proj != 0)
-        stop = int(any_hit[0]) if any_hit.size else len(t)
-        res[side] = float(np.max(np.abs(run[f'res_{side}'][:stop]))) if stop else 0.0
-    return Summary(
-        steps=len(t) - 1,
-        F_min=float(np.min(run['F_d'])),
-        F_max=float(np.max(run['F_d'])),
-        proj_counts=counts,
-        proj_first_t=first,
-        max_res_before_proj=res,
-        lock_steps=d.lock_steps,
-        E_max={s: float(np.max(run[f'E_{s}'])) for s in ('u', 'l')},
-    )
+    """Return the :class:`Summary` of a whole run."""
+    acc = SummaryAccumulator()
+    acc.add(run)
+    return acc.result(run.damper)
 
 
 #: Columns of a parameter-grid summary, after the grid's own parameter columns.

@@ -30,7 +30,9 @@ row or parameter; no traceback and no partial output file).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import itertools
 import math
 import sys
 import time
@@ -38,7 +40,7 @@ from typing import Any, NamedTuple, Optional, Sequence
 
 import numpy as np
 
-from .bags import is_bag, read_bag, write_bag
+from .bags import BagStream, BagWriter, CHUNK_MESSAGES, is_bag
 from .common import (
     add_node_argument, atomic, entry_point, InputError, load_values, parse_set, save_figure,
     summary,
@@ -46,7 +48,9 @@ from .common import (
 from ..core.cases import CASES
 from ..core.files import input_problem
 from ..core.params import ModelParams, NodeSettings, SPECS
-from ..core.simulate import COLUMNS, Run, run_function, run_samples, summarize
+from ..core.simulate import (
+    COLUMNS, Run, run_function, SampleReplay, Summary, SummaryAccumulator,
+)
 
 __all__ = ['main', 'read_input_csv', 'write_csv']
 
@@ -112,16 +116,24 @@ def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ts), np.array(us)
 
 
+#: The CSV format of a run's columns: every digit of the doubles, the projection codes as ints.
+_CSV_FORMAT = ['%.17g'] * (len(COLUMNS) - 2) + ['%d', '%d']
+
+
 def write_csv(run: Run, path: str) -> None:
     """Write every column of :data:`COLUMNS` to ``path`` (atomically: all or nothing)."""
     with atomic(path) as tmp:
         arr = np.column_stack([run[c] for c in COLUMNS])
-        fmt = ['%.17g'] * (len(COLUMNS) - 2) + ['%d', '%d']
-        np.savetxt(tmp, arr, delimiter=',', header=','.join(COLUMNS), comments='', fmt=fmt)
+        np.savetxt(tmp, arr, delimiter=',', header=','.join(COLUMNS), comments='',
+                   fmt=_CSV_FORMAT)
 
 
-def write_plot(run: Run, path: str, title: str) -> None:
-    """Plot F_d against t and v_m, the energies and the gaps against t (Figures 8-11)."""
+def write_plot(run, path: str, title: str) -> None:
+    """
+    Plot F_d against t and v_m, the energies and the gaps against t (Figures 8-11).
+
+    ``run``: a :class:`Run` or a mapping of its columns ``t, v_m, F_d, E_u, E_l, t_u, t_l``.
+    """
     import matplotlib  # noqa: PLC0415 - plots are optional
 
     matplotlib.use('Agg')
@@ -248,12 +260,11 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _format_summary(run: Run, label: str, elapsed: float) -> str:
-    s = summarize(run)
+def _format_summary(s: Summary, params: ModelParams, label: str, elapsed: float) -> str:
     side_name = {'u': 'upper', 'l': 'lower'}
     lines = [
         f'damper_sim: {label}',
-        f'  steps: {s.steps} of dt = {run.damper.coef.dt:g} s in {elapsed:.2f} s wall',
+        f'  steps: {s.steps} of dt = {params.dt_ns * 1e-9:g} s in {elapsed:.2f} s wall',
         f'  F_d range: [{s.F_min:.6g}, {s.F_max:.6g}] N',
         f"  max energy: E_u = {s.E_max['u']:.6g} J, E_l = {s.E_max['l']:.6g} J",
     ]
@@ -288,8 +299,6 @@ def _parse_grid(items: Sequence[str]) -> dict[str, list]:
 
 
 def _run_grid_cli(args, values: dict, path: str, case, label: str) -> int:
-    import itertools  # noqa: PLC0415
-
     from ..core.simulate import GRID_COLUMNS, run_grid  # noqa: PLC0415
 
     grid = _parse_grid(args.grid)
@@ -365,7 +374,7 @@ def _write_grid_plot(run, names, combos, path: str, title: str) -> None:
 
 
 class _Input(NamedTuple):
-    """What a run is fed: a case, or samples (from a bag or a CSV), and its label."""
+    """What a run is fed: a case, samples of a CSV, or a bag (read as the run goes), its label."""
 
     case: Any
     ts: Any
@@ -386,29 +395,133 @@ def _input(args: argparse.Namespace, values: dict) -> _Input:
         return _Input(case, None, None, None,
                       f'Case {case.number}, {case.title}, T = {case.T:g} s')
     if is_bag(args.input):
-        bag = read_bag(args.input, args.topic, args.joint)
-        ts = (bag.t_ns - bag.t_ns[0]) * 1e-9
-        return _Input(None, ts, bag.u, bag, f'replay of {args.input} {bag.topic} '
-                      f'({bag.msgtype}, {len(ts)} samples, {ts[-1]:g} s)')
+        return _Input(None, None, None, BagStream(args.input, args.topic, args.joint), '')
     ts, us = read_input_csv(args.input)
     return _Input(None, ts, us, None,
                   f'replay of {args.input} ({len(ts)} samples, {ts[-1] - ts[0]:g} s)')
 
 
-def _write_outputs(args: argparse.Namespace, run: Run, feed: _Input, params: ModelParams,
-                   values: dict) -> None:
-    """Write --out, --plot and --out-bag (the bag at the node's output rate, publish_rate)."""
-    if args.out:
-        write_csv(run, args.out)
-    if args.plot:
-        write_plot(run, args.plot, feed.label)
-    if args.out_bag:
-        k = max(1, round(NodeSettings.from_mapping(values).tick_ns / params.dt_ns))
-        rows = slice(0, len(run), k)
-        t_out = feed.bag.t_ns[0] + np.round(run['t'][rows] * 1e9).astype(np.int64)  # ns, exact
-        write_bag(args.out_bag, feed.bag.storage, t_out,
-                  {'/force': run['F_d'][rows], '/energy/upper': run['E_u'][rows],
-                   '/energy/lower': run['E_l'][rows]})
+#: The most rows ``--plot`` keeps: every s-th step, s doubling as the run grows, so a
+#: replay of any length plots in bounded memory; 2^17 points are over 100 per pixel
+#: column of the figure.  The summary's figures use every step.
+MAX_PLOT_ROWS = 2 ** 17
+_PLOT_COLUMNS = ('t', 'v_m', 'F_d', 'E_u', 'E_l', 't_u', 't_l')
+
+
+class _PlotRows:
+    """The rows of a run kept for ``--plot``: every ``stride``-th step, at most MAX_PLOT_ROWS."""
+
+    def __init__(self) -> None:
+        self.stride = 1
+        self.seen = 0
+        self.cols: dict[str, list] = {c: [] for c in _PLOT_COLUMNS}
+
+    def add(self, part: Run) -> None:
+        first = (-self.seen) % self.stride  # the first row of this part on the stride
+        for c in _PLOT_COLUMNS:
+            self.cols[c].append(part[c][first::self.stride])
+        self.seen += len(part)
+        while sum(len(a) for a in self.cols['t']) > MAX_PLOT_ROWS:
+            self.stride *= 2
+            for c in _PLOT_COLUMNS:  # kept rows are at multiples of the old stride
+                self.cols[c] = [np.concatenate(self.cols[c])[::2]]
+
+    def mapping(self) -> dict[str, np.ndarray]:
+        return {c: np.concatenate(v) for c, v in self.cols.items()}
+
+
+class _Outputs:
+    """
+    ``--out``, ``--plot`` and ``--out-bag`` written as the run goes, and the summary's figures.
+
+    Each part of a run (:class:`damper_ros.core.simulate.SampleReplay`) is appended to the
+    CSV and the bag at once, so memory does not grow with the recording.  The bag holds
+    every k-th step, k the steps per ``publish_rate`` tick (the node's output rate), at the
+    input bag's own times.  Every file appears whole at the end or not at all.
+    """
+
+    def __init__(self, args: argparse.Namespace, values: dict, params: ModelParams,
+                 storage: str = '', t0_ns: int = 0) -> None:
+        self.args = args
+        self.summary = SummaryAccumulator()
+        self.plot = _PlotRows() if args.plot else None
+        self.stack = contextlib.ExitStack()
+        self.csv = None
+        self.bag = None
+        self.rows = 0
+        self.every = max(1, round(NodeSettings.from_mapping(values).tick_ns / params.dt_ns))
+        self.storage, self.t0_ns = storage, t0_ns
+
+    def __enter__(self) -> '_Outputs':
+        with contextlib.ExitStack() as stack:
+            if self.args.out:
+                tmp = stack.enter_context(atomic(self.args.out))
+                self.csv = stack.enter_context(open(tmp, 'w'))
+                self.csv.write(','.join(COLUMNS) + '\n')
+            if self.args.out_bag:
+                self.bag = stack.enter_context(BagWriter(
+                    self.args.out_bag, self.storage, ('/force', '/energy/upper', '/energy/lower')))
+            self.stack = stack.pop_all()
+        return self
+
+    def add(self, part: Run) -> None:
+        """Append the rows of ``part``."""
+        self.summary.add(part)
+        if self.plot is not None:
+            self.plot.add(part)
+        if self.csv is not None and len(part):
+            arr = np.column_stack([part[c] for c in COLUMNS])
+            np.savetxt(self.csv, arr, delimiter=',', fmt=_CSV_FORMAT)
+        if self.bag is not None:
+            rows = slice((-self.rows) % self.every, len(part), self.every)
+            t_out = self.t0_ns + np.round(part['t'][rows] * 1e9).astype(np.int64)  # ns, exact
+            self.bag.write(t_out, {'/force': part['F_d'][rows],
+                                   '/energy/upper': part['E_u'][rows],
+                                   '/energy/lower': part['E_l'][rows]})
+        self.rows += len(part)
+
+    def __exit__(self, *exc) -> Optional[bool]:
+        return self.stack.__exit__(*exc)
+
+
+def _samples(feed: _Input, chunk: int):
+    """Yield the samples of a CSV input in parts of ``chunk``, as (int ns, m) arrays."""
+    t_ns = np.array([round(float(x) * 1e9) for x in feed.ts], dtype=np.int64)
+    for i in range(0, len(t_ns), chunk):
+        yield t_ns[i:i + chunk], feed.us[i:i + chunk]
+
+
+def _replay(args, values: dict, params: ModelParams, feed: _Input, progress) -> tuple:
+    """Replay samples of a CSV or a bag part by part into the outputs; return (summary, label)."""
+    source = feed.bag if feed.bag is not None else contextlib.nullcontext()
+    with source:
+        total = feed.bag.count if feed.bag is not None else len(feed.ts)
+        t0 = 0
+        if feed.bag is not None:
+            parts = iter(feed.bag)
+            first = next(parts)
+            t0 = int(first[0][0])
+            parts = itertools.chain([first], parts)
+        else:
+            parts = _samples(feed, CHUNK_MESSAGES)
+        with _Outputs(args, values, params, getattr(feed.bag, 'storage', ''), t0) as out:
+            replay = SampleReplay(params, out.add, NodeSettings.from_mapping(values),
+                                  live=args.live)
+            done = 0
+            for t_ns, u in parts:
+                replay.feed(t_ns, u)
+                done += len(t_ns)
+                progress(min(1.0, done / max(total, 1)))
+            replay.finish()
+            summary = out.summary.result(replay.stepper.damper)
+            label = feed.label
+            if feed.bag is not None:
+                b = feed.bag
+                label = (f'replay of {args.input} {b.topic} ({b.msgtype}, {b.read} samples, '
+                         f'{(b.last_ns - b.t0_ns) * 1e-9:g} s)')
+            if out.plot is not None:
+                write_plot(out.plot.mapping(), args.plot, label)
+    return summary, label
 
 
 def run_cli(argv: Optional[Sequence[str]] = None) -> int:
@@ -431,18 +544,20 @@ def run_cli(argv: Optional[Sequence[str]] = None) -> int:
         raise InputError(f'{path}: {exc}') from None
     progress = _Progress(enabled=not args.quiet and sys.stderr.isatty())
     start = time.monotonic()
-    case = feed.case
-    if case is not None:
+    if feed.case is not None:
+        case = feed.case
         run = run_function(params, case.u_m, case.v_m, case.T, progress=progress)
+        with _Outputs(args, values, params) as out:
+            out.add(run)
+            if out.plot is not None:
+                write_plot(run, args.plot, feed.label)
+        summary, label = out.summary.result(run.damper), feed.label
     else:
-        settings = NodeSettings.from_mapping(values)
-        run = run_samples(params, feed.ts, feed.us, progress=progress, settings=settings,
-                          live=args.live)
+        summary, label = _replay(args, values, params, feed, progress)
     progress.close()
     elapsed = time.monotonic() - start
-    _write_outputs(args, run, feed, params, values)
     if not args.quiet:
-        print(_format_summary(run, feed.label, elapsed))
+        print(_format_summary(summary, params, label, elapsed))
         for what, where in (('csv', args.out), ('plot', args.plot), ('bag', args.out_bag)):
             if where:
                 print(f'  wrote {what}: {where}')
