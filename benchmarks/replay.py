@@ -120,6 +120,6 @@ def bench_replay(quick: bool) -> Table:
         'recordings up to 5 min (30 min of it would be about 7 GB).',
         f'the peer holds the whole run and writes no file: {peer:.0f} MiB for {lengths[0]} s '
         f'({peer / peaks[lengths[0]]:.2f}x the streamed run with its files); its memory grows '
-        'by about 10 MB per recorded second.',
+        "with the recording, the streamed run's does not.",
     ]
     return table

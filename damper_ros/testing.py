@@ -16,12 +16,13 @@
 """
 Test helpers: DDS isolation for launch-free tests, and a hostile bag for a reader's tests.
 
-A ROS domain id no other process on this machine holds: for the package's own tests and benchmarks, and for a rig's pytest that starts
-``damper_node`` in-process or as a process: claim an id, export it as ``ROS_DOMAIN_ID`` (or
-pass it to ``rclpy.init(domain_id=...)``), release it after.  A domain id is claimed with an
-``flock`` on ``/tmp/damper_ros_domain_<id>.lock`` and held until released, so two test or
-benchmark runs never share a domain.  Pair it with
-``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` so nothing leaves loopback.  No ROS import here.
+A ROS domain id no other process on this machine holds: for the package's own tests and
+benchmarks, and for a rig's pytest that starts ``damper_node`` in-process or as a process:
+claim an id, export it as ``ROS_DOMAIN_ID`` (or pass it to ``rclpy.init(domain_id=...)``),
+release it after.  A domain id is claimed with an ``flock`` on
+``/tmp/damper_ros_domain_<id>.lock`` and held until released, so two test or benchmark runs
+never share a domain.  Pair it with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` so nothing
+leaves loopback.  No ROS import here.
 
 :func:`write_inflating_mcap` writes a small ``.mcap`` whose one chunk inflates to any size
 (a compression bomb), to show that a bag reader refuses it without taking the memory.
