@@ -81,6 +81,7 @@ setup(
     entry_points={
         'console_scripts': [
             'damper_node = damper_ros.ros.entry:node_main',
+            'damper_managed_node = damper_ros.ros.entry:managed_main',
             'damper_rig = damper_ros.ros.rig:main',
             'damper_demo = damper_ros.tools.demo:main',
             'damper_sim = damper_ros.tools.sim:main',

@@ -16,7 +16,8 @@
 """
 A test driver for damper_node, in-process with real rclpy and DDS (no launch files).
 
-``Harness`` builds the node under test and a driver node in one Context, spins
+``Harness`` builds the node under test (``damper_node``'s class, or the managed one) and a
+driver node in one Context, spins
 a SingleThreadedExecutor with deadlines (never a bare sleep), publishes
 ``displacement`` and ``/clock`` and records everything the node publishes.
 """
@@ -50,6 +51,7 @@ class Harness:
         driver_ns: str = '',
         topics: Optional[dict] = None,
         executor: str = 'single_threaded',
+        node_class: type = DamperNode,
     ) -> None:
         self.context = context
         # the node is built for the executor that spins it (its input path depends on it)
@@ -58,7 +60,7 @@ class Harness:
         if sim_time:
             params.append(Parameter('use_sim_time', value=True))
         cli = ['--ros-args'] + sum((['-r', r] for r in (remaps or [])), []) if remaps else None
-        self.node = DamperNode(
+        self.node = node_class(
             context=context, parameter_overrides=params, namespace=namespace, cli_args=cli
         )
         self.driver = Node('test_driver', context=context, namespace=driver_ns)

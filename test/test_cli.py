@@ -43,7 +43,7 @@ pytestmark = pytest.mark.slow
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = os.path.join(ROOT, 'README.md')
 #: Console scripts that run until Ctrl-C: the README's lines of them run side by side.
-LONG_RUNNING = ('damper_node', 'damper_rig', 'damper_watch')
+LONG_RUNNING = ('damper_node', 'damper_managed_node', 'damper_rig', 'damper_watch')
 #: A scratch folder's inputs for the README's lines: the design the peak curve is made of.
 TRUE_C_D, TRUE_K_U = 0.6, 30000.0
 
@@ -194,7 +194,8 @@ def _parsers():
 
 def test_every_option_says_what_it_is_and_its_default():
     parsers = _parsers()
-    assert set(parsers) == set(console_scripts()) - {'damper_node'}, sorted(parsers)
+    assert set(parsers) == set(console_scripts()) - {'damper_node', 'damper_managed_node'}, \
+        sorted(parsers)
     for name, ap in parsers.items():
         for action in ap._actions:
             if isinstance(action, argparse._HelpAction):

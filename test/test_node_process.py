@@ -299,3 +299,50 @@ def test_the_rig_stops_on_sigint_without_a_rosout_error(domain_id):
     _, err = proc.communicate(timeout=20)
     assert proc.returncode == 0 and 'Traceback' not in err, err
     assert 'Failed to publish log message' not in err and 'stopped:' in err, err
+
+
+def _lifecycle(peer, transition):
+    """Call /damper_node/change_state over DDS (as ``ros2 lifecycle set`` does); its success."""
+    from lifecycle_msgs.msg import Transition  # noqa: PLC0415
+    from lifecycle_msgs.srv import ChangeState  # noqa: PLC0415
+
+    client = peer.node.create_client(ChangeState, '/damper_node/change_state')
+    peer.spin_until(client.service_is_ready, 20.0, 'the lifecycle service')
+    future = client.call_async(ChangeState.Request(transition=Transition(label=transition)))
+    peer.spin_until(future.done, 10.0, f'the {transition} transition')
+    peer.node.destroy_client(client)
+    return future.result().success
+
+
+def test_the_managed_node_of_the_readme_configures_activates_and_streams(context, tmp_path):
+    """``damper_managed_node`` as the README prints it, brought up over DDS, then SIGINT."""
+    from test_cli import readme_commands  # noqa: PLC0415
+
+    words = next(w for w in readme_commands() if w[0] == 'damper_managed_node')
+    os.makedirs(tmp_path / 'config')
+    with open(CONFIG) as src, open(tmp_path / 'config' / 'damper.yaml', 'w') as dst:
+        dst.write(src.read())
+    proc = subprocess.Popen(tool_command(words[0]) + words[1:], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    peer = Peer(context)
+    try:
+        # unconfigured: no force publisher, no input
+        assert _lifecycle(peer, 'configure')
+        peer.spin_until(lambda: peer.node.count_publishers('force') >= 1, 10.0, 'force pub')
+        assert peer.pub.get_subscription_count() == 0  # inactive: no input yet
+        assert _lifecycle(peer, 'activate')
+        peer.spin_until(lambda: peer.pub.get_subscription_count() >= 1, 10.0, 'the input')
+        t0 = time.monotonic()
+        while len(peer.force) < 100:
+            assert time.monotonic() - t0 < 20.0, 'no force stream'
+            peer.pub.publish(Float64(data=0.002 * (time.monotonic() - t0)))
+            peer.executor.spin_once(timeout_sec=0.002)
+        assert peer.force[-1] > 0.0 and all(abs(F) < 1e4 for F in peer.force)
+        assert _lifecycle(peer, 'deactivate')
+        peer.spin_until(lambda: peer.pub.get_subscription_count() == 0, 10.0, 'input gone')
+    finally:
+        peer.destroy()
+        code, took, out, err = stop(proc, signal.SIGINT)
+    assert code == 0 and 'Traceback' not in err, err
+    for step in ('configure', 'activate', 'deactivate'):
+        assert f'lifecycle: {step}' in err, err[-2000:]

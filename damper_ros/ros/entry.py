@@ -38,7 +38,8 @@ from typing import Any, Optional
 
 from ..core.params import default_parameter_file, SPECS
 
-__all__ = ['finish', 'HANDLERS_LINE', 'main', 'node_main', 'StopRequest', 'usage']
+__all__ = ['finish', 'HANDLERS_LINE', 'main', 'managed_main', 'node_main', 'StopRequest',
+           'usage']
 
 #: The line ``damper_node`` writes with ``DAMPER_ROS_ANNOUNCE_HANDLERS=1`` once its handlers
 #: are installed.
@@ -78,14 +79,20 @@ def finish(node: Any, stop: StopRequest) -> None:
     stop.restore()
 
 
-def usage() -> str:
+def usage(managed: bool = False) -> str:
     """Return the command's usage: ROS arguments, the parameter file, the parameters, the docs."""
     settings = ', '.join(spec.name for spec in SPECS.values() if spec.group == 'node')
+    name = 'damper_managed_node' if managed else 'damper_node'
+    lifecycle = (
+        'A managed (lifecycle) node: it starts unconfigured and follows its transitions:\n'
+        'ros2 lifecycle set /damper_node configure (reads and checks the parameters, builds\n'
+        'the model), activate (subscribes and publishes), deactivate (stops, keeps the model),\n'
+        'cleanup, shutdown.\n\n') if managed else ''
     return (
-        'usage: damper_node [-h] [--ros-args [--params-file FILE] [-p NAME:=VALUE] '
+        f'usage: {name} [-h] [--ros-args [--params-file FILE] [-p NAME:=VALUE] '
         '[-r FROM:=TO] ...]\n\n'
-        'Every ROS argument goes after --ros-args: damper_node --ros-args --params-file '
-        'my.yaml\n\n'
+        f'Every ROS argument goes after --ros-args: {name} --ros-args --params-file '
+        'my.yaml\n\n' + lifecycle +
         'The sub-piston oil damper (Watanabe & Yoshikawa 2024) as a live force source: it '
         "subscribes 'displacement'\n(std_msgs/Float64, m; input_type:=joint_state: "
         "'joint_states', sensor_msgs/JointState) and publishes 'force'\n(N), 'energy/upper', "
@@ -103,17 +110,20 @@ def usage() -> str:
     )
 
 
-def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None) -> int:
+def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None,
+         managed: bool = False) -> int:
     """
     ``damper_node [--ros-args ...]``: run until Ctrl-C or SIGTERM (exit 0); ``-h``: usage.
 
     Exit 1 with one line on a parameter file that cannot be used or parameters out of range.
     ``stop``: the stop request the console script installed before its imports.
+    ``managed``: ``damper_managed_node``, which waits for its lifecycle transitions (a
+    parameter problem then fails ``configure``, and the process runs on).
     """
     argv = sys.argv if args is None else list(args)
     own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
     if '-h' in own or '--help' in own:
-        print(usage())
+        print(usage(managed))
         return 0
     stop = stop or StopRequest()  # first: a signal during start-up is honoured too
     # after the handlers: rclpy's import takes a while
@@ -123,6 +133,7 @@ def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None) -
 
     from . import participant  # noqa: PLC0415
     from ._rclpy_compat import RCLError  # noqa: PLC0415
+    from .managed import DamperManagedNode  # noqa: PLC0415
     from .node import DamperNode  # noqa: PLC0415
     from .parameters import (  # noqa: PLC0415
         argument_error, check_parameter_files, first_line, loaded_text, override_warnings,
@@ -148,18 +159,20 @@ def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None) -
             rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         except RCLError as exc:  # the arguments rcl refuses (ours have been checked)
             raise ParameterStartupError(first_line(exc)) from None
-        node = DamperNode()
+        node = DamperManagedNode() if managed else DamperNode()
         node.get_logger().info(participant_note)
         node.get_logger().info(loaded_text(files, argv))
         unknown = (section_warnings(files, node.get_fully_qualified_name())
                    + override_warnings(argv))
-        if unknown and node.stepper.settings.strict_parameters:
+        if managed:  # checked by the configure transition
+            node.unknown = unknown
+        elif unknown and node.stepper.settings.strict_parameters:
             first = unknown[0].replace(' (ignored)', '')
             raise ParameterStartupError(f'{first} (strict_parameters is true)')
         for note in unknown:
             node.get_logger().warning(note)
         if not stop.requested:
-            spin(node, stop, node.stepper.settings.executor)
+            spin(node, stop, node.executor_name)
     except ParameterStartupError as exc:
         print(f'damper_node: error: invalid parameters: {exc}', file=sys.stderr)
         status = 1
@@ -176,6 +189,12 @@ def node_main() -> int:
     if os.environ.get('DAMPER_ROS_ANNOUNCE_HANDLERS') == '1':
         print(HANDLERS_LINE, file=sys.stderr, flush=True)
     return main(stop=stop)
+
+
+def managed_main() -> int:
+    """``damper_managed_node``: the lifecycle node, brought up by ``ros2 lifecycle set``."""
+    stop = StopRequest()
+    return main(stop=stop, managed=True)
 
 
 if __name__ == '__main__':

@@ -83,6 +83,26 @@ class DamperNode(Node):
             super().__init__(node_name, **kwargs)
         except ParameterException as exc:  # e.g. use_sim_time of the wrong type
             raise ParameterStartupError(first_line(exc)) from None
+        self.reader = self.sub = self.wake = self.timer = self.diag_timer = None
+        self.watchdog = self.stepper = None
+        if self.AUTOSTART:
+            self.configure()
+            self.start()
+
+    #: Configure and start in ``__init__`` (the managed node waits for its transitions).
+    AUTOSTART = True
+
+    @property
+    def executor_name(self) -> str:
+        """Return the executor that spins the node (main() builds it; the input path is its)."""
+        return self.stepper.settings.executor
+
+    def _output(self, msg_type: Any, topic: str, **kwargs: Any) -> Any:
+        """Create an output publisher, depth 10 (the managed node's are lifecycle publishers)."""
+        return self.create_publisher(msg_type, topic, 10, **kwargs)
+
+    def configure(self) -> None:
+        """Declare and check the parameters, build the model, the outputs and ``~/reset``."""
         # every event line through a rate limit: no peer can drive the log (see eventlog.py)
         self.events = EventLog(self._log_event, time.monotonic)
         self.parameters = ParameterBinding(self, self._apply, self.events, time.monotonic)
@@ -95,10 +115,38 @@ class DamperNode(Node):
         self._last_diag_ns: Optional[int] = None
         self.diagnostics_published = 0
         self._joint = settings.input_type == 'joint_state'
+        self.pub_force = self._output(Float64, 'force')
+        self.pub_e_u = self._output(Float64, 'energy/upper')
+        self.pub_e_l = self._output(Float64, 'energy/lower')
+        # without rclpy's default QoS-event handlers: each one is a waitable that the
+        # SingleThreadedExecutor visits on every spin
+        self.pub_diag = self._output(
+            DiagnosticArray, '/diagnostics',
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        self.srv_reset = self.create_service(Trigger, '~/reset', self._on_reset)
+        self._msg_force, self._msg_e_u, self._msg_e_l = Float64(), Float64(), Float64()
+        self.pub_wrench = self.pub_effort = None
+        if settings.wrench_topic:
+            self.pub_wrench = self._output(WrenchStamped, settings.wrench_topic)
+            self._msg_wrench = WrenchStamped()
+            self._msg_wrench.header.frame_id = settings.wrench_frame
+        if settings.effort_topic:
+            self.pub_effort = self._output(Float64MultiArray, settings.effort_topic)
+            self._msg_effort = Float64MultiArray(data=[0.0])
+        self.schedule = DiagnosticsSchedule(settings.diagnostics_period)
+        # with sim time, a watchdog on the steady clock: without /clock nothing else runs
+        self.clock_watchdog = ClockWatchdog(self.events)
+        self.get_logger().info(
+            f'damper model ready: dt = {params.dt:g} s, publish_rate = '
+            f'{settings.publish_rate:g} Hz')
+
+    def start(self) -> None:
+        """Subscribe the input and start the timers: from now on the model steps and publishes."""
+        settings = self.stepper.settings
         msg_type, topic = (JointState, 'joint_states') if self._joint else (Float64,
                                                                             'displacement')
         input_mode, qos = self.stepper.input_mode, _input_qos(settings)
-        if input_mode and settings.executor == 'single_threaded':
+        if input_mode and self.executor_name == 'single_threaded':
             # this executor hands each message with its info as it arrives
             self.reader = None
             self.sub = self.create_subscription(msg_type, topic, self._on_message, qos)
@@ -108,28 +156,9 @@ class DamperNode(Node):
             # message info): see reader.py
             self.reader = self.sub = Reader(self, msg_type, topic, qos)
         self.graph = GraphCheck(self, self.sub.topic_name, settings)
-        self.pub_force = self.create_publisher(Float64, 'force', 10)
-        self.pub_e_u = self.create_publisher(Float64, 'energy/upper', 10)
-        self.pub_e_l = self.create_publisher(Float64, 'energy/lower', 10)
-        # without rclpy's default QoS-event handlers: each one is a waitable that the
-        # SingleThreadedExecutor visits on every spin
-        self.pub_diag = self.create_publisher(
-            DiagnosticArray, '/diagnostics', 10,
-            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-        self.srv_reset = self.create_service(Trigger, '~/reset', self._on_reset)
-        self._msg_force, self._msg_e_u, self._msg_e_l = Float64(), Float64(), Float64()
-        self.pub_wrench = self.pub_effort = None
-        if settings.wrench_topic:
-            self.pub_wrench = self.create_publisher(WrenchStamped, settings.wrench_topic, 10)
-            self._msg_wrench = WrenchStamped()
-            self._msg_wrench.header.frame_id = settings.wrench_frame
-        if settings.effort_topic:
-            self.pub_effort = self.create_publisher(Float64MultiArray, settings.effort_topic, 10)
-            self._msg_effort = Float64MultiArray(data=[0.0])
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # timer mode: a tick at publish_rate steps and publishes (and sends the diagnostics:
         # one timer less in the executor's wait set); input mode: every sample does
-        self.wake = self.diag_timer = None
         if not input_mode:
             self.timer = self.create_timer(settings.tick_ns * 1e-9, self._on_tick)
         else:
@@ -146,14 +175,23 @@ class DamperNode(Node):
             self.timer = self.create_timer(WAKE_POLL_S, self._on_poll, clock=steady)
             self.diag_timer = self.create_timer(settings.diagnostics_period,
                                                 self._publish_diagnostics)
-        self.schedule = DiagnosticsSchedule(settings.diagnostics_period)
-        # with sim time, a watchdog on the steady clock: without /clock nothing else runs
-        self.clock_watchdog = ClockWatchdog(self.events)
         self.watchdog = (self.create_timer(settings.diagnostics_period, self._check_clock,
                                            clock=steady) if self.parameters.sim_time else None)
-        self.get_logger().info(
-            f'damper model ready: dt = {params.dt:g} s, publish_rate = '
-            f"{settings.publish_rate:g} Hz, waiting for '{self.sub.topic_name}'")
+        self.get_logger().info(f"stepping: waiting for '{self.sub.topic_name}'")
+
+    def stop(self) -> None:
+        """Stop the timers and the input: nothing steps or publishes, the model is kept."""
+        for timer in (self.timer, self.diag_timer, self.watchdog):
+            if timer is not None:
+                self.destroy_timer(timer)
+        if self.wake is not None:
+            self.destroy_subscription(self.wake)
+        if self.reader is not None:
+            self.reader.destroy()
+        elif self.sub is not None:
+            self.destroy_subscription(self.sub)
+        self.reader = self.sub = self.wake = self.timer = self.diag_timer = None
+        self.watchdog = None
 
     def _apply(self, values: dict, model_changed: bool) -> None:
         self.stepper.update_settings(NodeSettings.from_mapping(values))
@@ -231,10 +269,8 @@ class DamperNode(Node):
             self.pub_effort.publish(self._msg_effort)
 
     def destroy_node(self) -> None:
-        """Destroy the reader (not the node's own entity), then the node."""
-        if self.reader is not None:
-            self.reader.destroy()
-            self.reader = None
+        """Stop (the reader is not the node's own entity), then destroy the node."""
+        self.stop()
         super().destroy_node()
 
     # -- service and diagnostics -----------------------------------------------------

@@ -138,9 +138,18 @@ class ParameterBinding:
         self._restoring = False
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
+        try:
+            self._declare()
+        except ParameterStartupError:
+            self.release()  # a managed node configures again with a binding of its own
+            raise
+
+    def _declare(self) -> None:
         for spec in SPECS.values():
+            if self.node.has_parameter(spec.name):  # a managed node configured before
+                continue
             try:
-                node.declare_parameter(spec.name, spec.default, descriptor(spec))
+                self.node.declare_parameter(spec.name, spec.default, descriptor(spec))
             except ParameterException as exc:  # refused by _on_set, or by rclpy (type, range)
                 raise ParameterStartupError(
                     self._refusal
@@ -158,7 +167,17 @@ class ParameterBinding:
         # load sets one at a time)
         self.pending = PendingParameters(values)
         self.in_force = dict(values)
-        self.sim_time = bool(node.get_parameter('use_sim_time').value)
+        self.sim_time = bool(self.node.get_parameter('use_sim_time').value)
+
+    def release(self) -> None:
+        """
+        Drop the callbacks (a managed node's cleanup); the parameters stay declared.
+
+        ROS 2 cannot undeclare a read-only parameter, so a binding made again (the next
+        ``configure``) takes the declared parameters' current values and declares the rest.
+        """
+        self.node.remove_on_set_parameters_callback(self._on_set)
+        self.node.remove_post_set_parameters_callback(self._post_set)
 
     def values(self) -> dict[str, Any]:
         """Return the node's values of every damper_ros parameter."""
