@@ -63,6 +63,29 @@ if shutil.which('cc') or shutil.which('gcc'):
     os.environ.setdefault('DAMPER_ROS_REQUIRE_KERNEL', '1')
 
 
+def pytest_addoption(parser):
+    """``--long``: run the tests marked ``long`` too (scripts/test.sh, the README's command)."""
+    parser.addoption('--long', action='store_true',
+                     help='run the long end-to-end tests too (marked long; scripts/test.sh does)')
+
+
+def pytest_collection_modifyitems(config, items):
+    """
+    Skip the tests marked ``long`` without ``--long``: the inner loop and ``colcon test``.
+
+    They are the end-to-end runs of many seconds each (the README's lines, the replay memory,
+    the fault scenarios of several processes, the Dask sweeps); ``bash scripts/test.sh``
+    runs them, and ``colcon test --pytest-args --long`` does under colcon.  Each skip is
+    reported with this reason.
+    """
+    if config.getoption('--long'):
+        return
+    skip = pytest.mark.skip(reason='long: run with pytest --long (scripts/test.sh does)')
+    for item in items:
+        if 'long' in item.keywords:
+            item.add_marker(skip)
+
+
 def pytest_report_header(config):
     """Name the damper_ros under test and its backend (the first lines of every run)."""
     import damper_ros  # noqa: PLC0415

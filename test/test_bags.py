@@ -245,6 +245,7 @@ def _recording(path, seconds):
             w.write(conn, T0 + k * 1_000_000, STORE.serialize_cdr(F64(data=u), name))
 
 
+@pytest.mark.long
 def test_replay_memory_does_not_grow_with_the_recording(tmp_path):
     """--out and --out-bag of a 10 s and a 40 s recording: the same peak memory (streamed)."""
     peak = {}

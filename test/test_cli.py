@@ -107,6 +107,7 @@ def _check_modes(path):
         assert os.stat(p).st_mode & 0o777 == 0o644, (p, oct(os.stat(p).st_mode))
 
 
+@pytest.mark.long
 def test_the_readme_lines_run_as_printed(tmp_path, domain_id):
     lines = readme_commands()
     assert {w[0] for w in lines} >= set(console_scripts()) - {'damper_demo'}, lines

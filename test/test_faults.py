@@ -88,9 +88,11 @@ class Watcher:
             self.executor.spin_once(timeout_sec=0.01)
 
     def spin_until(self, cond, timeout, what):
+        """Spin until ``cond()``; ``what`` (a string, or a function of one) names it on timeout."""
         end = time.monotonic() + timeout
         while not cond():
-            assert time.monotonic() < end, f'timed out waiting for {what}'
+            assert time.monotonic() < end, \
+                f'timed out waiting for {what() if callable(what) else what}'
             self.executor.spin_once(timeout_sec=0.01)
 
     def stream(self, values, rate=1000.0):
@@ -200,6 +202,7 @@ def test_non_finite_huge_and_jumping_samples(setup):
     assert proc.poll() is None
 
 
+@pytest.mark.long
 def test_duplicates_bursts_and_20k_per_second(setup):
     proc, w = setup()
     w.stream([0.0] * 100)
@@ -226,7 +229,8 @@ def test_duplicates_bursts_and_20k_per_second(setup):
         seen = [int(d[2]['samples_received']) for d in w.diags[-4:]]
         return len(seen) == 4 and (seen[-1] >= sent or len(set(seen)) == 1)
 
-    w.spin_until(settled, 20.0, 'the counts to settle')
+    w.spin_until(settled, 20.0, lambda: 'the counts to settle; received, lost per diagnostics: '
+                 + str([(d[2]['samples_received'], d[2]['samples_lost']) for d in w.diags[-8:]]))
     # one more sample: a sample dropped at the end of a stream shows as a gap in the sequence
     # numbers only once a later one arrives
     w.pub.publish(Float64(data=fast[-1]))
@@ -246,6 +250,7 @@ def test_duplicates_bursts_and_20k_per_second(setup):
     assert w.all_finite() and max(abs(F) for F in w.outputs['force']) < 2e4
 
 
+@pytest.mark.long
 def test_publisher_dies_comes_back_and_two_publishers(setup):
     proc, w = setup()
     env = dict(os.environ)
@@ -429,6 +434,7 @@ def test_a_reset_flood_with_nobody_reading_the_log_does_not_freeze_the_node(setu
     assert proc.poll() is None
 
 
+@pytest.mark.long
 def test_a_huge_parameter_file_is_refused_at_once(setup, tmp_path):
     """100k keys would keep rcl parsing for many seconds, deaf to signals: refused first."""
     big = tmp_path / 'big.yaml'

@@ -159,6 +159,7 @@ def test_fit_refuses_what_it_cannot_fit():
         fit(BASE, ['C_d', 'K_u'], peak_model(PROG), np.ones(2), np.ones(2))
 
 
+@pytest.mark.long
 def test_cli_dyno_points_to_a_parameter_file_the_node_loads(tmp_path):
     truth = tmp_path / 'truth.yaml'
     truth.write_text('damper_node:\n  ros__parameters:\n    rho: 835.0\n    C_d: 0.75\n'

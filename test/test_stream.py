@@ -430,6 +430,37 @@ def test_joint_states_without_the_joint_mismatched_or_unstamped_are_rejected_and
     assert only.on_joint_state(['a', 'b'], [0.2, 0.3], T0 + MS, T0)[0] is Verdict.NO_JOINT
 
 
+class _CountingNames(list):
+    """A JointState ``name`` list that counts how many entries are read."""
+
+    reads = 0
+
+    def __getitem__(self, i):
+        _CountingNames.reads += 1
+        return super().__getitem__(i)
+
+    def __iter__(self):
+        for i in range(len(self)):
+            yield self[i]
+
+
+def test_a_10k_joint_message_costs_one_lookup_after_its_layout_is_known():
+    """The joint's index is kept per layout: the first message is searched, the rest read once."""
+    names = _CountingNames(f'j{k}' for k in range(10_000))
+    st = LiveStepper(ModelParams(), NodeSettings(input_type='joint_state', joint_name='j7777'))
+    positions = np.zeros(10_000)
+    _CountingNames.reads = 0
+    assert st.on_joint_state(names, positions, T0, T0)[0] is Verdict.ACCEPTED
+    first = _CountingNames.reads
+    assert first >= 10_000  # searched in full: a duplicate would be found
+    for k in range(1, 101):
+        positions[7777] = 1e-5 * k
+        assert st.on_joint_state(names, positions, T0 + k * MS, T0 + k * MS)[0] \
+            is Verdict.ACCEPTED
+    assert _CountingNames.reads - first == 100  # one comparison per message
+    assert st.latest == (T0 + 100 * MS, 1e-3)
+
+
 def test_sequence_gaps_are_counted_for_the_owner_and_reported():
     from damper_ros.core.stamps import WriterStreams  # noqa: PLC0415
 

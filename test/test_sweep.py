@@ -51,6 +51,7 @@ def test_chunk_rows_equal_single_dyno_runs():
         assert out[cols.index('knee_ext')] == r.knee('ext')
 
 
+@pytest.mark.long
 def test_dask_run_equals_the_single_process_run(tmp_path):
     one = tmp_path / 'one.csv'
     two = tmp_path / 'two.parquet'
@@ -69,6 +70,7 @@ def test_dask_run_equals_the_single_process_run(tmp_path):
     assert np.all(np.isfinite(a))
 
 
+@pytest.mark.long
 def test_a_restart_computes_only_the_missing_chunks(tmp_path):
     out = tmp_path / 's.csv'
     r = subprocess.run(SWEEP + ['--workers', '0', '--out', str(out)], capture_output=True,
@@ -111,6 +113,7 @@ def test_bad_sweeps_exit_2(tmp_path, args, match):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.long
 def test_an_existing_scheduler(tmp_path):
     """``--scheduler ADDRESS``: the chunks run on a cluster the sweep did not start."""
     from dask.distributed import LocalCluster  # noqa: PLC0415
