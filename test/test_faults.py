@@ -229,14 +229,17 @@ def test_duplicates_bursts_and_20k_per_second(setup):
         seen = [int(d[2]['samples_received']) for d in w.diags[-4:]]
         return len(seen) == 4 and (seen[-1] >= sent or len(set(seen)) == 1)
 
-    w.spin_until(settled, 20.0, lambda: 'the counts to settle; received, lost per diagnostics: '
+    # with a core busy the node's count can creep up for tens of seconds after the stream
+    # (seen: 2656 -> 4160 received in 7 s, none lost: samples still in transit, in reliable
+    # DDS's repair or the node's queue), so the deadline is long; the counts must still add up
+    w.spin_until(settled, 90.0, lambda: 'the counts to settle; received, lost per diagnostics: '
                  + str([(d[2]['samples_received'], d[2]['samples_lost']) for d in w.diags[-8:]]))
     # one more sample: a sample dropped at the end of a stream shows as a gap in the sequence
     # numbers only once a later one arrives
     w.pub.publish(Float64(data=fast[-1]))
     sent += 1
     w.spin_until(lambda: counts()['samples_received'] + counts()['samples_lost'] >= sent
-                 and counts()['samples_held_now'] == 0, 10.0, 'the last sample')
+                 and counts()['samples_held_now'] == 0, 30.0, 'the last sample')
     c = counts()
     rejected = sum(v for k, v in c.items() if k.startswith('rejected_'))
     # every sample published is accounted for: received (accepted, rejected by reason, or

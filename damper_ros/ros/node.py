@@ -51,8 +51,9 @@ from std_srvs.srv import Trigger
 from ._rclpy_compat import clock_now_ns
 from .diagnostics import build_status, GraphCheck, raise_to
 from .parameters import first_line, ParameterBinding, ParameterStartupError
-from .reader import Reader
+from .reader import joint_state_of, Reader
 from ..core.eventlog import EventLog
+from ..core.jointstate import JointStateReader
 from ..core.outputs import ClockWatchdog, DiagnosticsSchedule, frame, receipt_ns
 from ..core.params import ModelParams, NODE_NAME, NodeSettings
 from ..core.stream import ERROR, LiveStepper, Output, WARN
@@ -115,6 +116,7 @@ class DamperNode(Node):
         self._last_diag_ns: Optional[int] = None
         self.diagnostics_published = 0
         self._joint = settings.input_type == 'joint_state'
+        self._joint_reader = JointStateReader()  # a JointState's bytes, read in place
         self.pub_force = self._output(Float64, 'force')
         self.pub_e_u = self._output(Float64, 'energy/upper')
         self.pub_e_l = self._output(Float64, 'energy/lower')
@@ -154,7 +156,7 @@ class DamperNode(Node):
             # taken by the tick (timer mode), or when a wake-up subscription says a message is
             # there (input mode with the events executor, whose callbacks cannot take the
             # message info): see reader.py
-            self.reader = self.sub = Reader(self, msg_type, topic, qos)
+            self.reader = self.sub = Reader(self, msg_type, topic, qos, raw=self._joint)
         self.graph = GraphCheck(self, self.sub.topic_name, settings)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # timer mode: a tick at publish_rate steps and publishes (and sends the diagnostics:
@@ -220,10 +222,10 @@ class DamperNode(Node):
         receipt = receipt_ns(info['received_timestamp'], now, self.parameters.sim_time)
         source, seq = info['source_timestamp'], info['publication_sequence_number']
         if self._joint:
-            stamp = msg.header.stamp
+            js = joint_state_of(msg, self._joint_reader)
             _, outs = self.stepper.on_joint_state(
-                msg.name, msg.position, stamp.sec * 1_000_000_000 + stamp.nanosec, receipt,
-                source, seq, now, nanosec=stamp.nanosec)
+                js.name, js.position, js.sec * 1_000_000_000 + js.nanosec, receipt,
+                source, seq, now, nanosec=js.nanosec)
         else:
             _, outs = self.stepper.on_message(msg.data, receipt, source, seq, now_ns=now)
         for out in outs:

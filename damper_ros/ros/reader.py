@@ -22,6 +22,10 @@ wheels such a callback raises ``SystemError: null argument to internal routine``
 :class:`Reader` is an rcl subscription that no executor sees: the node takes its messages
 (``take_message`` gives the message and its info, as the executors do) from its tick, so one
 code path serves both executors and a tick takes all its samples in one loop.
+
+A JointState reader takes the serialized bytes (``raw``) and :func:`joint_state_of` reads
+them in place (:mod:`damper_ros.core.jointstate`): a message of thousands of joints costs
+microseconds instead of rclpy's milliseconds of building every name.
 """
 
 from __future__ import annotations
@@ -34,16 +38,18 @@ from rclpy.qos import QoSProfile
 from rclpy.type_support import check_is_valid_msg_type
 
 from ._rclpy_compat import rcl_subscription
+from ..core.jointstate import JointStateReader, JointStateView
 
-__all__ = ['Reader']
+__all__ = ['joint_state_of', 'Reader']
 
 
 class Reader:
     """An rcl subscription on ``topic`` (resolved and remapped as any) outside the executor."""
 
-    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> None:
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile,
+                 raw: bool = False) -> None:
         check_is_valid_msg_type(msg_type)
-        self.msg_type = msg_type
+        self.msg_type, self.raw = msg_type, raw
         self.handle = rcl_subscription(node, msg_type, topic, qos)
         self.topic_name = self.handle.get_topic_name()
 
@@ -56,13 +62,13 @@ class Reader:
         they are taken (a JointState of thousands of joints); the rest wait in the queue for
         the next call, their receipt stamps kept by DDS.
         """
-        take, msg_type = self.handle.take_message, self.msg_type
+        take, msg_type, raw = self.handle.take_message, self.msg_type, self.raw
         deadline = time.monotonic() + budget_s
         for _ in range(limit):
             if time.monotonic() > deadline:
                 return
             with self.handle:
-                taken = take(msg_type, False)
+                taken = take(msg_type, raw)
             if taken is None:
                 return
             yield taken
@@ -75,3 +81,26 @@ class Reader:
     def destroy(self) -> None:
         """Destroy the rcl subscription (before its node)."""
         self.handle.destroy_when_not_in_use()
+
+
+def joint_state_of(msg: Any, reader: JointStateReader) -> JointStateView:
+    """
+    Return the stamp, names and positions of a JointState: its bytes read in place, or a message.
+
+    Bytes the in-place reader does not read (a big-endian writer) are deserialised by rclpy;
+    bytes neither reads give a view whose lengths differ, which the stepper rejects and
+    counts as a malformed message.
+    """
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        try:
+            return reader.read(bytes(msg))
+        except ValueError:
+            from rclpy.serialization import deserialize_message  # noqa: PLC0415
+            from sensor_msgs.msg import JointState  # noqa: PLC0415
+
+            try:
+                msg = deserialize_message(bytes(msg), JointState)
+            except Exception:  # noqa: BLE001 - whatever rclpy raises for bytes it cannot read
+                return JointStateView(0, 0, (), (0.0,))
+    stamp = msg.header.stamp
+    return JointStateView(stamp.sec, stamp.nanosec, msg.name, msg.position)
