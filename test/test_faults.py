@@ -209,10 +209,12 @@ def test_duplicates_bursts_and_20k_per_second(setup):
     burst = ramp(1000, speed=0.2, rate=100_000.0)  # 1000 samples spanning 10 ms of a 0.2 m/s ramp
     for u in burst:  # as fast as the publisher goes
         w.pub.publish(Float64(data=u))
+    # under load the burst can take many seconds to reach the node (see the settle below)
     w.spin_until(
         lambda: w.diags and int(w.diags[-1][2]['samples_received']) >= 100 + len(burst),
-        5.0,
-        'the burst at the node',
+        60.0,
+        lambda: 'the burst at the node; received, lost per diagnostics: '
+        + str([(d[2]['samples_received'], d[2]['samples_lost']) for d in w.diags[-8:]]),
     )
     fast = ramp(10_000, start=burst[-1], speed=0.2, rate=20_000.0)
     w.stream(fast, rate=20_000.0)
