@@ -44,6 +44,7 @@ from .batch import bench_batch
 from .faults import bench_faults
 from .hil import bench_hil
 from .ivp import bench_ivp
+from .joints import bench_joints
 from .latency import bench_node_latency, bench_node_rate
 from .model import bench_model
 from .node import bench_node_callbacks, bench_node_cpu
@@ -70,6 +71,7 @@ SECTIONS: dict[str, Callable[[bool, dict], list[Table]]] = {
     'node': _node,
     'hil': lambda quick, env: [bench_hil(quick, env)],
     'faults': lambda quick, env: [bench_faults(quick, env)],
+    'joints': lambda quick, env: [bench_joints(quick, env)],
 }
 
 
