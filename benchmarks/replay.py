@@ -24,16 +24,10 @@ import sys
 import tempfile
 import time
 
-from damper_ros.testing import write_inflating_mcap
+from damper_ros.testing import peak_rss_command, write_inflating_mcap
 
 from .report import Table
 
-#: Runs argv[1:] and prints its peak RSS (kB): the child's own figure.
-_PEAK_RSS = ('import resource, subprocess, sys; '
-             'r = subprocess.run(sys.argv[1:], capture_output=True, text=True); '
-             'sys.stderr.write(r.stderr[-2000:]); '
-             'print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); '
-             'sys.exit(r.returncode)')
 #: The peer: the replay whole in memory (the samples, then every step's row, then the files).
 _WHOLE = ('import sys; import numpy as np; '
           'from damper_ros.core.params import ModelParams; '
@@ -65,7 +59,7 @@ def record(path: str, seconds: float) -> int:
 def _peak(cmd: list[str]) -> tuple[float, float, str]:
     """Run ``cmd``: (wall s, peak RSS MiB, its last stderr line); a failure is a row, too."""
     t = time.perf_counter()
-    r = subprocess.run([sys.executable, '-c', _PEAK_RSS] + cmd, capture_output=True, text=True)
+    r = subprocess.run(peak_rss_command(cmd), capture_output=True, text=True)
     wall = time.perf_counter() - t
     last = (r.stderr.strip().splitlines() or [''])[-1]
     rss = float(r.stdout.strip() or 'nan') / 1024

@@ -25,7 +25,8 @@ never share a domain.  Pair it with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` 
 leaves loopback.  No ROS import here.
 
 :func:`write_inflating_mcap` writes a small ``.mcap`` whose one chunk inflates to any size
-(a compression bomb), to show that a bag reader refuses it without taking the memory.
+(a compression bomb), to show that a bag reader refuses it without taking the memory;
+:func:`peak_rss_command` measures a command's own peak memory.
 """
 
 from __future__ import annotations
@@ -33,10 +34,12 @@ from __future__ import annotations
 import fcntl
 import os
 import random
+import sys
 import time
 from typing import IO
 
-__all__ = ['claim_domain', 'release_domain', 'DOMAIN_IDS', 'write_inflating_mcap']
+__all__ = ['claim_domain', 'release_domain', 'DOMAIN_IDS', 'peak_rss_command',
+           'write_inflating_mcap']
 
 #: Valid Fast DDS domain ids, without 0 (the default that an unconfigured process uses).
 DOMAIN_IDS = range(1, 233)
@@ -100,3 +103,21 @@ def write_inflating_mcap(path: str, declared: int, inflated: int) -> int:
     with open(path, 'wb') as f:
         f.write(blob)
     return len(blob)
+
+
+#: Runs argv[1:], passes its stderr on (the last 2,000 characters), prints its peak RSS.
+_PEAK_RSS = ('import resource, subprocess, sys; '
+             'r = subprocess.run(sys.argv[1:], capture_output=True, text=True); '
+             'sys.stderr.write(r.stderr[-2000:]); '
+             'print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); '
+             'sys.exit(r.returncode)')
+
+
+def peak_rss_command(argv: list[str]) -> list[str]:
+    """
+    Return a command that runs ``argv`` and prints its peak RSS in kB (``ru_maxrss``).
+
+    The figure is the command's own: it is the only child of a fresh interpreter, whatever
+    else the caller has run.  The exit status and stderr are the command's.
+    """
+    return [sys.executable, '-c', _PEAK_RSS, *argv]

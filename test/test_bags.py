@@ -20,6 +20,7 @@ import sys
 
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_samples
+from damper_ros.testing import peak_rss_command, write_inflating_mcap
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -208,26 +209,15 @@ def test_inputs_that_are_not_regular_files_are_refused_in_one_line(tmp_path, kin
         assert r.returncode == 2 and (want in r.stderr or kind == 'folder'), r.stderr
 
 
-#: Runs argv[1:] and prints its peak RSS (kB): a child's own figure, whatever ran before.
-PEAK_RSS = ('import resource, subprocess, sys; '
-            'r = subprocess.run(sys.argv[1:], capture_output=True, text=True); '
-            'sys.stderr.write(r.stderr); '
-            'print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); '
-            'sys.exit(r.returncode)')
-
-
 @pytest.mark.parametrize('declared, what', [
     (2 << 30, 'declares 2147483648 bytes decompressed, over the 256 MiB cap'),
     (1 << 20, 'Chunk size mismatch: expected 1048576 bytes'),  # lies: 1 MiB that inflates to 2 GiB
 ])
 def test_a_compression_bomb_is_refused_without_its_memory(tmp_path, declared, what):
     """A 64 kB .mcap whose chunk inflates to 2 GiB: one line, exit 2, and little memory."""
-    from damper_ros.testing import write_inflating_mcap  # noqa: PLC0415
-
     bomb = tmp_path / 'bomb.mcap'
     assert write_inflating_mcap(str(bomb), declared, 2 << 30) < 100_000
-    r = subprocess.run([sys.executable, '-c', PEAK_RSS] + SIM
-                       + ['--input', str(bomb), '--topic', '/x'],
+    r = subprocess.run(peak_rss_command(SIM + ['--input', str(bomb), '--topic', '/x']),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and what in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
@@ -252,10 +242,10 @@ def test_replay_memory_does_not_grow_with_the_recording(tmp_path):
     for seconds in (10, 40):
         bag = tmp_path / f'rec{seconds}'
         _recording(bag, seconds)
-        r = subprocess.run([sys.executable, '-c', PEAK_RSS] + SIM + [
+        r = subprocess.run(peak_rss_command(SIM + [
             '--input', str(bag), '--topic', '/rig/displacement',
             '--out', str(tmp_path / f'f{seconds}.csv'),
-            '--out-bag', str(tmp_path / f'f{seconds}')],
+            '--out-bag', str(tmp_path / f'f{seconds}')]),
             capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, r.stderr
         peak[seconds] = int(r.stdout) / 1024  # MiB

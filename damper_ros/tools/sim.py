@@ -52,7 +52,7 @@ from ..core.simulate import (
     COLUMNS, Run, run_function, SampleReplay, Summary, SummaryAccumulator,
 )
 
-__all__ = ['main', 'read_input_csv', 'write_csv']
+__all__ = ['main', 'read_input_csv', 'write_plot']
 
 
 # ---------------------------------------------------------------------------
@@ -116,16 +116,9 @@ def read_input_csv(path: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ts), np.array(us)
 
 
-#: The CSV format of a run's columns: every digit of the doubles, the projection codes as ints.
+#: ``--out``'s format of a run's columns: every digit of the doubles, the projection codes as
+#: ints (written part by part by :class:`_Outputs`).
 _CSV_FORMAT = ['%.17g'] * (len(COLUMNS) - 2) + ['%d', '%d']
-
-
-def write_csv(run: Run, path: str) -> None:
-    """Write every column of :data:`COLUMNS` to ``path`` (atomically: all or nothing)."""
-    with atomic(path) as tmp:
-        arr = np.column_stack([run[c] for c in COLUMNS])
-        np.savetxt(tmp, arr, delimiter=',', header=','.join(COLUMNS), comments='',
-                   fmt=_CSV_FORMAT)
 
 
 def write_plot(run, path: str, title: str) -> None:
