@@ -17,14 +17,13 @@
 
 from __future__ import annotations
 
-import math
 import os
 import subprocess
 import sys
 import tempfile
 import time
 
-from damper_ros.testing import peak_rss_command, write_inflating_mcap
+from damper_ros.testing import peak_rss_command, write_inflating_mcap, write_recording
 
 from .report import Table
 
@@ -37,23 +36,6 @@ _WHOLE = ('import sys; import numpy as np; '
           'run = run_samples(ModelParams(), (b.t_ns - b.t_ns[0]) * 1e-9, b.u); '
           'print(len(run))')
 TOPIC = '/rig/displacement'
-
-
-def record(path: str, seconds: float) -> int:
-    """Write a Float64 mcap of ``seconds`` at 1 kHz (a 2 Hz, 20 mm stroke); return its bytes."""
-    from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415
-    from rosbags.typesys import get_typestore, Stores  # noqa: PLC0415
-
-    store = get_typestore(Stores.ROS2_JAZZY)
-    name = 'std_msgs/msg/Float64'
-    F64 = store.types[name]
-    t0 = 1_765_000_000_000_000_000
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        conn = w.add_connection(TOPIC, name, typestore=store)
-        for k in range(int(seconds * 1000)):
-            u = 0.02 * math.sin(2 * math.pi * 2.0 * k * 1e-3)
-            w.write(conn, t0 + k * 1_000_000, store.serialize_cdr(F64(data=u), name))
-    return sum(os.path.getsize(os.path.join(path, f)) for f in os.listdir(path))
 
 
 def _peak(cmd: list[str]) -> tuple[float, float, str]:
@@ -76,7 +58,7 @@ def bench_replay(quick: bool) -> Table:
     with tempfile.TemporaryDirectory() as tmp:
         for seconds in lengths:
             bag = os.path.join(tmp, f'rec{seconds}')
-            size = record(bag, seconds)
+            size = write_recording(bag, seconds, TOPIC)
             out = [] if seconds > 300 else ['--out', os.path.join(tmp, f'f{seconds}.csv')]
             wall, rss, err = _peak(sim + ['--input', bag, '--topic', TOPIC,
                                           '--out-bag', os.path.join(tmp, f'f{seconds}')] + out)

@@ -26,12 +26,14 @@ leaves loopback.  No ROS import here.
 
 :func:`write_inflating_mcap` writes a small ``.mcap`` whose one chunk inflates to any size
 (a compression bomb), to show that a bag reader refuses it without taking the memory;
-:func:`peak_rss_command` measures a command's own peak memory.
+:func:`write_recording` a rig's Float64 recording of any length; :func:`peak_rss_command`
+measures a command's own peak memory.
 """
 
 from __future__ import annotations
 
 import fcntl
+import math
 import os
 import random
 import sys
@@ -39,7 +41,7 @@ import time
 from typing import IO
 
 __all__ = ['claim_domain', 'release_domain', 'DOMAIN_IDS', 'peak_rss_command',
-           'write_inflating_mcap']
+           'write_inflating_mcap', 'write_recording']
 
 #: Valid Fast DDS domain ids, without 0 (the default that an unconfigured process uses).
 DOMAIN_IDS = range(1, 233)
@@ -121,3 +123,24 @@ def peak_rss_command(argv: list[str]) -> list[str]:
     else the caller has run.  The exit status and stderr are the command's.
     """
     return [sys.executable, '-c', _PEAK_RSS, *argv]
+
+
+def write_recording(path: str, seconds: float, topic: str = '/rig/displacement') -> int:
+    """
+    Write a rosbag2 folder (mcap) of ``seconds`` of std_msgs/Float64 at 1 kHz; return its bytes.
+
+    A 2 Hz, 20 mm stroke as a rig records it, from an epoch time, one message per ms.
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415 - only for bags
+    from rosbags.typesys import get_typestore, Stores  # noqa: PLC0415
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    name = 'std_msgs/msg/Float64'
+    F64 = store.types[name]
+    t0 = 1_765_000_000_000_000_000
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection(topic, name, typestore=store)
+        for k in range(int(seconds * 1000)):
+            u = 0.02 * math.sin(2 * math.pi * 2.0 * k * 1e-3)
+            w.write(conn, t0 + k * 1_000_000, store.serialize_cdr(F64(data=u), name))
+    return sum(os.path.getsize(os.path.join(path, f)) for f in os.listdir(path))

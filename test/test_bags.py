@@ -20,7 +20,7 @@ import sys
 
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_samples
-from damper_ros.testing import peak_rss_command, write_inflating_mcap
+from damper_ros.testing import peak_rss_command, write_inflating_mcap, write_recording
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -224,24 +224,13 @@ def test_a_compression_bomb_is_refused_without_its_memory(tmp_path, declared, wh
     assert int(r.stdout) < 200 * 1024, f'peak RSS {int(r.stdout)} kB'  # not the 2 GiB
 
 
-def _recording(path, seconds):
-    """Write a Float64 mcap of ``seconds`` at 1 kHz (a 2 Hz, 20 mm stroke), as a rig would."""
-    name = 'std_msgs/msg/Float64'
-    F64 = STORE.types[name]
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        conn = w.add_connection('/rig/displacement', name, typestore=STORE)
-        for k in range(int(seconds * 1000)):
-            u = 0.02 * math.sin(2 * math.pi * 2.0 * k * 1e-3)
-            w.write(conn, T0 + k * 1_000_000, STORE.serialize_cdr(F64(data=u), name))
-
-
 @pytest.mark.long
 def test_replay_memory_does_not_grow_with_the_recording(tmp_path):
     """--out and --out-bag of a 10 s and a 40 s recording: the same peak memory (streamed)."""
     peak = {}
     for seconds in (10, 40):
         bag = tmp_path / f'rec{seconds}'
-        _recording(bag, seconds)
+        write_recording(str(bag), seconds)
         r = subprocess.run(peak_rss_command(SIM + [
             '--input', str(bag), '--topic', '/rig/displacement',
             '--out', str(tmp_path / f'f{seconds}.csv'),

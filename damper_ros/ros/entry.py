@@ -136,8 +136,8 @@ def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None,
     from .managed import DamperManagedNode  # noqa: PLC0415
     from .node import DamperNode  # noqa: PLC0415
     from .parameters import (  # noqa: PLC0415
-        argument_error, check_parameter_files, first_line, loaded_text, override_warnings,
-        ParameterStartupError,
+        argument_error, check_parameter_files, check_strict, first_line, loaded_text,
+        override_warnings, ParameterStartupError,
     )
     from .spin import spin  # noqa: PLC0415
     from ..core.paramfile import section_warnings  # noqa: PLC0415
@@ -166,9 +166,8 @@ def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None,
                    + override_warnings(argv))
         if managed:  # checked by the configure transition
             node.unknown = unknown
-        elif unknown and node.stepper.settings.strict_parameters:
-            first = unknown[0].replace(' (ignored)', '')
-            raise ParameterStartupError(f'{first} (strict_parameters is true)')
+        else:
+            check_strict(unknown, node.stepper.settings.strict_parameters)
         for note in unknown:
             node.get_logger().warning(note)
         if not stop.requested:

@@ -47,7 +47,7 @@ from typing import Any
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 
 from .node import DamperNode
-from .parameters import ParameterStartupError
+from .parameters import check_strict, ParameterStartupError
 from ..core.params import NODE_NAME, SPECS
 
 __all__ = ['DamperManagedNode']
@@ -85,17 +85,14 @@ class DamperManagedNode(LifecycleNodeMixin, DamperNode):
         self._transition('configure', state)
         try:
             self.configure()
-            if self.unknown and self.stepper.settings.strict_parameters:
-                first = self.unknown[0].replace(' (ignored)', '')
-                raise ParameterStartupError(f'{first} (strict_parameters is true)')
+            self.configured = True
+            check_strict(self.unknown, self.stepper.settings.strict_parameters)
         except ParameterStartupError as exc:
             self.last_error = f'invalid parameters: {exc}'
             self.get_logger().error(self.last_error)
-            if self.stepper is not None:
-                self.configured = True
-                self._release()
+            self._release()  # what configure built, if it got through
             return FAILURE
-        self.configured, self.last_error = True, ''
+        self.last_error = ''
         return super().on_configure(state)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:

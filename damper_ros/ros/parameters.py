@@ -284,6 +284,13 @@ def override_names(argv: list[str]) -> list[str]:
     return names
 
 
+def check_strict(unknown: list[str], strict: bool) -> None:
+    """Raise the start-up error of the first unknown parameter name when ``strict_parameters``."""
+    if unknown and strict:
+        first = unknown[0].replace(' (ignored)', '')
+        raise ParameterStartupError(f'{first} (strict_parameters is true)')
+
+
 def override_warnings(argv: list[str]) -> list[str]:
     """Return a warning for each ``-p`` override that names no parameter (closest named)."""
     import difflib  # noqa: PLC0415

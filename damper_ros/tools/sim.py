@@ -434,7 +434,7 @@ class _Outputs:
     """
 
     def __init__(self, args: argparse.Namespace, values: dict, params: ModelParams,
-                 storage: str = '', t0_ns: int = 0) -> None:
+                 source: Optional[BagStream] = None) -> None:
         self.args = args
         self.summary = SummaryAccumulator()
         self.plot = _PlotRows() if args.plot else None
@@ -443,7 +443,7 @@ class _Outputs:
         self.bag = None
         self.rows = 0
         self.every = max(1, round(NodeSettings.from_mapping(values).tick_ns / params.dt_ns))
-        self.storage, self.t0_ns = storage, t0_ns
+        self.source = source  # the input bag: its storage, its first sample's time (t0)
 
     def __enter__(self) -> '_Outputs':
         with contextlib.ExitStack() as stack:
@@ -453,7 +453,8 @@ class _Outputs:
                 self.csv.write(','.join(COLUMNS) + '\n')
             if self.args.out_bag:
                 self.bag = stack.enter_context(BagWriter(
-                    self.args.out_bag, self.storage, ('/force', '/energy/upper', '/energy/lower')))
+                    self.args.out_bag, self.source.storage,
+                    ('/force', '/energy/upper', '/energy/lower')))
             self.stack = stack.pop_all()
         return self
 
@@ -467,7 +468,8 @@ class _Outputs:
             np.savetxt(self.csv, arr, delimiter=',', fmt=_CSV_FORMAT)
         if self.bag is not None:
             rows = slice((-self.rows) % self.every, len(part), self.every)
-            t_out = self.t0_ns + np.round(part['t'][rows] * 1e9).astype(np.int64)  # ns, exact
+            t0 = self.source.t0_ns  # read with the first sample, before any row is made
+            t_out = t0 + np.round(part['t'][rows] * 1e9).astype(np.int64)  # ns, exact
             self.bag.write(t_out, {'/force': part['F_d'][rows],
                                    '/energy/upper': part['E_u'][rows],
                                    '/energy/lower': part['E_l'][rows]})
@@ -489,15 +491,8 @@ def _replay(args, values: dict, params: ModelParams, feed: _Input, progress) -> 
     source = feed.bag if feed.bag is not None else contextlib.nullcontext()
     with source:
         total = feed.bag.count if feed.bag is not None else len(feed.ts)
-        t0 = 0
-        if feed.bag is not None:
-            parts = iter(feed.bag)
-            first = next(parts)
-            t0 = int(first[0][0])
-            parts = itertools.chain([first], parts)
-        else:
-            parts = _samples(feed, CHUNK_MESSAGES)
-        with _Outputs(args, values, params, getattr(feed.bag, 'storage', ''), t0) as out:
+        parts = feed.bag if feed.bag is not None else _samples(feed, CHUNK_MESSAGES)
+        with _Outputs(args, values, params, feed.bag) as out:
             replay = SampleReplay(params, out.add, NodeSettings.from_mapping(values),
                                   live=args.live)
             done = 0
