@@ -58,6 +58,7 @@ damper_node:
     input_stamp: "auto"  # what times a sample: clock (the publisher's sample clock recovered from the DDS source stamps and sequence numbers), source (the source stamps), header (header.stamp, joint_state only), receipt (the arrival); auto: clock for float64, header for joint_state
     input_rate: 0.0  # the publisher's sample rate for input_stamp clock (0: estimated from the stamps) [Hz]
     joint_name: ""  # the JointState entry that is u_m ('': the message's only entry)
+    joint_names: []  # N dampers in one node, one per JointState entry (empty: the single damper of joint_name): each its own model parameters as <joint>.<name> (e.g. fl.K_u) and its own <joint>/force, <joint>/energy/upper, <joint>/energy/lower; effort_topic carries the N efforts in this order
     wrench_topic: ""  # publish geometry_msgs/WrenchStamped here, stamped with the model time of the force, the force on the rod (-F_d) on wrench_axis ('': off)
     wrench_frame: ""  # header.frame_id of the WrenchStamped
     wrench_axis: "z"  # the WrenchStamped force axis that carries -F_d

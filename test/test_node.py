@@ -331,8 +331,9 @@ def test_joint_states_in_and_a_stamped_wrench_and_effort_command_out(harness):
     )
     pub = h.driver.create_publisher(JointState, 'joint_states', 10)
     h.spin_until(
-        lambda: min(pub.get_subscription_count(), n.pub_wrench.get_subscription_count(),
-                    n.pub_effort.get_subscription_count(), n.pub_force.get_subscription_count(),
+        lambda: min(pub.get_subscription_count(), n.outputs.wrench.pub.get_subscription_count(),
+                    n.outputs.effort.get_subscription_count(),
+                    n.pub_force.get_subscription_count(),
                     h.pub_clock.get_subscription_count()) >= 1,
         10.0,
         'discovery of the ros2_control topics',

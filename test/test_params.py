@@ -43,7 +43,8 @@ def test_config_file_holds_every_parameter_at_its_default():
     values = doc[NODE_NAME]['ros__parameters']
     assert set(values) == set(SPECS)
     for name, spec in SPECS.items():
-        assert values[name] == spec.default and type(values[name]) is spec.kind, name
+        value = tuple(values[name]) if spec.kind is tuple else values[name]  # YAML: a list
+        assert value == spec.default and type(value) is spec.kind, name
     # the loader reads it and the model accepts it
     values, warnings = load_parameter_file(CONFIG)
     assert ModelParams.from_mapping(values) == ModelParams() and warnings == []
@@ -203,7 +204,7 @@ SI_UNIT = re.compile(r'1|(?:kg|m|s|N|Pa|Hz)(?:\^-?\d)?(?:[ /](?:kg|m|s|N|Pa|Hz)(
 def test_every_spec_has_unit_description_and_a_default_inside_its_range():
     for spec in SPECS.values():
         assert spec.description, spec.name
-        if spec.kind in (str, bool):
+        if spec.kind in (str, bool, tuple):
             assert spec.unit == '', spec.name
         else:
             assert SI_UNIT.fullmatch(spec.unit), (spec.name, spec.unit)

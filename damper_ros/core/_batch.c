@@ -263,8 +263,138 @@ done:
     return ret;
 }
 
+/* line(ts, us, t_ns, dt_ns, half, end): u_m of N dampers at t + (j + 1/2) dt and t + (j + 1) dt
+ * (j < n, the rows of half and end, (n, N) C-contiguous float64) on the line through the knots ts (a
+ * list of int ns) and us (a list of as many tuples of N floats); bank.py's BankInput.half_end.  The
+ * walk and the arithmetic are _kernel.c's half_end, column by column: times doubled, as integers
+ * relative to 2 t, so every query time is exact; the fraction within a segment is one division. */
+static PyObject *line(PyObject *self, PyObject *args)
+{
+    PyObject *ts, *us, *oh, *oe;
+    long long t_ns, dt_ns;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "O!O!LLOO", &PyList_Type, &ts, &PyList_Type, &us, &t_ns, &dt_ns, &oh, &oe))
+        return NULL;
+    const Py_ssize_t len = PyList_GET_SIZE(ts);
+    if (len == 0 || PyList_GET_SIZE(us) != len) {
+        PyErr_SetString(PyExc_ValueError, "line: knots and values of one non-zero length expected");
+        return NULL;
+    }
+    Py_buffer bh, be;
+    memset(&bh, 0, sizeof(bh));
+    memset(&be, 0, sizeof(be));
+    if (PyObject_GetBuffer(oh, &bh, PyBUF_ND | PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+        return NULL;
+    PyObject *ret = NULL;
+    if (PyObject_GetBuffer(oe, &be, PyBUF_ND | PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+        goto done;
+    if (bh.ndim != 2 || be.ndim != 2 || bh.shape[0] != be.shape[0] || bh.shape[1] != be.shape[1] ||
+        bh.itemsize != 8 || be.itemsize != 8) {
+        PyErr_SetString(PyExc_ValueError, "line: two float64 arrays of one shape (n, N) expected");
+        goto done;
+    }
+    const Py_ssize_t n = bh.shape[0], N = bh.shape[1];
+    for (Py_ssize_t k = 0; k < len; k++) {
+        PyObject *row = PyList_GET_ITEM(us, k);
+        if (!PyTuple_Check(row) || PyTuple_GET_SIZE(row) != N) {
+            PyErr_SetString(PyExc_ValueError, "line: each knot's values: a tuple of N floats expected");
+            goto done;
+        }
+        for (Py_ssize_t i = 0; i < N; i++)
+            if (!PyFloat_CheckExact(PyTuple_GET_ITEM(row, i))) {
+                PyErr_SetString(PyExc_ValueError, "line: each knot's values: a tuple of N floats expected");
+                goto done;
+            }
+    }
+#define T2(k) (2 * PyLong_AsLongLong(PyList_GET_ITEM(ts, (k))) - 2 * t_ns)
+#define U(row, i) PyFloat_AS_DOUBLE(PyTuple_GET_ITEM((row), (i)))
+    const Py_ssize_t top = len - 1;
+    const long long last2 = T2(top);
+    PyObject *const last_u = PyList_GET_ITEM(us, top);
+    Py_ssize_t k = top;
+    while (k > 0 && T2(k - 1) >= dt_ns)
+        k -= 1;
+    long long ta2 = k > 0 ? T2(k - 1) : 0, tb2 = T2(k);
+    PyObject *ua = k > 0 ? PyList_GET_ITEM(us, k - 1) : NULL, *ub = PyList_GET_ITEM(us, k);
+    double *half = bh.buf, *end = be.buf;
+    for (Py_ssize_t j = 1; j <= 2 * n; j++) {
+        const long long q = j * dt_ns; /* doubled query time, ns, relative */
+        double *out = ((j & 1) ? half : end) + ((j - 1) / 2) * N;
+        if (q >= last2) {
+            for (Py_ssize_t i = 0; i < N; i++)
+                out[i] = U(last_u, i);
+            continue;
+        }
+        while (k < top && tb2 < q) {
+            k += 1;
+            ta2 = tb2;
+            ua = ub;
+            tb2 = T2(k);
+            ub = PyList_GET_ITEM(us, k);
+        }
+        if (k == 0) {
+            for (Py_ssize_t i = 0; i < N; i++)
+                out[i] = U(ub, i);
+            continue;
+        }
+        const double frac = (double)(q - ta2) / (double)(tb2 - ta2);
+        for (Py_ssize_t i = 0; i < N; i++) {
+            const double a = U(ua, i);
+            out[i] = a + (U(ub, i) - a) * frac;
+        }
+    }
+#undef T2
+#undef U
+    if (!PyErr_Occurred()) {
+        ret = Py_None;
+        Py_INCREF(ret);
+    }
+done:
+    PyBuffer_Release(&bh);
+    if (be.obj)
+        PyBuffer_Release(&be);
+    return ret;
+}
+
+/* energies(state, factors, out): E of (3.5) for N dampers, out (2, N) = M/2 V^2 + K/2 U^2 per
+ * sub-piston; factors (4, N) are M_u/2, M_l/2, K_u/2, K_l/2 (bank.py's DamperBank.energies). */
+static PyObject *energies(PyObject *self, PyObject *args)
+{
+    PyObject *o[3];
+    Py_buffer bv[3];
+    memset(bv, 0, sizeof(bv));
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOO", &o[0], &o[1], &o[2]))
+        return NULL;
+    if (PyObject_GetBuffer(o[0], &bv[0], PyBUF_ND) < 0)
+        return NULL;
+    const Py_ssize_t N = bv[0].ndim == 2 ? bv[0].shape[1] : 0;
+    PyBuffer_Release(&bv[0]);
+    memset(&bv[0], 0, sizeof(bv[0]));
+    PyObject *ret = NULL;
+    if (get(o[0], &bv[0], 0, "d", NSTATE, N, "state") || get(o[1], &bv[1], 0, "d", 4, N, "factors") ||
+        get(o[2], &bv[2], 1, "d", 2, N, "out"))
+        goto done;
+    const double *st = bv[0].buf, *f = bv[1].buf;
+    double *out = bv[2].buf;
+    for (Py_ssize_t i = 0; i < N; i++) {
+        const double Vu = st[VU * N + i], Vl = st[VL * N + i], Uu = st[UU * N + i], Ul = st[UL * N + i];
+        out[i] = f[i] * Vu * Vu + f[2 * N + i] * Uu * Uu;
+        out[N + i] = f[N + i] * Vl * Vl + f[3 * N + i] * Ul * Ul;
+    }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    for (int i = 0; i < 3; i++)
+        if (bv[i].obj)
+            PyBuffer_Release(&bv[i]);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"run", run, METH_VARARGS, "BatchDamper.run compiled: all steps of all dampers in one call."},
+    {"line", line, METH_VARARGS, "BankInput.half_end compiled: N input lines at the step times."},
+    {"energies", energies, METH_VARARGS, "DamperBank.energies compiled: E of (3.5) of N dampers."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -325,10 +325,10 @@ class BatchDamper:
         ph *= t
         ph *= t
 
-    def force(self, v: np.ndarray) -> np.ndarray:
-        """F_d (2.9) at the current state for main-piston velocities ``v`` (m/s), N."""
+    def _conductance(self) -> np.ndarray:
+        """Write the gaps (2.12), phi (2.5) and S = n_u phi_u + n_l phi_l into the buffers."""
         tu, tl, gu, gl, phu, phl = self._tu, self._tl, self._gu_b, self._gl_b, self._phu, self._phl
-        t1, t2, t3, S, out, pos = self._t1, self._t2, self._t3, self._S, self._F, self._below
+        S = self._S
         self._gap(
             self.U_u, self._t0u, self._su, self._tmu, self._gu, self._c1u, self._c2u, tu, gu, phu
         )
@@ -336,8 +336,19 @@ class BatchDamper:
             self.U_l, self._t0l, self._sl, self._tml, self._gl, self._c1l, self._c2l, tl, gl, phl
         )
         np.multiply(self._nu, phu, out=S)  # S = n_u phi_u + n_l phi_l
-        np.multiply(self._nl, phl, out=t1)
-        S += t1
+        np.multiply(self._nl, phl, out=self._t1)
+        S += self._t1
+        return S
+
+    def locked(self) -> np.ndarray:
+        """Each damper hydraulically locked at its state (S at or below S_lock), shape (N,)."""
+        return self._conductance() <= self._S_lock
+
+    def force(self, v: np.ndarray) -> np.ndarray:
+        """F_d (2.9) at the current state for main-piston velocities ``v`` (m/s), N."""
+        tu, tl, gu, gl, phu, phl = self._tu, self._tl, self._gu_b, self._gl_b, self._phu, self._phl
+        t1, t2, t3, S, out, pos = self._t1, self._t2, self._t3, self._S, self._F, self._below
+        self._conductance()
         np.less_equal(S, self._S_lock, out=self._above)
         self.lock_steps += self._above
         np.maximum(S, self._S_lock, out=S)  # hydraulic lock: C_m held at C_m_max

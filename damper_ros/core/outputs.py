@@ -34,8 +34,8 @@ from typing import Callable, NamedTuple, Optional
 
 from .stream import OK, Output, WARN
 
-__all__ = ['ClockWatchdog', 'DiagnosticsSchedule', 'Frame', 'frame', 'receipt_ns',
-           'STOPPED_CLOCK']
+__all__ = ['ClockWatchdog', 'DiagnosticsSchedule', 'energies_due', 'Frame', 'frame',
+           'receipt_ns', 'stamp_of', 'STOPPED_CLOCK']
 
 _NS = 1_000_000_000
 
@@ -55,10 +55,20 @@ class Frame(NamedTuple):
     nanosec: int  # and its ns part, [0, 1e9)
 
 
+def energies_due(published: int, energy_every: int) -> bool:
+    """Return True if the ``published``-th output (from 1) carries the energies."""
+    return (published - 1) % energy_every == 0
+
+
+def stamp_of(t_ns: int) -> tuple[int, int]:
+    """Return a model time (ns) as builtin_interfaces/Time's (sec, nanosec)."""
+    return divmod(t_ns, _NS)
+
+
 def frame(out: Output, published: int, energy_every: int) -> Frame:
     """Return output ``out``, the ``published``-th (from 1), as the topics carry it."""
-    sec, nanosec = divmod(out.t_ns, _NS)
-    return Frame(out.F, out.E_u, out.E_l, (published - 1) % energy_every == 0, -out.F, sec,
+    sec, nanosec = stamp_of(out.t_ns)
+    return Frame(out.F, out.E_u, out.E_l, energies_due(published, energy_every), -out.F, sec,
                  nanosec)
 
 

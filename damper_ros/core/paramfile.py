@@ -40,7 +40,7 @@ import re
 from typing import Any, NamedTuple, Optional, Sequence
 
 from .files import input_problem
-from .params import ModelParams, NODE_NAME, NodeSettings, SPECS, validate_settings
+from .params import joint_key, ModelParams, NODE_NAME, NodeSettings, SPECS, validate_settings
 
 __all__ = [
     'applies',
@@ -219,9 +219,10 @@ def applies(key: str, fqn: str) -> bool:
     return re.fullmatch(pattern, fqn) is not None
 
 
-def section_warnings(files: Sequence[ParameterFile], fqn: str) -> list[str]:
+def section_warnings(files: Sequence[ParameterFile], fqn: str,
+                     joints: Sequence[str] = ()) -> list[str]:
     """
-    Return the warnings of the files for the node ``fqn``.
+    Return the warnings of the files for the node ``fqn`` (whose ``joint_names`` are ``joints``).
 
     Keys given twice; a file none of whose sections applies to the node (ROS then ignores it
     silently: a namespaced node matches only its full name); unknown parameters in the
@@ -239,7 +240,7 @@ def section_warnings(files: Sequence[ParameterFile], fqn: str) -> list[str]:
             )
         for key, params in applying:
             for name in flat(params):
-                if name.split('.')[0] in known:
+                if name.split('.')[0] in known or joint_key(name, joints):
                     continue
                 close = difflib.get_close_matches(name, SPECS, n=1)
                 hint = f"; did you mean '{close[0]}'?" if close else ''
@@ -298,7 +299,7 @@ def load_parameter_file(path: str, node: Optional[str] = None) -> tuple[dict, li
     files = [read_parameter_file(path)]
     fqn = tool_node(files, node)
     values = values_for(files, fqn)
-    warnings = section_warnings(files, fqn)
+    warnings = section_warnings(files, fqn, values.get('joint_names', ()))
     if warnings and values.get('strict_parameters'):
         raise ParameterFileError(warnings[0].replace(' (ignored)', '')
                                  + ' (strict_parameters is true)')

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, fields
 import math
 import os
 import re
-from typing import Any, Mapping, NamedTuple, Optional
+from typing import Any, Mapping, NamedTuple, Optional, Sequence
 
 __all__ = [
     'Spec',
@@ -45,6 +45,10 @@ __all__ = [
     'MODEL_SPECS',
     'NODE_SPECS',
     'NODE_NAME',
+    'JOINT_SPECS',
+    'joint_key',
+    'joint_params',
+    'check_joint_value',
     'PendingParameters',
     'validate',
     'validate_value',
@@ -88,7 +92,7 @@ class Spec:
         """Return the allowed range as text, e.g. ``(0, inf) kg`` or ``one of timer, input``."""
         if self.kind is bool:
             return 'true or false'
-        if self.kind is str:
+        if self.kind in (str, tuple):
             return 'one of ' + ', '.join(self.choices) if self.choices else self.pattern_text
         lo = '-inf' if self.lo == -_INF else _num(self.lo)
         hi = 'inf' if self.hi == _INF else _num(self.hi)
@@ -103,7 +107,7 @@ class Spec:
     def closed_range(self) -> bool:
         """Return True if the range is a finite closed interval (expressible as a ROS range)."""
         return (
-            self.kind not in (str, bool)
+            self.kind not in (str, bool, tuple)
             and math.isfinite(self.lo)
             and math.isfinite(self.hi)
             and not self.lo_open
@@ -111,6 +115,9 @@ class Spec:
         )
 
     # -- checks -----------------------------------------------------------
+    def _check_names(self, value: Any) -> tuple:
+        return _names_check(self, value)
+
     def check(self, value: Any) -> Any:
         """
         Return ``value`` if it has the right type and lies in range; else raise ValueError.
@@ -143,6 +150,8 @@ class Spec:
                     'expected a boolean (true or false)'
                 )
             return value
+        elif self.kind is tuple:
+            return self._check_names(value)
         elif self.kind is str:
             if self.choices:
                 bad = not isinstance(value, str) or value not in self.choices
@@ -162,6 +171,21 @@ class Spec:
                 f'allowed range {self.range_text()}'
             )
         return value
+
+
+def _names_check(spec: Spec, value: Any) -> tuple:
+    """Return a string array as a tuple if each entry matches, none twice, at most MAX_JOINTS."""
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        raise ValueError(f"parameter '{spec.name}' = {value!r} is not allowed; expected a string "
+                         f'array of {spec.pattern_text}')
+    bad = [v for v in value if re.fullmatch(spec.pattern, v) is None]
+    twice = sorted({v for v in value if list(value).count(v) > 1})
+    if bad or twice or len(value) > MAX_JOINTS:
+        what = (f'{bad[0]!r} is not a name' if bad else f'{twice[0]!r} appears twice' if twice
+                else f'{len(value)} names')
+        raise ValueError(f"parameter '{spec.name}' = {list(value)!r} is not allowed ({what}); "
+                         f'allowed: {spec.pattern_text}')
+    return tuple(value)
 
 
 def _num(x: float) -> str:
@@ -198,6 +222,15 @@ _TOPIC = {
     'pattern_text': "a topic name (relative, ~/private or /absolute), or '' for off",
 }
 _NAME = {'pattern': r'[^\x00-\x1f]{0,256}', 'pattern_text': 'a name of up to 256 characters'}
+#: The joints of a multi-damper node: each name is a parameter namespace (``fl.K_u``) and a
+#: topic namespace (``fl/force``), so it is one token of both: a letter or _, then letters,
+#: digits or _; at most MAX_JOINTS of them, none twice.
+MAX_JOINTS = 256
+_JOINTS = {
+    'pattern': r'[A-Za-z_][A-Za-z0-9_]{0,63}',
+    'pattern_text': f'distinct names of letters, digits and _ (not starting with a digit), at '
+                    f'most {MAX_JOINTS}',
+}
 
 
 @dataclass(frozen=True)
@@ -492,6 +525,17 @@ class NodeSettings:
         read_only=True,
         **_NAME,
     )
+    joint_names: tuple = _p(
+        (),
+        '',
+        'N dampers in one node, one per JointState entry (empty: the single damper of '
+        'joint_name): each its own model parameters as <joint>.<name> (e.g. fl.K_u) and its '
+        'own <joint>/force, <joint>/energy/upper, <joint>/energy/lower; effort_topic carries '
+        'the N efforts in this order',
+        'node',
+        read_only=True,
+        **_JOINTS,
+    )
     wrench_topic: str = _p(
         '',
         '',
@@ -528,7 +572,9 @@ class NodeSettings:
 
     def __post_init__(self) -> None:
         for spec in NODE_SPECS:
-            spec.check(getattr(self, spec.name))
+            value = spec.check(getattr(self, spec.name))
+            if spec.kind is tuple:  # a string array as ROS gives it (a list): a tuple
+                object.__setattr__(self, spec.name, value)
 
     @property
     def stamp_mode(self) -> str:
@@ -553,7 +599,7 @@ def _specs(cls: type) -> tuple[Spec, ...]:
     for f in fields(cls):
         meta = dict(f.metadata['spec'])
         kind = (
-            {'float': float, 'int': int, 'str': str, 'bool': bool}[f.type]
+            {'float': float, 'int': int, 'str': str, 'bool': bool, 'tuple': tuple}[f.type]
             if isinstance(f.type, str) else f.type
         )
         out.append(Spec(name=f.name, kind=kind, **meta))
@@ -566,6 +612,47 @@ MODEL_SPECS: tuple[Spec, ...] = _specs(ModelParams)
 NODE_SPECS: tuple[Spec, ...] = _specs(NodeSettings)
 #: Every parameter of the package, by name.
 SPECS: dict[str, Spec] = {s.name: s for s in MODEL_SPECS + NODE_SPECS}
+#: The model parameters each joint of ``joint_names`` has of its own (``<joint>.<name>``):
+#: all but ``dt``, which the dampers share (they step together on one grid).
+JOINT_SPECS: dict[str, Spec] = {s.name: s for s in MODEL_SPECS if s.name != 'dt'}
+
+
+def joint_key(name: str, joints: Sequence[str]) -> Optional[tuple[str, Spec]]:
+    """Return (joint, spec) of a per-joint parameter name ``<joint>.<name>`` (else None)."""
+    joint, dot, rest = name.partition('.')
+    if dot and joint in joints and rest in JOINT_SPECS:
+        return joint, JOINT_SPECS[rest]
+    return None
+
+
+def check_joint_value(name: str, value: Any, joints: Sequence[str]) -> Any:
+    """Check a per-joint value by its spec; the message names ``<joint>.<name>``."""
+    _, spec = joint_key(name, joints)
+    try:
+        return spec.check(value)
+    except ValueError as exc:
+        raise ValueError(str(exc).replace(f"'{spec.name}'", f"'{name}'", 1)) from None
+
+
+def joint_params(values: Mapping[str, Any], joints: Sequence[str]) -> list[ModelParams]:
+    """
+    Return each joint's ModelParams: the shared values under its own ``<joint>.<name>`` ones.
+
+    Raises ValueError naming the joint's parameter (``fl.K_u``) when a joint's set is
+    refused, by a value's range or by a rule between its parameters.
+    """
+    out = []
+    for joint in joints:
+        own = {name: values[f'{joint}.{name}'] for name in JOINT_SPECS
+               if f'{joint}.{name}' in values}
+        try:
+            out.append(ModelParams.from_mapping({**values, **own}))
+        except ValueError as exc:
+            text = str(exc)
+            for name in own:
+                text = text.replace(f"parameter '{name}'", f"parameter '{joint}.{name}'")
+            raise ValueError(f"joint '{joint}': {text}") from None
+    return out
 
 
 # ---------------------------------------------------------------------------
@@ -637,6 +724,16 @@ def validate_settings(p: ModelParams, s: NodeSettings) -> None:
             f"parameter 'input_stamp' = {s.input_stamp!r} is not allowed with input_type = "
             "'joint_state'; allowed: auto, header, receipt (a JointState says when it was sampled)"
         )
+    if s.joint_names and s.input_type != 'joint_state':
+        raise ValueError(
+            f"parameter 'joint_names' = {list(s.joint_names)!r} is not allowed with input_type = "
+            f'{s.input_type!r}; the joints are the entries of a JointState (input_type '
+
+            "'joint_state')")
+    if s.joint_names and s.joint_name:
+        raise ValueError(
+            f"parameter 'joint_name' = {s.joint_name!r} is not allowed with joint_names set; "
+            "allowed: '' (joint_names names every joint)")
     need = math.ceil(s.tick_ns / p.dt_ns - 1e-9)
     if s.max_substeps < need:
         raise ValueError(
@@ -751,7 +848,8 @@ def markdown_table() -> str:
         '|---|---|---|---|---|---|',
     ]
     for s in SPECS.values():
-        kind = {float: 'double', int: 'integer', str: 'string', bool: 'boolean'}[s.kind]
+        kind = {float: 'double', int: 'integer', str: 'string', bool: 'boolean',
+                tuple: 'string array'}[s.kind]
         ro = ' (read-only)' if s.read_only else ''
         rows.append(
             f"| `{s.name}` | {kind} | `{s.default!r}` | {s.unit if s.unit != '1' else '-'} "
@@ -769,7 +867,8 @@ def yaml_text(node_name: str = NODE_NAME) -> str:
             group = s.group
             lines.append(f'    # --- {group} ---')
         value = (f'"{s.default}"' if s.kind is str
-                 else str(s.default).lower() if s.kind is bool else repr(s.default))
+                 else str(s.default).lower() if s.kind is bool
+                 else '[' + ', '.join(s.default) + ']' if s.kind is tuple else repr(s.default))
         unit = f' [{s.unit}]' if s.unit not in ('', '1') else ''
         lines.append(f'    {s.name}: {value}  # {s.description}{unit}')
     return '\n'.join(lines) + '\n'

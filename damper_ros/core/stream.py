@@ -240,15 +240,15 @@ class LiveStepper:
             raise ValueError(f"knots {knots!r}: expected one of {', '.join(KNOT_MODES)}")
         self.sample_knots = knots == 'sample'
         self.params = params
-        self.damper = Damper(params, backend=backend)
+        self.damper = self._make_damper(params, backend)
         self.counters = StreamCounters()
         self.live = live
         self.input_mode = settings.step_on == 'input'
         self._trace = trace
+        self._dt_ns = params.dt_ns  # dt is read-only: one for the stepper's life
         self.update_settings(settings)
-        self._dt_ns = params.dt_ns
         self._pending: Optional[ModelParams] = None
-        self._track = PiecewiseLinearInput(keep=TRACK_KEEP, backend=self.damper.backend)
+        self._track = self._new_track()
         self.model_ns = 0
         self.v_m = 0.0
         self.anchored = False
@@ -263,11 +263,71 @@ class LiveStepper:
         self._taken_ns = 0  # the receipt of the owner's latest sample, held ones included
         self._anchor_published = False  # timer mode: the first sample's force is out
 
+    # -- the model and its input line (a bank of dampers overrides these) -------------
+    def _make_damper(self, params: ModelParams, backend: Optional[str]) -> Damper:
+        """Return the model the stream drives."""
+        return Damper(params, backend=backend)
+
+    def _new_track(self) -> PiecewiseLinearInput:
+        """Return an empty input line (the model's kernel, the memory bound)."""
+        return PiecewiseLinearInput(keep=TRACK_KEEP, backend=self.damper.backend)
+
+    @staticmethod
+    def _repeated(u: float, u_ref: float) -> bool:
+        """Return True if ``u`` repeats the previous sample's value."""
+        return u == u_ref
+
+    def _too_fast(self, u: float, u_ref: float, span_s: float) -> bool:
+        """Return True if going from ``u_ref`` to ``u`` in ``span_s`` beats max_velocity."""
+        return abs(u - u_ref) / span_s > self._rules.max_v
+
+    @staticmethod
+    def _shift_of(u: float, held: float) -> float:
+        """Return the jump from the held value to ``u``, m."""
+        return u - held
+
+    def _advance(self, n: int) -> float:
+        """Step ``n`` times from the model's time along the line; return v_m at the end, m/s."""
+        return advance_along(self.damper, self._track, self.model_ns, n, self._dt_ns)[1]
+
+    def _evaluate(self) -> tuple[float, float, float]:
+        """Return F_d (2.9) at v_m, N, and the energies E_u, E_l (3.5), J."""
+        d = self.damper
+        return d.force(self.v_m), d.ledger_u.E, d.ledger_l.E
+
+    @staticmethod
+    def _finite(F: float, E_u: float, E_l: float) -> bool:
+        """Return True if an output is finite."""
+        return math.isfinite(F) and math.isfinite(E_u) and math.isfinite(E_l)
+
+    @staticmethod
+    def _clamp(F: float, limit: float) -> tuple[float, int]:
+        """Return F_d clamped at ``limit`` (N) and the number of forces clamped (0 or 1)."""
+        if abs(F) > limit:
+            return math.copysign(limit, F), 1
+        return F, 0
+
+    @staticmethod
+    def _fmt(u: float) -> str:
+        """Return a displacement (or a shift of it) for a log line, m."""
+        return f'{u:.6g}'
+
+    def _initial_text(self) -> str:
+        """Return the initial sub-piston values a reset restores, for its message."""
+        p = self.params
+        return (f'u_u0 = {p.u_u0!r} m, v_u0 = {p.v_u0!r} m/s, u_l0 = {p.u_l0!r} m, '
+                f'v_l0 = {p.v_l0!r} m/s')
+
+    def _reset_forces(self, u: float) -> tuple[float, float]:
+        """Return the force published now and the force of the reset state at ``u``, N."""
+        trial = Damper(self.params, u, backend=self.damper.backend)
+        return self.damper.force(self.v_m), trial.force(self.v_m)
+
     # -- settings and parameters ---------------------------------------------------
     def update_settings(self, settings: NodeSettings) -> None:
         """Use new node settings from the next call on (``step_on`` is read-only)."""
         self.settings = settings
-        dt_ns = self.params.dt_ns
+        dt_ns = self._dt_ns
         tick_ns = settings.tick_ns
         # the shortest span a velocity check divides by: a tick (knots at ticks) or a step
         self._span_floor_s = (dt_ns if self.sample_knots else tick_ns) * 1e-9
@@ -482,10 +542,10 @@ class LiveStepper:
             # knots at ticks, samples between two ticks are collapsed) or one step; not checked
             # across a stale gap
             span = max(gap_ns * 1e-9, self._span_floor_s)
-            if r.max_v and gap_ns <= stale_ns and abs(u - u_ref) / span > r.max_v:
+            if r.max_v and gap_ns <= stale_ns and self._too_fast(u, u_ref, span):
                 c.rejected_velocity += 1
                 return Verdict.VELOCITY, None
-            if u == u_ref:
+            if self._repeated(u, u_ref):
                 c.duplicates += 1  # a repeated value: harmless (a held sensor), counted
         c.accepted += 1
         self.latest = (t_ns, u)
@@ -621,13 +681,13 @@ class LiveStepper:
         self._log(
             WARN,
             f'input stale for {(now_ns - t_sample) * 1e-9:.3g} s (> the stale bound, '
-            f'{self.stale_ns * 1e-9:.3g} s): holding u_m = {u:.6g} m',
+            f'{self.stale_ns * 1e-9:.3g} s): holding u_m = {self._fmt(u)} m',
         )
 
     def _anchor(self, now_ns: int, u: float) -> None:
         """(Re)start the model at rest relative to ``u``, at time ``now_ns``."""
         self.damper.reset(u)
-        self._track = PiecewiseLinearInput(keep=TRACK_KEEP, backend=self.damper.backend)
+        self._track = self._new_track()
         self._track.push(now_ns, u)
         self.model_ns = now_ns
         self.v_m = 0.0
@@ -654,12 +714,13 @@ class LiveStepper:
         value, from ``at_ns`` (default: the last knot).
         """
         t_last, held = self._track.last
-        shift = u - held
+        shift = self._shift_of(u, held)
         self.damper.translate(shift)
-        self._track = PiecewiseLinearInput(keep=TRACK_KEEP, backend=self.damper.backend)
+        self._track = self._new_track()
         self._track.push(t_last if at_ns is None else at_ns, u)
         self.counters.reanchors += 1
-        self._log(OK, f'input resumed: model translated by {shift:.6g} m (no velocity impulse)')
+        self._log(OK, f'input resumed: model translated by {self._fmt(shift)} m '
+                      '(no velocity impulse)')
 
     def _advance_to(self, target_ns: int, carry: bool) -> None:
         """
@@ -690,7 +751,7 @@ class LiveStepper:
         n = int(max(0, min(behind, cap)))  # 0 when the target is less than one dt ahead
         if n:
             if self._trace is None:
-                _, self.v_m = advance_along(self.damper, self._track, self.model_ns, n, dt_ns)
+                self.v_m = self._advance(n)
                 self.model_ns += n * dt_ns
             else:
                 for _ in range(n):
@@ -704,19 +765,17 @@ class LiveStepper:
         c.steps += n
 
     def _output(self) -> Optional[Output]:
-        d = self.damper
-        F = d.force(self.v_m)
-        E_u, E_l = d.ledger_u.E, d.ledger_l.E
-        if not (math.isfinite(F) and math.isfinite(E_u) and math.isfinite(E_l)):
+        F, E_u, E_l = self._evaluate()
+        if not self._finite(F, E_u, E_l):
             # never expected (the core keeps every state finite); defined anyway
             self.counters.model_faults += 1
             self._log(ERROR, 'non-finite model output: nothing published, model re-anchored')
             self._reset_requested = True
             return None
         limit = self.settings.max_force
-        if limit and abs(F) > limit:  # the rig's safety limit (0: off)
-            F = math.copysign(limit, F)
-            self.counters.forces_clamped += 1
+        if limit:  # the rig's safety limit (0: off)
+            F, clamped = self._clamp(F, limit)
+            self.counters.forces_clamped += clamped
         self.counters.published += 1
         return Output(self.model_ns, F, E_u, E_l)
 
@@ -736,19 +795,17 @@ class LiveStepper:
         if self.latest is None:
             return True, 'nothing to reset: no displacement received yet'
         t_latest, u = self.latest
-        trial = Damper(self.params, u, backend=self.damper.backend)
-        now_F, reset_F = self.damper.force(self.v_m), trial.force(self.v_m)
+        now_F, reset_F = self._reset_forces(u)
         if abs(reset_F - now_F) > RESET_FORCE_STEP_N:
             return False, (
                 f'reset refused: it would step the force from {now_F:.4g} N to {reset_F:.4g} N '
-                f'(v_m = {self.v_m:.4g} m/s); a rig follows that as a jolt. Reset when the rod is '
+                f'(v_m = {self._fmt(self.v_m)} m/s); a rig follows that as a jolt. Reset when '
+                f'the rod is '
                 f"still and the force within {RESET_FORCE_STEP_N:g} N of the reset state's")
         self._anchor(t_latest if self.sample_knots else now_ns, u)
-        p = self.params
         message = (
-            f'reset: sub-pistons to their initial values (u_u0 = {p.u_u0!r} m, v_u0 = '
-            f'{p.v_u0!r} m/s, u_l0 = {p.u_l0!r} m, v_l0 = {p.v_l0!r} m/s) relative to '
-            f'u_m = {u!r} m; model time, energy ledgers, projection and lock counters '
+            f'reset: sub-pistons to their initial values ({self._initial_text()}) relative to '
+            f'u_m = {self._fmt(u)} m; model time, energy ledgers, projection and lock counters '
             'cleared; input statistics kept'
         )
         self._log(OK, message)

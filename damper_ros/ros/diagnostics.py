@@ -23,10 +23,11 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 
+from ..core.multistream import JOINT_REJECTIONS, MultiStepper
 from ..core.params import NodeSettings
 from ..core.stream import LiveStepper, StreamCounters, WARN
 
-__all__ = ['build_status', 'GraphCheck', 'raise_to']
+__all__ = ['build_status', 'GraphCheck', 'joint_statuses', 'raise_to']
 
 
 def build_status(
@@ -47,12 +48,11 @@ def build_status(
         level = max(level, WARN)
         msgs.append(f"{publishers} publishers on {topic}: only the first writer's samples are "
                     'taken')
-    s, d = stepper.counters, stepper.damper
+    s = stepper.counters
     rate = lambda count: count / span_s if span_s > 0 else 0.0  # noqa: E731
     latest = stepper.latest
     age = (now_ns - latest[0]) * 1e-9 if latest is not None else math.nan
     lag = stepper.lag_ns(now_ns)
-    locked = stepper.anchored and d.locked
     stamps = stepper.times.state()
     kv = {
         'state': health.state,
@@ -94,15 +94,7 @@ def build_status(
         'rejected_stamp': str(s.rejected_stamp),
         'ticks_waiting_for_clock': str(s.ticks_waiting),
         **{k: str(v) for k, v in stepper.projections().items()},
-        'energy_residual_upper_J': f'{d.ledger_u.residual:.6g}',
-        'energy_residual_lower_J': f'{d.ledger_l.residual:.6g}',
-        'projection_defect_upper_J': f'{d.ledger_u.P:.6g}',
-        'projection_defect_lower_J': f'{d.ledger_l.P:.6g}',
-        'lock': 'true' if locked else 'false',
-        'lock_steps': str(d.lock_steps),
-        'gap_upper_m': f'{d.t_u:.6g}',
-        'gap_lower_m': f'{d.t_l:.6g}',
-        'model_time_s': f'{d.t:.4f}',
+        **_model_values(stepper),
         'model_lag_s': f'{lag * 1e-9:.4f}' if lag is not None else 'none',
         'ticks_without_sample': str(s.ticks_without_sample),
         'ticks_with_several_samples': str(s.ticks_with_several),
@@ -119,6 +111,67 @@ def build_status(
     )
     status.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
     return status
+
+
+def _model_values(stepper: LiveStepper) -> dict[str, str]:
+    """Return the model's figures: a damper's ledgers and gaps, or N dampers' lock and count."""
+    d = stepper.damper
+    locked = stepper.anchored and d.locked
+    if isinstance(stepper, MultiStepper):  # each damper's figures are in its own status
+        return {'dampers': str(stepper.N), 'lock': 'true' if locked else 'false',
+                'model_time_s': f'{d.t:.4f}'}
+    return {
+        'energy_residual_upper_J': f'{d.ledger_u.residual:.6g}',
+        'energy_residual_lower_J': f'{d.ledger_l.residual:.6g}',
+        'projection_defect_upper_J': f'{d.ledger_u.P:.6g}',
+        'projection_defect_lower_J': f'{d.ledger_l.P:.6g}',
+        'lock': 'true' if locked else 'false',
+        'lock_steps': str(d.lock_steps),
+        'gap_upper_m': f'{d.t_u:.6g}',
+        'gap_lower_m': f'{d.t_l:.6g}',
+        'model_time_s': f'{d.t:.4f}',
+    }
+
+
+def joint_statuses(name: str, stepper: MultiStepper, rejected: Any,
+                   period: StreamCounters) -> list[DiagnosticStatus]:
+    """
+    Return one status per damper of a multi-damper node, named ``<name>/<joint>``.
+
+    ``rejected``: each joint's rejection counts of the last period (rows
+    ``JOINT_REJECTIONS``); ``period``: the stream's counts of that period.
+    """
+    bank = stepper.damper
+    E_u, E_l = bank.energies()
+    res_u, res_l = bank.batch.residuals()
+    gap_u, gap_l = bank.gaps()
+    locks = bank.lock_flags()
+    latest = stepper.latest
+    out = []
+    for j, joint in enumerate(stepper.joints):
+        health = stepper.joint_health(j, rejected[:, j], period)
+        kv = {
+            'joint': joint,
+            'state': health.state,
+            'u_m': f'{latest[1][j]:.6g}' if latest is not None else 'none',
+            'energy_upper_J': f'{E_u[j]:.6g}',
+            'energy_lower_J': f'{E_l[j]:.6g}',
+            'energy_residual_upper_J': f'{res_u[j]:.6g}',
+            'energy_residual_lower_J': f'{res_l[j]:.6g}',
+            'gap_upper_m': f'{gap_u[j]:.6g}',
+            'gap_lower_m': f'{gap_l[j]:.6g}',
+            'lock': 'true' if stepper.anchored and locks[j] else 'false',
+            'lock_steps': str(int(bank.lock_steps[j])),
+            **{key: str(v) for key, v in bank.proj_of(j).items()},
+            **{f'rejected_{row}': str(int(c))
+               for row, c in zip(JOINT_REJECTIONS, stepper.joint_rejected[:, j])},
+        }
+        status = DiagnosticStatus(level=bytes([health.level]), name=f'{name}/{joint}',
+                                  message='; '.join(health.messages or [health.state]),
+                                  hardware_id='damper_ros')
+        status.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        out.append(status)
+    return out
 
 
 class GraphCheck:

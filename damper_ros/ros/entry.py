@@ -162,14 +162,15 @@ def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None,
         node = DamperManagedNode() if managed else DamperNode()
         node.get_logger().info(participant_note)
         node.get_logger().info(loaded_text(files, argv))
-        unknown = (section_warnings(files, node.get_fully_qualified_name())
-                   + override_warnings(argv))
-        if managed:  # checked by the configure transition
-            node.unknown = unknown
-        else:
+        fqn = node.get_fully_qualified_name()
+        # the names that are no parameter of the node (the joints' <joint>.<name> are)
+        node.unknown_of = lambda joints: (section_warnings(files, fqn, joints)
+                                          + override_warnings(argv, joints))
+        if not managed:  # the managed node checks them in its configure transition
+            unknown = node.unknown_of(node.parameters.joints)
             check_strict(unknown, node.stepper.settings.strict_parameters)
-        for note in unknown:
-            node.get_logger().warning(note)
+            for note in unknown:
+                node.get_logger().warning(note)
         if not stop.requested:
             spin(node, stop, node.executor_name)
     except ParameterStartupError as exc:

@@ -42,7 +42,7 @@ executor is the process's, chosen before the first ``configure`` reads the param
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 
@@ -63,9 +63,9 @@ class DamperManagedNode(LifecycleNodeMixin, DamperNode):
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         DamperNode.__init__(self, node_name, **kwargs)
         LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
-        #: unknown parameter names of the command line (entry.py), fatal at configure with
-        #: strict_parameters
-        self.unknown: list[str] = []
+        #: the unknown parameter names of the command line for the joints given (entry.py):
+        #: warnings at configure, fatal with strict_parameters
+        self.unknown_of: Callable[[tuple], list[str]] = lambda joints: []
         self.configured = False
         self.last_error = ''
 
@@ -86,7 +86,10 @@ class DamperManagedNode(LifecycleNodeMixin, DamperNode):
         try:
             self.configure()
             self.configured = True
-            check_strict(self.unknown, self.stepper.settings.strict_parameters)
+            unknown = self.unknown_of(self.parameters.joints)
+            check_strict(unknown, self.stepper.settings.strict_parameters)
+            for note in unknown:
+                self.get_logger().warning(note)
         except ParameterStartupError as exc:
             self.last_error = f'invalid parameters: {exc}'
             self.get_logger().error(self.last_error)
@@ -131,11 +134,10 @@ class DamperManagedNode(LifecycleNodeMixin, DamperNode):
     def _release(self) -> None:
         if not self.configured:
             return
-        for pub in (self.pub_force, self.pub_e_u, self.pub_e_l, self.pub_diag,
-                    self.pub_wrench, self.pub_effort):
-            if pub is not None:
-                self.destroy_lifecycle_publisher(pub)
-        self.destroy_service(self.srv_reset)
+        for pub in self.outputs.publishers + [self.pub_diag]:
+            self.destroy_lifecycle_publisher(pub)
+        for srv in self.reset_services:
+            self.destroy_service(srv)
         self.parameters.release()
         self.stepper = None
         self.configured = False

@@ -34,27 +34,29 @@ No physics and no stream policy here: they are :mod:`damper_ros.core.model` and
 
 from __future__ import annotations
 
+from functools import partial
 import time
 from typing import Any, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from ._rclpy_compat import clock_now_ns
-from .diagnostics import build_status, GraphCheck, raise_to
+from .diagnostics import build_status, GraphCheck, joint_statuses, raise_to
 from .parameters import first_line, ParameterBinding, ParameterStartupError
+from .publishers import DamperOutputs, JointOutputs
 from .reader import joint_state_of, Reader
 from ..core.eventlog import EventLog
 from ..core.jointstate import JointStateReader
-from ..core.outputs import ClockWatchdog, DiagnosticsSchedule, frame, receipt_ns
+from ..core.multistream import MultiStepper
+from ..core.outputs import ClockWatchdog, DiagnosticsSchedule, receipt_ns
 from ..core.params import ModelParams, NODE_NAME, NodeSettings
 from ..core.stream import ERROR, LiveStepper, Output, WARN
 
@@ -110,31 +112,34 @@ class DamperNode(Node):
         self.pending = self.parameters.pending
         params, settings = self.parameters.params, self.parameters.settings
         self._clock = self.get_clock()  # ROS time: /clock with use_sim_time
-        self.stepper = LiveStepper(params, settings, log=self.events,
-                                   sim_time=self.parameters.sim_time)
+        joints = self.parameters.joints
+        if joints:  # N dampers behind one JointState (core/multistream.py)
+            self.stepper = MultiStepper(self.parameters.joint_params, settings, joints,
+                                        log=self.events, sim_time=self.parameters.sim_time)
+        else:
+            self.stepper = LiveStepper(params, settings, log=self.events,
+                                       sim_time=self.parameters.sim_time)
         self._period_mark = self.stepper.counters.copy()
+        self._joint_mark = self.stepper.joint_rejected.copy() if joints else None
         self._last_diag_ns: Optional[int] = None
         self.diagnostics_published = 0
         self._joint = settings.input_type == 'joint_state'
         self._joint_reader = JointStateReader()  # a JointState's bytes, read in place
-        self.pub_force = self._output(Float64, 'force')
-        self.pub_e_u = self._output(Float64, 'energy/upper')
-        self.pub_e_l = self._output(Float64, 'energy/lower')
+        make = lambda msg_type, topic: self._output(msg_type, topic)  # noqa: E731
+        self.outputs = (JointOutputs(make, settings, joints) if joints
+                        else DamperOutputs(make, settings))
+        self.pub_force = getattr(self.outputs, 'force', None)  # one damper's, for its tests
+        self.pub_e_u = getattr(self.outputs, 'e_u', None)
+        self.pub_e_l = getattr(self.outputs, 'e_l', None)
         # without rclpy's default QoS-event handlers: each one is a waitable that the
         # SingleThreadedExecutor visits on every spin
         self.pub_diag = self._output(
             DiagnosticArray, '/diagnostics',
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-        self.srv_reset = self.create_service(Trigger, '~/reset', self._on_reset)
-        self._msg_force, self._msg_e_u, self._msg_e_l = Float64(), Float64(), Float64()
-        self.pub_wrench = self.pub_effort = None
-        if settings.wrench_topic:
-            self.pub_wrench = self._output(WrenchStamped, settings.wrench_topic)
-            self._msg_wrench = WrenchStamped()
-            self._msg_wrench.header.frame_id = settings.wrench_frame
-        if settings.effort_topic:
-            self.pub_effort = self._output(Float64MultiArray, settings.effort_topic)
-            self._msg_effort = Float64MultiArray(data=[0.0])
+        self.reset_services = [self.create_service(Trigger, '~/reset', self._on_reset)] + [
+            # one per joint: ~/<joint>/reset
+            self.create_service(Trigger, f'~/{j}/reset', partial(self._on_reset, joint=j))
+            for j in joints]
         self.schedule = DiagnosticsSchedule(settings.diagnostics_period)
         # with sim time, a watchdog on the steady clock: without /clock nothing else runs
         self.clock_watchdog = ClockWatchdog(self.events)
@@ -198,7 +203,8 @@ class DamperNode(Node):
     def _apply(self, values: dict, model_changed: bool) -> None:
         self.stepper.update_settings(NodeSettings.from_mapping(values))
         if model_changed:
-            self.stepper.set_params(ModelParams.from_mapping(values))
+            self.stepper.set_params(self.parameters.joint_params if self.parameters.joints
+                                    else ModelParams.from_mapping(values))
 
     # -- time, input and output ------------------------------------------------------
     def now_ns(self) -> int:
@@ -253,22 +259,7 @@ class DamperNode(Node):
             self._publish(out)
 
     def _publish(self, out: Output) -> None:
-        settings = self.stepper.settings
-        f = frame(out, self.stepper.counters.published, settings.energy_every)
-        self._msg_force.data = f.F
-        self.pub_force.publish(self._msg_force)
-        if f.energies:
-            self._msg_e_u.data, self._msg_e_l.data = f.E_u, f.E_l
-            self.pub_e_u.publish(self._msg_e_u)
-            self.pub_e_l.publish(self._msg_e_l)
-        if self.pub_wrench is not None:
-            msg = self._msg_wrench
-            msg.header.stamp.sec, msg.header.stamp.nanosec = f.sec, f.nanosec
-            setattr(msg.wrench.force, settings.wrench_axis, f.rod)
-            self.pub_wrench.publish(msg)
-        if self.pub_effort is not None:
-            self._msg_effort.data[0] = f.rod
-            self.pub_effort.publish(self._msg_effort)
+        self.outputs.publish(out, self.stepper.counters.published)
 
     def destroy_node(self) -> None:
         """Stop (the reader is not the node's own entity), then destroy the node."""
@@ -276,9 +267,12 @@ class DamperNode(Node):
         super().destroy_node()
 
     # -- service and diagnostics -----------------------------------------------------
-    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        """Reset the model (the core decides, and refuses a reset that would jolt the rig)."""
-        response.success, response.message = self.stepper.reset(self.now_ns())
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response,
+                  joint: Optional[str] = None) -> Trigger.Response:
+        """Reset the model, or one joint's (the core refuses a reset that would jolt the rig)."""
+        st = self.stepper
+        response.success, response.message = (
+            st.reset(self.now_ns()) if joint is None else st.reset_joint(joint))
         if not response.success:
             self.events(WARN, response.message)
         return response
@@ -307,9 +301,15 @@ class DamperNode(Node):
         pending = self.pending.status()
         if pending:
             raise_to(status, WARN, pending)
+        statuses = [status]
+        if self._joint_mark is not None:  # one status per damper
+            rejected = self.stepper.joint_rejected
+            statuses += joint_statuses(status.name, self.stepper, rejected - self._joint_mark,
+                                       self.stepper.counters.minus(self._period_mark))
+            self._joint_mark = rejected.copy()
         self._period_mark = self.stepper.counters.copy()
         self._last_diag_ns = self.now_ns()
-        msg = DiagnosticArray(status=[status])
+        msg = DiagnosticArray(status=statuses)
         msg.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(msg)
         self.diagnostics_published += 1

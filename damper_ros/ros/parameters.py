@@ -32,7 +32,8 @@ from ..core.paramfile import (
     ParameterFile, ParameterFileError, read_parameter_file, section_warnings,
 )
 from ..core.params import (
-    ModelParams, NodeSettings, PendingParameters, Spec, SPECS, validate_settings,
+    check_joint_value, joint_key, joint_params, JOINT_SPECS, ModelParams, NodeSettings, Offer,
+    PendingParameters, Spec, SPECS, validate_settings,
 )
 from ..core.stream import OK, WARN
 
@@ -61,6 +62,9 @@ def descriptor(spec: Spec) -> ParameterDescriptor:
         description=f'{spec.description}{unit}',
         additional_constraints=f'allowed: {spec.range_text()}',
         read_only=spec.read_only,
+        # a string array's default is empty, which rclpy would type as a byte array: the
+        # spec checks the type instead
+        dynamic_typing=spec.kind is tuple,
     )
     if spec.closed_range and spec.kind is float:
         d.floating_point_range = [
@@ -71,21 +75,30 @@ def descriptor(spec: Spec) -> ParameterDescriptor:
     return d
 
 
+def ros_value(spec: Spec, value: Any) -> Any:
+    """Return a parameter's value as the specs take it (a string array as a tuple)."""
+    if spec.kind is tuple:
+        return () if value is None else tuple(value) if isinstance(value, list) else value
+    return value
+
+
 def check_parameters(
-    parameters: list[Parameter], current: Optional[dict[str, Any]]
+    parameters: list[Parameter], current: Optional[dict[str, Any]], joints: tuple = ()
 ) -> tuple[SetParametersResult, Optional[str]]:
     """
     Check changes with the core's rules; return the result and the refusal's reason, if any.
 
-    Each value is checked against its spec; with ``current`` (the node's values; None while
-    declaring, when single values are checked) the whole resulting set is checked too.
+    Each value is checked against its spec (a joint's ``<joint>.<name>`` against ``name``'s);
+    with ``current`` (the node's values; None while declaring, when single values are
+    checked) the whole resulting set is checked too.
     """
     changes = {}
     for p in parameters:
-        if p.name not in SPECS:
-            continue  # e.g. use_sim_time, qos overrides: not ours
         try:
-            changes[p.name] = SPECS[p.name].check(p.value)
+            if p.name in SPECS:
+                changes[p.name] = SPECS[p.name].check(ros_value(SPECS[p.name], p.value))
+            elif joint_key(p.name, joints):
+                check_joint_value(p.name, p.value, joints)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc)), str(exc)
     if current is None or not changes:
@@ -144,23 +157,37 @@ class ParameterBinding:
             self.release()  # a managed node configures again with a binding of its own
             raise
 
+    def _declare_one(self, name: str, spec: Spec, default: Any) -> None:
+        if self.node.has_parameter(name):  # a managed node configured before
+            return
+        try:
+            self.node.declare_parameter(
+                name, list(default) if spec.kind is tuple else default, descriptor(spec))
+        except ParameterException as exc:  # refused by _on_set, or by rclpy (type, range)
+            raise ParameterStartupError(
+                self._refusal or (f"parameter '{name}': {exc}; allowed: {spec.range_text()}")
+            ) from None
+
     def _declare(self) -> None:
+        self.joints: tuple = ()
         for spec in SPECS.values():
-            if self.node.has_parameter(spec.name):  # a managed node configured before
-                continue
-            try:
-                self.node.declare_parameter(spec.name, spec.default, descriptor(spec))
-            except ParameterException as exc:  # refused by _on_set, or by rclpy (type, range)
-                raise ParameterStartupError(
-                    self._refusal
-                    or (f"parameter '{spec.name}': {exc}; allowed: {spec.range_text()}")
-                ) from None
-        self._declaring = False
+            self._declare_one(spec.name, spec, spec.default)
         values = self.values()
         try:
             self.params = ModelParams.from_mapping(values)
             self.settings = NodeSettings.from_mapping(values)
             validate_settings(self.params, self.settings)
+        except ValueError as exc:
+            raise ParameterStartupError(str(exc)) from None
+        # each joint's model parameters, <joint>.<name>, from the shared values
+        self.joints = self.settings.joint_names
+        for joint in self.joints:
+            for name, spec in JOINT_SPECS.items():
+                self._declare_one(f'{joint}.{name}', spec, values[name])
+        self._declaring = False
+        values = self.values()
+        try:
+            self.joint_params = joint_params(values, self.joints)
         except ValueError as exc:
             raise ParameterStartupError(str(exc)) from None
         # the consistent set in force, and changes waiting for their partners (ros2 param
@@ -179,21 +206,65 @@ class ParameterBinding:
         self.node.remove_on_set_parameters_callback(self._on_set)
         self.node.remove_post_set_parameters_callback(self._post_set)
 
+    def names(self) -> list[str]:
+        """Return the names of every damper_ros parameter of the node (the joints' included)."""
+        return list(SPECS) + [f'{j}.{name}' for j in self.joints for name in JOINT_SPECS]
+
     def values(self) -> dict[str, Any]:
         """Return the node's values of every damper_ros parameter."""
-        return {name: self.node.get_parameter(name).value for name in SPECS}
+        out = {}
+        for name in self.names():
+            spec = SPECS.get(name) or JOINT_SPECS[name.partition('.')[2]]
+            out[name] = ros_value(spec, self.node.get_parameter(name).value)
+        return out
 
     def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
         if self._declaring:
-            result, self._refusal = check_parameters(parameters, None)
+            result, self._refusal = check_parameters(parameters, None, self.joints)
             return result
-        changes = {p.name: p.value for p in parameters if p.name in SPECS}
         self._offer = None
+        if self.joints:
+            return self._on_set_joints(parameters)
+        changes = {p.name: p.value for p in parameters if p.name in SPECS}
         if not changes:
             return SetParametersResult(successful=True)
         self._offer = self.pending.offer(changes, self._clock())
         return SetParametersResult(successful=self._offer.accepted,
                                    reason=self._offer.reason or '')
+
+    def _on_set_joints(self, parameters: list[Parameter]) -> SetParametersResult:
+        """
+        With ``joint_names``: a joint's change is checked with its joint's other values at once.
+
+        The shared model parameters are every joint's default at start-up; a change of one is
+        refused (the joints' own parameters are the model).  No change waits for partners
+        here: a value that breaks a rule between a joint's parameters is refused with the rule.
+        """
+        changes = {}
+        for p in parameters:
+            name = p.name
+            if name in SPECS and SPECS[name].group != 'node':
+                reason = (f"parameter '{name}': with joint_names the model parameters are per "
+                          f"joint; set '{self.joints[0]}.{name}' (one per joint)")
+                return SetParametersResult(successful=False, reason=reason)
+            if name in SPECS or joint_key(name, self.joints):
+                changes[name] = p.value
+        if not changes:
+            return SetParametersResult(successful=True)
+        candidate = {**self.in_force, **changes}
+        try:
+            for name, value in changes.items():
+                if name in SPECS:
+                    candidate[name] = SPECS[name].check(value)
+                else:
+                    check_joint_value(name, value, self.joints)
+            params = joint_params(candidate, self.joints)
+            validate_settings(params[0], NodeSettings.from_mapping(candidate))
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._offer = Offer(True, None, candidate)
+        self.pending.applied = dict(candidate)
+        return SetParametersResult(successful=True)
 
     def _post_set(self, parameters: list[Parameter]) -> None:
         """Apply a consistent set: node settings at once, physics from the next tick."""
@@ -207,10 +278,12 @@ class ParameterBinding:
             self.events(WARN, self.pending.status())
             return
         values = offer.applied
-        names = sorted(n for n in SPECS if values[n] != self.in_force.get(n))
+        names = sorted(n for n in values if values[n] != self.in_force.get(n))
         old, self.in_force = self.in_force, dict(values)
-        self._apply_to(values, any(values[n] != old.get(n) for n in SPECS
-                                   if SPECS[n].group != 'node'))
+        if self.joints:
+            self.joint_params = joint_params(values, self.joints)
+        self._apply_to(values, any(values[n] != old.get(n) for n in values
+                                   if n not in SPECS or SPECS[n].group != 'node'))
         if names:
             self.events(OK, 'parameters changed: ' + ', '.join(
                 f'{n} = {values[n]!r}' for n in names))
@@ -291,14 +364,14 @@ def check_strict(unknown: list[str], strict: bool) -> None:
         raise ParameterStartupError(f'{first} (strict_parameters is true)')
 
 
-def override_warnings(argv: list[str]) -> list[str]:
+def override_warnings(argv: list[str], joints: tuple = ()) -> list[str]:
     """Return a warning for each ``-p`` override that names no parameter (closest named)."""
     import difflib  # noqa: PLC0415
 
     out = []
     known = set(SPECS) | {'use_sim_time'}
     for name in override_names(argv):
-        if name.split('.')[0] in known:
+        if name.split('.')[0] in known or joint_key(name, joints):
             continue
         close = difflib.get_close_matches(name, SPECS, n=1)
         hint = f"; did you mean '{close[0]}'?" if close else ''

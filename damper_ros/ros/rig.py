@@ -39,8 +39,11 @@ at the instant ``start + k / rate`` of the system clock, and published then or l
 
 ``--type joint_state`` publishes sensor_msgs/JointState on ``joint_states`` (``--joint``,
 ``header.stamp`` the sampling instant), as ros2_control's joint_state_broadcaster does;
-the default is std_msgs/Float64 (m) on ``displacement``.  ``--record FILE`` writes the
-sampling instants (ns, system clock) and values (m) it published, as CSV, for comparisons.
+the default is std_msgs/Float64 (m) on ``displacement``.  A vehicle: ``--joint fl,fr,rl,rr
+--case 1,2,3,2 --scale 1,1,1,0.5`` publishes four joints in one message, each its own
+case times its own scale (one case or scale: the same for all).  ``--record FILE`` writes
+the sampling instants (ns, system clock) and values (m) it published, as CSV (a column
+per joint), for comparisons.
 
 It paces itself with a sleep loop (spinning the last 0.3 ms, so that a sample goes out
 within microseconds of its instant, as a hardware-clocked controller's does) instead of an
@@ -51,6 +54,7 @@ of a core.
 from __future__ import annotations
 
 import argparse
+import math
 import random
 import sys
 import time
@@ -138,12 +142,23 @@ class RigNode(Node):
     def __init__(self, case, rate: float, duration: Optional[float] = None,
                  schedule: Optional[Schedule] = None, msg_type: str = 'float64',
                  joint: str = 'damper', node_name: str = 'damper_rig',
-                 context=None) -> None:
+                 context=None, scale: Optional[list[float]] = None) -> None:
         super().__init__(node_name, context=context)
         # a case number, or any signal with u_m(t) (m), T (s) and a title
-        self.case = CASES[case] if isinstance(case, int) else case
+        cases = list(case) if isinstance(case, (list, tuple)) else [case]
+        self.cases = [CASES[c] if isinstance(c, int) else c for c in cases]
+        self.case = self.cases[0]
+        self.joints = joint.split(',')
+        self.scale = list(scale or [1.0])
+        if len(self.cases) == 1:
+            self.cases *= len(self.joints)
+        if len(self.scale) == 1:
+            self.scale *= len(self.joints)
+        if len(self.cases) != len(self.joints) or len(self.scale) != len(self.joints):
+            raise ValueError(f'{len(self.cases)} cases and {len(self.scale)} scales for '
+                             f'{len(self.joints)} joints: give one, or one per joint')
         self.rate = rate
-        self.duration = self.case.T if duration is None else duration
+        self.duration = min(c.T for c in self.cases) if duration is None else duration
         self.schedule = schedule or Schedule(rate)
         self.header = HeaderClock()
         self.joint_state = msg_type == 'joint_state'
@@ -155,7 +170,7 @@ class RigNode(Node):
             else self.create_publisher(Float64, 'displacement', 10000)
         )
         self.sent = 0
-        self.record: list[tuple[int, float]] = []  # (sampling instant ns, u_m m)
+        self.record: list[tuple] = []  # (sampling instant ns, u_m m of each joint)
         self.stop: Optional[StopRequest] = None
 
     def running(self) -> bool:
@@ -174,10 +189,11 @@ class RigNode(Node):
 
     def run(self) -> None:
         if self.joint_state:
-            msg = JointState(name=[self.joint], position=[0.0])
+            msg = JointState(name=self.joints, position=[0.0] * len(self.joints))
         else:
             msg = Float64()
-        what = f'Case {self.case.number}' if hasattr(self.case, 'number') else self.case.title
+        what = ', '.join(dict.fromkeys(f'Case {c.number}' if hasattr(c, 'number') else c.title
+                                       for c in self.cases))
         self.get_logger().info(f'publishing {what} at {self.rate:g} Hz for {self.duration:g} s')
         mono0, wall0 = time.monotonic(), time.time_ns()
         for t, t_pub in self.schedule.times():
@@ -189,25 +205,48 @@ class RigNode(Node):
                 time.sleep(delay - SPIN_S)
             while time.monotonic() < due:  # the last stretch spun: sleep overshoots by 50-100 us
                 pass
-            u = self.case.u_m(t * self.schedule.time_scale)  # the programme on its own time
+            t_case = t * self.schedule.time_scale  # the programme on its own time
             stamp_ns = wall0 + round(t * 1e9)
             if self.schedule.irregular:  # sampled as it is published
                 stamp_ns = time.time_ns()
-                u = self.case.u_m((stamp_ns - wall0) * 1e-9)
+                t_case = (stamp_ns - wall0) * 1e-9
+            us = [k * c.u_m(t_case) for c, k in zip(self.cases, self.scale)]
             if self.joint_state:
                 header_ns = self.header.stamp(stamp_ns - wall0) + wall0
                 msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(header_ns, 1_000_000_000)
-                msg.position[0] = u
+                msg.position = us
             else:
-                msg.data = u
+                msg.data = us[0]
             try:
                 self.pub.publish(msg)
             except RCLError:
                 if self.context.ok():
                     raise
                 break  # a signal shut the context down: a clean stop
-            self.record.append((stamp_ns, u))
+            self.record.append((stamp_ns, *us))
             self.sent += 1
+
+
+def _cases(text: str) -> list[int]:
+    """Parse ``--case``: case numbers, comma-separated."""
+    try:
+        out = [int(x) for x in text.split(',')]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r}: case numbers, e.g. 2 or 1,2,3,2') from None
+    if not out or any(c not in CASES for c in out):
+        raise argparse.ArgumentTypeError(f"{text!r}: the cases are {', '.join(map(str, CASES))}")
+    return out
+
+
+def _floats(text: str) -> list[float]:
+    """Parse a comma-separated list of finite numbers."""
+    try:
+        out = [float(x) for x in text.split(',')]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r}: numbers, e.g. 1 or 1,0.5') from None
+    if not all(math.isfinite(x) for x in out):
+        raise argparse.ArgumentTypeError(f'{text!r}: finite numbers expected')
+    return out
 
 
 def _pair(text: str) -> tuple[float, float]:
@@ -223,8 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
     """Return the command line of ``damper_rig`` (its ``--help``)."""
     ap = argparse.ArgumentParser(prog='damper_rig', description=summary(__doc__),
                                  epilog='ROS arguments follow --ros-args (e.g. -r __ns:=/rig).')
-    ap.add_argument('--case', type=int, default=2, choices=sorted(CASES),
-                    help="the paper's input u_m(t) of Section 4 (default %(default)s)")
+    ap.add_argument('--case', type=_cases, default=[2], metavar='N[,N...]',
+                    help="the paper's input u_m(t) of Section 4, 1-3; one per joint with "
+                    'several --joint (default 2)')
     ap.add_argument('--rate', type=float, default=1000.0, metavar='HZ',
                     help='samples per second (default %(default)s)')
     ap.add_argument('--duration', type=float, default=None, metavar='S',
@@ -232,8 +272,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--type', default='float64', choices=('float64', 'joint_state'),
                     help='std_msgs/Float64 on displacement, or sensor_msgs/JointState on '
                     'joint_states (default %(default)s)')
-    ap.add_argument('--joint', default='damper',
-                    help='the JointState entry (default %(default)s)')
+    ap.add_argument('--scale', type=_floats, default=[1.0], metavar='K[,K...]',
+                    help='u_m times this; one per joint with several --joint (default 1)')
+    ap.add_argument('--joint', default='damper', metavar='NAME[,NAME...]',
+                    help='the JointState entry, or entries (one message; default %(default)s)')
     ap.add_argument('--late-share', type=float, default=0.0, metavar='SHARE',
                     help='share of the samples published late, 0-1 (default %(default)s)')
     ap.add_argument('--late-max', type=float, default=0.002, metavar='S',
@@ -279,6 +321,11 @@ def main(args: Optional[list[str]] = None) -> int:
     own_args = rclpy.utilities.remove_ros_args(['damper_rig', *argv])[1:]
     ap = build_parser()
     opts = ap.parse_args(own_args)
+    joints = len(opts.joint.split(','))
+    for flag, values in (('--case', opts.case), ('--scale', opts.scale)):
+        if len(values) not in (1, joints):
+            ap.error(f'{flag}: {len(values)} values for {joints} joints (give one, or one per '
+                     'joint)')
     schedule = Schedule(opts.rate, opts.late_share, opts.late_max, opts.stall_every, opts.stall,
                         opts.irregular, opts.seed, opts.pause, opts.rate_error)
     # our handler, not rclpy's: rclpy's shuts the context down at once, and a log line being
@@ -288,7 +335,8 @@ def main(args: Optional[list[str]] = None) -> int:
     node = None
     done = False
     try:
-        node = RigNode(opts.case, opts.rate, opts.duration, schedule, opts.type, opts.joint)
+        node = RigNode(opts.case, opts.rate, opts.duration, schedule, opts.type, opts.joint,
+                       scale=opts.scale)
         node.header = HeaderClock(opts.header_offset, opts.header_step, opts.header_skew)
         node.stop = stop
         names = [n for n in opts.wait_for.split(',') if n]
@@ -312,8 +360,9 @@ def main(args: Optional[list[str]] = None) -> int:
         if node is not None:
             if opts.record:
                 with open(opts.record, 'w', encoding='utf-8') as fh:
-                    fh.write('t_ns,u_m\n')
-                    fh.writelines(f'{t},{u!r}\n' for t, u in node.record)
+                    columns = ','.join(node.joints) if len(node.joints) > 1 else 'u_m'
+                    fh.write(f't_ns,{columns}\n')
+                    fh.writelines(','.join(map(repr, row)) + '\n' for row in node.record)
         finish(node, stop)
     return 0
 

@@ -1,0 +1,133 @@
+# Copyright 2026 damper_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The node's output topics: one damper's, or N dampers' (``joint_names``).
+
+One damper: ``force`` (F_d of (2.9), N), ``energy/upper`` and ``energy/lower`` (E of (3.5),
+J, with every ``energy_every``-th force), and when set the WrenchStamped on ``wrench_topic``
+and the effort command on ``effort_topic`` (both -F_d, the force on the rod).  N dampers:
+the same three per joint under ``<joint>/``, ``<joint>/wrench`` when ``wrench_topic`` is set,
+and one effort command of N entries in ``joint_names`` order.  Every message object is made
+once and refilled; what each carries is :func:`damper_ros.core.outputs.frame`'s rule.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+from geometry_msgs.msg import WrenchStamped
+from std_msgs.msg import Float64, Float64MultiArray
+
+from ..core.outputs import energies_due, frame, stamp_of
+from ..core.params import NodeSettings
+from ..core.stream import Output
+
+__all__ = ['DamperOutputs', 'JointOutputs']
+
+#: ``make(msg_type, topic)``: the node's publisher factory (a lifecycle publisher in the
+#: managed node).
+MakeFn = Callable[[Any, str], Any]
+
+
+class _Wrench:
+    """A WrenchStamped publisher whose message carries -F_d on ``wrench_axis``."""
+
+    def __init__(self, make: MakeFn, topic: str, settings: NodeSettings) -> None:
+        self.pub = make(WrenchStamped, topic)
+        self.msg = WrenchStamped()
+        self.msg.header.frame_id = settings.wrench_frame
+        self.axis = settings.wrench_axis
+
+    def publish(self, rod: float, sec: int, nanosec: int) -> None:
+        msg = self.msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        setattr(msg.wrench.force, self.axis, rod)
+        self.pub.publish(msg)
+
+
+class DamperOutputs:
+    """The topics of one damper (``prefix``: a joint's ``<joint>/``)."""
+
+    def __init__(self, make: MakeFn, settings: NodeSettings, prefix: str = '',
+                 wrench_topic: str = '', effort: bool = True) -> None:
+        self.force = make(Float64, prefix + 'force')
+        self.e_u = make(Float64, prefix + 'energy/upper')
+        self.e_l = make(Float64, prefix + 'energy/lower')
+        self._force, self._e_u, self._e_l = Float64(), Float64(), Float64()
+        topic = wrench_topic or settings.wrench_topic
+        self.wrench = _Wrench(make, topic, settings) if topic else None
+        self.effort = (make(Float64MultiArray, settings.effort_topic)
+                       if effort and settings.effort_topic else None)
+        self._effort = Float64MultiArray(data=[0.0])
+        self.energy_every = settings.energy_every
+
+    @property
+    def publishers(self) -> list:
+        """Return every publisher made."""
+        pubs = [self.force, self.e_u, self.e_l]
+        pubs += [self.wrench.pub] if self.wrench is not None else []
+        return pubs + ([self.effort] if self.effort is not None else [])
+
+    def publish(self, out: Output, published: int) -> None:
+        """Publish output ``out``, the ``published``-th (from 1)."""
+        f = frame(out, published, self.energy_every)
+        self._send(f.F, f.E_u, f.E_l, f.energies, f.rod, f.sec, f.nanosec)
+        if self.effort is not None:
+            self._effort.data[0] = f.rod
+            self.effort.publish(self._effort)
+
+    def _send(self, F: float, E_u: float, E_l: float, energies: bool, rod: float, sec: int,
+              nanosec: int) -> None:
+        self._force.data = F
+        self.force.publish(self._force)
+        if energies:
+            self._e_u.data, self._e_l.data = E_u, E_l
+            self.e_u.publish(self._e_u)
+            self.e_l.publish(self._e_l)
+        if self.wrench is not None:
+            self.wrench.publish(rod, sec, nanosec)
+
+
+class JointOutputs:
+    """The topics of N dampers: each joint's under ``<joint>/``, one effort command of N."""
+
+    def __init__(self, make: MakeFn, settings: NodeSettings, joints: Sequence[str]) -> None:
+        self.joints = [
+            DamperOutputs(make, settings, f'{j}/', f'{j}/wrench' if settings.wrench_topic else '',
+                          effort=False)
+            for j in joints
+        ]
+        self.effort = (make(Float64MultiArray, settings.effort_topic)
+                       if settings.effort_topic else None)
+        self._effort = Float64MultiArray(data=[0.0] * len(joints))
+        self.energy_every = settings.energy_every
+
+    @property
+    def publishers(self) -> list:
+        """Return every publisher made."""
+        pubs = [p for j in self.joints for p in j.publishers]
+        return pubs + ([self.effort] if self.effort is not None else [])
+
+    def publish(self, out: Output, published: int) -> None:
+        """Publish output ``out`` (arrays in joint order), the ``published``-th (from 1)."""
+        energies = energies_due(published, self.energy_every)
+        sec, nanosec = stamp_of(out.t_ns)
+        rods = [-F for F in out.F]
+        for j, joint in enumerate(self.joints):
+            joint._send(out.F[j], out.E_u[j], out.E_l[j], energies, rods[j], sec, nanosec)
+        if self.effort is not None:
+            self._effort.data = rods
+            self.effort.publish(self._effort)
