@@ -27,7 +27,7 @@ from damper_ros.core.params import NodeSettings
 from damper_ros.core.stream import LiveStepper
 import numpy as np
 
-from .processes import cpu_seconds, Probe, start_process, stop_process, target_command
+from .processes import Probe, start_process, stop_process, target_command
 from .report import spread_text, Table
 
 
@@ -77,13 +77,7 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
                         env,
                     )
                     try:
-                        if not probe.wait_for(lambda: len(probe.arrivals) > 200, 20.0):
-                            raise RuntimeError(f'no stream from {kind}')
-                        probe.spin_for(0.5)
-                        probe.arrivals.clear()
-                        c0, t0 = cpu_seconds(proc.pid), time.monotonic()
-                        probe.spin_for(window)
-                        cpu = (cpu_seconds(proc.pid) - c0) / (time.monotonic() - t0) * 100
+                        cpu = probe.cpu_of(proc.pid, window, kind)
                         arr = np.array([a for a, _ in probe.arrivals], dtype=float)
                         periods = np.diff(arr) * 1e-6
                         results.setdefault((kind, executor), []).append(

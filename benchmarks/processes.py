@@ -55,7 +55,7 @@ def stop_process(proc: subprocess.Popen) -> str:
 class Probe:
     """The benchmark's own rclpy node: publishes displacement, records force arrivals."""
 
-    def __init__(self) -> None:
+    def __init__(self, topic: str = 'force') -> None:
         import rclpy  # noqa: PLC0415
         from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
         from std_msgs.msg import Float64  # noqa: PLC0415
@@ -66,7 +66,7 @@ class Probe:
         self.node = rclpy.create_node('damper_bench_probe')
         self.pub = self.node.create_publisher(Float64, 'displacement', 10)
         self.arrivals: list[tuple[int, float]] = []
-        self.node.create_subscription(Float64, 'force', self._on_force, 100)
+        self.node.create_subscription(Float64, topic, self._on_force, 100)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
 
@@ -85,6 +85,20 @@ class Probe:
                 return True
             self.executor.spin_once(timeout_sec=0.01)
         return cond()
+
+    def cpu_of(self, pid: int, window: float, what: str, timeout: float = 20.0) -> float:
+        """
+        Return process ``pid``'s CPU over ``window`` s of its stream, % of one core.
+
+        Waits for the stream (200 forces), settles 0.5 s, then keeps the window's arrivals.
+        """
+        if not self.wait_for(lambda: len(self.arrivals) > 200, timeout):
+            raise RuntimeError(f'no stream from {what}')
+        self.spin_for(0.5)
+        self.arrivals.clear()
+        c0, t0 = cpu_seconds(pid), time.monotonic()
+        self.spin_for(window)
+        return (cpu_seconds(pid) - c0) / (time.monotonic() - t0) * 100
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)

@@ -168,7 +168,57 @@ def test_the_readme_node_rig_and_watch_lines_run_together(tmp_path, domain_id):
 
 def _inputs_node_only(folder):
     os.makedirs(folder / 'config', exist_ok=True)
-    shutil.copy(os.path.join(ROOT, 'config', 'damper.yaml'), folder / 'config' / 'damper.yaml')
+    for name in ('damper.yaml', 'vehicle.yaml'):
+        shutil.copy(os.path.join(ROOT, 'config', name), folder / 'config' / name)
+
+
+@pytest.mark.long
+def test_the_readme_vehicle_lines_run_together(tmp_path, context):
+    """The README's vehicle node and 4-joint rig: every joint's force streams, then Ctrl-C."""
+    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
+    from std_msgs.msg import Float64  # noqa: PLC0415
+
+    lines = readme_commands()
+    node = next(w for w in lines if w[0] == 'damper_node' and 'config/vehicle.yaml' in w)
+    rig = next(w for w in lines if w[0] == 'damper_rig' and '--joint' in w)
+    joints = rig[rig.index('--joint') + 1].split(',')
+    _inputs_node_only(tmp_path)
+    listener = rclpy_node(context, 'readme_vehicle_listener')
+    counts = {j: 0 for j in joints}
+    for j in joints:
+        listener.create_subscription(
+            Float64, f'{j}/force', lambda m, j=j: counts.__setitem__(j, counts[j] + 1), 100)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(listener)
+    procs = []
+    try:
+        for words in (node, rig):
+            procs.append(subprocess.Popen(tool_command(words[0]) + words[1:], cwd=tmp_path,
+                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                          text=True))
+        deadline = time.monotonic() + 60.0
+        while min(counts.values()) < 500:
+            assert time.monotonic() < deadline, ('no force stream of every joint', counts)
+            assert procs[0].poll() is None, procs[0].communicate()[1][-2000:]
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        results = [(p.args[0], *p.communicate(timeout=60), p.returncode) for p in procs]
+        executor.shutdown()
+        listener.destroy_node()
+    for name, _, err, code in results:
+        assert code == 0 and 'Traceback' not in err, (name, code, err[-2000:])
+    node_err = results[0][2]
+    assert 'unknown parameter' not in node_err, node_err[-2000:]
+
+
+def rclpy_node(context, name):
+    """Return a plain rclpy node in ``context`` (the test's listener)."""
+    from rclpy.node import Node  # noqa: PLC0415
+
+    return Node(name, context=context)
 
 
 @pytest.mark.parametrize('name', sorted(console_scripts()))

@@ -257,3 +257,27 @@ def test_joints_must_be_distinct_and_one_parameter_set_each():
         MultiStepper(PARAMS[:2], NodeSettings(input_type='joint_state'), ('fl', 'fl'))
     with pytest.raises(ValueError, match='one parameter set per joint'):
         MultiStepper(PARAMS[:3], NodeSettings(input_type='joint_state'), JOINTS)
+
+
+class _Unread(list):
+    """Joint names that fail when read: a message whose names must not be looked at."""
+
+    def __getitem__(self, i):
+        raise AssertionError('a name was read')
+
+    def __iter__(self):
+        raise AssertionError('the names were read')
+
+
+def test_a_message_of_the_layout_last_found_costs_no_name_comparison():
+    """The in-place reader numbers each name block; the same number: the same joint places."""
+    st = MultiStepper(PARAMS, NodeSettings(input_type='joint_state'), JOINTS)
+    names = ['wheel'] + list(JOINTS)
+    assert st.on_joint_state(names, [0.0, 0.1, 0.2, 0.3, 0.4], T0, T0, layout=7)[0] is \
+        Verdict.ACCEPTED
+    unread = _Unread(names)
+    assert st.on_joint_state(unread, [0.0, 0.1, 0.2, 0.3, 0.41], T0 + MS, T0 + MS,
+                             layout=7)[0] is Verdict.ACCEPTED
+    assert st.latest[1] == (0.1, 0.2, 0.3, 0.41)
+    with pytest.raises(AssertionError, match='read'):  # another layout: looked up again
+        st.on_joint_state(unread, [0.0] * 5, T0 + 2 * MS, T0 + 2 * MS, layout=8)

@@ -249,3 +249,23 @@ def test_vehicle_parameters_services_and_diagnostics_per_joint(context):
         executor.shutdown()
         node.destroy_node()
         driver.destroy_node()
+
+
+def test_the_vehicle_parameter_file_loads_with_no_warning(context):
+    """config/vehicle.yaml: four joints, the rear axle's own springs, as rcl reads the file."""
+    from damper_ros.core.paramfile import read_parameter_file, section_warnings  # noqa: PLC0415
+    from damper_ros.ros.parameters import check_parameter_files  # noqa: PLC0415
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        'config', 'vehicle.yaml')
+    check_parameter_files(['--params-file', path])
+    node = DamperNode(context=context, cli_args=['--ros-args', '--params-file', path])
+    try:
+        joints = node.parameters.joints
+        assert joints == ('front_left', 'front_right', 'rear_left', 'rear_right')
+        assert [p.K_u for p in node.stepper.params] == [25240.0, 25240.0, 40000.0, 40000.0]
+        assert node.outputs.effort.topic_name == '/effort_controller/commands'
+        assert section_warnings([read_parameter_file(path)], node.get_fully_qualified_name(),
+                                joints) == []
+    finally:
+        node.destroy_node()

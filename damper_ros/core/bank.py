@@ -41,6 +41,11 @@ from .reference import project
 
 __all__ = ['BankInput', 'DamperBank']
 
+#: Stretches of at most this many steps keep their velocity rows for the next call of the
+#: same length (a tick is 10 steps at 1 kHz and dt 1e-4): the common lengths cost no
+#: allocation, a long catch-up does not stay in memory.
+KEEP_ROWS = 256
+
 
 class BankInput(PiecewiseLinearInput):
     """
@@ -165,6 +170,8 @@ class DamperBank:
         self.batch = BatchDamper(self.params, backend=backend)
         self.N = self.batch.N
         self.backend = self.batch.backend  # 'c' (compiled loops) or 'numpy'
+        self._velocity_rows: dict[int, np.ndarray] = {}  # by steps: v_m of the last step
+        self._F = np.empty((1, self.N))  # the compiled loop's force row (read at once)
         compiled = _compiled() if self.backend == 'c' else None
         self._run = compiled.run if compiled else None
         self._energies = compiled.energies if compiled else None
@@ -243,11 +250,15 @@ class DamperBank:
         ``v_end`` (m/s, shape (N,)) is v_m at the end: the force comes from the same call.
         """
         n = len(u_end)
-        ve = np.zeros_like(u_end)
-        ve[-1] = v_end  # (the forces of the earlier steps are not evaluated)
+        ve = self._velocity_rows.get(n)
+        if ve is None:  # v_m is read at the last step only: the rows before stay 0
+            ve = np.zeros((n, self.N))
+            if n <= KEEP_ROWS:
+                self._velocity_rows[n] = ve
+        ve[-1] = v_end
         b = self.batch
         if self._run is not None:  # the compiled loop directly: the inputs are ours, checked
-            F = np.empty((1, self.N))
+            F = self._F
             self._run(b._coef, b._state, b._counts, u_half, u_end, ve, F, None, n, n, False, b.dt)
             b.n += n
         else:

@@ -94,6 +94,9 @@ class JointStateView:
     nanosec: int
     name: Sequence[str]
     position: Sequence[float]
+    #: the reader's layout number: equal numbers, byte for byte the same ``name`` block
+    #: (0: not known, e.g. a deserialised message)
+    layout: int = 0
 
 
 class JointStateReader:
@@ -123,7 +126,7 @@ class JointStateReader:
         except struct.error:
             raise ValueError('truncated JointState') from None
         return JointStateView(sec, nanosec, _Names(raw, names_at, self._offsets),
-                              _Doubles(raw, first, n_pos))
+                              _Doubles(raw, first, n_pos), self.layouts)
 
     def _block_end(self, raw: bytes, names_at: int, count: int) -> int:
         """Return where the name block ends; scan it (a new layout) unless it is the last one."""

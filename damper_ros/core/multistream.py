@@ -74,7 +74,7 @@ class MultiStepper(LiveStepper):
         self.joints = tuple(joints)
         self._bank_params = list(params)
         self.joint_rejected = np.zeros((len(JOINT_REJECTIONS), len(joints)), dtype=np.int64)
-        self._layout: Optional[tuple[int, np.ndarray]] = None  # (entries, the joints' indices)
+        self._layout: Optional[tuple[int, list]] = None  # (entries, the joints' indices)
         super().__init__(params[0], settings, **kwargs)
         self.params = list(params)
 
@@ -163,7 +163,7 @@ class MultiStepper(LiveStepper):
     def on_joint_state(
         self, names, positions, header_ns: int, receipt_ns: int,
         source_ns: Optional[int] = None, seq: Optional[int] = None,
-        now_ns: Optional[int] = None, nanosec: int = 0,
+        now_ns: Optional[int] = None, nanosec: int = 0, layout: int = 0,
     ) -> tuple[Verdict, list[Output]]:
         """
         Take a sensor_msgs/JointState: the position of every joint, sampled at ``header_ns``.
@@ -172,14 +172,18 @@ class MultiStepper(LiveStepper):
         the places found): a message of the same layout costs N name comparisons.  A message
         without one of the joints, with one twice, with ``name`` and ``position`` of
         different lengths or with a zero or invalid stamp is rejected (``rejected_message``;
-        a missing or doubled joint also in that joint's ``missing`` count).
+        a missing or doubled joint also in that joint's ``missing`` count).  ``layout``: the
+        in-place reader's number of the ``name`` block; the layout last found costs nothing.
         """
         verdict = None
         n = len(names)
         if n != len(positions):
             verdict = Verdict.MISMATCH
+        elif layout and self._layout is not None and layout == self._layout_seen:
+            index = self._layout[1]  # byte for byte the names the joints were found in
         else:
             index, verdict = self._indices(names)
+            self._layout_seen = layout if verdict is None else 0
         if verdict is None and (header_ns == 0 or nanosec >= 1_000_000_000):
             verdict = Verdict.NO_STAMP
         if verdict is not None:

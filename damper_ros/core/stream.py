@@ -260,6 +260,7 @@ class LiveStepper:
         self._stale_logged_ns: Optional[int] = None
         self._grid: Optional[tuple[int, int, int]] = None  # (origin, index, time) of ticks
         self._joint_index, self._joint_layout = 0, -1  # the joint's place in the last layout
+        self._layout_seen = 0  # the reader's number of the layout the joint was found in
         self._taken_ns = 0  # the receipt of the owner's latest sample, held ones included
         self._anchor_published = False  # timer mode: the first sample's force is out
 
@@ -464,7 +465,7 @@ class LiveStepper:
     def on_joint_state(
         self, names, positions, header_ns: int, receipt_ns: int,
         source_ns: Optional[int] = None, seq: Optional[int] = None,
-        now_ns: Optional[int] = None, nanosec: int = 0,
+        now_ns: Optional[int] = None, nanosec: int = 0, layout: int = 0,
     ) -> tuple[Verdict, list[Output]]:
         """
         Take a sensor_msgs/JointState: ``position`` of ``joint_name`` sampled at ``header_ns``.
@@ -475,7 +476,9 @@ class LiveStepper:
         (``rejected_message``).  A layout (the number of entries) is searched in full when it
         first comes, duplicates included; the joint's index is then kept for the next messages
         of that layout, so a message of many joints costs one comparison (a duplicate that
-        appears later in a layout of the same length is not looked for).
+        appears later in a layout of the same length is not looked for).  ``layout``: the
+        in-place reader's number of the message's ``name`` block (0: unknown); a message of
+        the layout last found costs no comparison.
         """
         joint = self.settings.joint_name
         verdict = None
@@ -484,8 +487,10 @@ class LiveStepper:
             verdict = Verdict.MISMATCH
         elif joint:
             i = self._joint_index
-            if not (i < n and names[i] == joint and self._joint_layout == n):
+            if not (layout and layout == self._layout_seen) and not (
+                    i < n and names[i] == joint and self._joint_layout == n):
                 i, verdict = self._find_joint(names, joint)
+            self._layout_seen = layout if verdict is None else 0
         elif n == 1:
             i = 0
         else:

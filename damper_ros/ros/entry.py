@@ -100,6 +100,9 @@ def usage(managed: bool = False) -> str:
         "(effort_topic), and /diagnostics; service '~/reset'.  Samples are timed by "
         'input_stamp\n(auto: the sample clock of a Float64 publisher, header.stamp of a '
         'JointState).\n\n'
+        'A whole vehicle: -p joint_names:=[fl,fr,rl,rr] steps a damper per JointState entry, each '
+        'with its own\nparameters (fl.K_u), topics (fl/force, ...), status and service '
+        "'~/fl/reset'; effort_topic carries all N.\n\n"
         '  --params-file FILE  a ROS 2 parameter file, keyed by the node name or /**\n'
         f'                      (every default: {default_parameter_file()})\n'
         '  -p NAME:=VALUE      one parameter; a double needs a decimal point (25240.0)\n'
@@ -123,7 +126,10 @@ def main(args: Optional[list[str]] = None, stop: Optional[StopRequest] = None,
     argv = sys.argv if args is None else list(args)
     own = argv[1:argv.index('--ros-args')] if '--ros-args' in argv else argv[1:]
     if '-h' in own or '--help' in own:
-        print(usage(managed))
+        try:
+            print(usage(managed), flush=True)
+        except BrokenPipeError:  # `damper_node -h | head`: the reader closed the pipe
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     stop = stop or StopRequest()  # first: a signal during start-up is honoured too
     # after the handlers: rclpy's import takes a while

@@ -231,7 +231,7 @@ class DamperNode(Node):
             js = joint_state_of(msg, self._joint_reader)
             _, outs = self.stepper.on_joint_state(
                 js.name, js.position, js.sec * 1_000_000_000 + js.nanosec, receipt,
-                source, seq, now, nanosec=js.nanosec)
+                source, seq, now, nanosec=js.nanosec, layout=js.layout)
         else:
             _, outs = self.stepper.on_message(msg.data, receipt, source, seq, now_ns=now)
         for out in outs:
