@@ -121,6 +121,8 @@ def bench_vehicle(quick: bool, env: dict) -> Table:
         'subscriber; at 1 kHz each topic is that many tenths of a point of one core), so the '
         "N dampers' topics, more than their model, set the ratio; the energy_every:=10 rows "
         'show it.',
+        'forces/s is what the listener (this process, on the same 2 cores as the node and the '
+        'rig) received of j0/force: below 1000 the node or the listener fell behind.',
     ]
     for n, limit in ((4, 1.3), (16, 2.0)):
         worst = max(ratios[('joints', n)])

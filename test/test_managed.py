@@ -134,3 +134,19 @@ def test_invalid_parameters_fail_configure_with_the_node_s_one_line(managed, con
         assert lc.state() == 'unconfigured'
         assert h.node.last_error == f'invalid parameters: {plain.value}'
         assert 'K_u' in h.node.last_error and '\n' not in h.node.last_error
+
+
+def test_a_managed_vehicle_configures_its_joints_and_releases_them(managed):
+    """joint_names in the managed node: per-joint topics and services come and go."""
+    h, lc = managed(overrides={'input_type': 'joint_state', 'joint_names': ['fl', 'rr'],
+                               'rr.K_u': 40000.0})
+    node = h.node
+    for _ in range(2):  # configure, cleanup, configure again: the parameters stay declared
+        assert lc.transition(Transition.TRANSITION_CONFIGURE) and lc.state() == 'inactive'
+        assert [p.K_u for p in node.stepper.params] == [25240.0, 40000.0]
+        _count(h, 'count_publishers', '/rr/force', 1)
+        services = {n for n, _ in h.driver.get_service_names_and_types()}
+        assert {'/damper_node/fl/reset', '/damper_node/rr/reset'} <= services
+        assert lc.transition(Transition.TRANSITION_CLEANUP) and lc.state() == 'unconfigured'
+        _count(h, 'count_publishers', '/rr/force', 0)
+    assert node.get_parameter('rr.K_u').value == 40000.0

@@ -28,7 +28,7 @@ from damper_ros.core.bank import BankInput
 from damper_ros.core.cases import CASES
 from damper_ros.core.inputs import PiecewiseLinearInput
 from damper_ros.core.model import Damper
-from damper_ros.core.multistream import JOINT_REJECTIONS, MultiStepper
+from damper_ros.core.multistream import JOINT_COUNTS, MultiStepper
 from damper_ros.core.params import ModelParams, NodeSettings
 from damper_ros.core.simulate import run_samples
 from damper_ros.core.stream import ERROR, LiveStepper, OK, Verdict
@@ -116,6 +116,11 @@ def test_the_bank_equals_one_single_damper_stepper_per_joint(step_on):
     assert (c.reanchors, c.clock_jumps, c.dropped_steps) == (cs.reanchors, cs.clock_jumps,
                                                              cs.dropped_steps)
     assert c.forces_clamped == sum(s.counters.forces_clamped for s in singles) > 0
+    clamped = bank.joint_counts[JOINT_COUNTS.index('clamped')].tolist()
+    assert clamped == [s.counters.forces_clamped for s in singles]
+    j = int(np.argmax(clamped))
+    health = bank.joint_health(j, bank.joint_counts[:, j], c)
+    assert health.level == ERROR and 'forces clamped at max_force = 900 N' in health.messages[0]
 
 
 @pytest.mark.parametrize('compiled', [True, False])
@@ -179,13 +184,14 @@ def test_a_message_missing_a_joint_or_bad_for_one_is_rejected_and_counted_for_it
         Verdict.VELOCITY  # 10 m/s
     assert st.on_joint_state(rows, ok, 0, T0 + MS)[0] is Verdict.NO_STAMP
     assert st.on_joint_state(rows, ok[:3], T0 + MS, T0 + MS)[0] is Verdict.MISMATCH
-    counts = dict(zip(JOINT_REJECTIONS, st.joint_rejected.tolist()))
+    counts = dict(zip(JOINT_COUNTS, st.joint_counts.tolist()))
     assert counts == {'missing': [0, 1, 0, 1], 'nonfinite': [0, 1, 0, 0],
-                      'displacement': [0, 0, 0, 1], 'velocity': [0, 0, 1, 0]}, counts
+                      'displacement': [0, 0, 0, 1], 'velocity': [0, 0, 1, 0],
+                      'clamped': [0, 0, 0, 0]}, counts
     c = st.counters
     assert c.rejected_message == 4 and c.rejected == 7 and c.accepted == 1
     # the joint at fault is named by its own status
-    health = st.joint_health(3, st.joint_rejected[:, 3], c)
+    health = st.joint_health(3, st.joint_counts[:, 3], c)
     assert health.level >= 1 and any('missing' in m for m in health.messages)
     assert st.on_joint_state(rows, [0.0, 0.0, 0.001, 0.0], T0 + MS, T0 + MS)[0] is \
         Verdict.ACCEPTED
@@ -237,18 +243,18 @@ def test_new_parameters_of_one_joint_keep_every_state_and_apply_to_it_alone():
 
 def test_health_names_a_locked_joint_and_the_node_level_follows():
     st = MultiStepper(PARAMS, NodeSettings(input_type='joint_state'), JOINTS)
-    assert st.joint_health(0, st.joint_rejected[:, 0], st.counters).state == 'waiting'
+    assert st.joint_health(0, st.joint_counts[:, 0], st.counters).state == 'waiting'
     st.on_joint_state(list(JOINTS), [0.0] * 4, T0, T0)
     st.on_tick(T0 + MS)
-    assert st.joint_health(1, st.joint_rejected[:, 1], st.counters).level == OK
+    assert st.joint_health(1, st.joint_counts[:, 1], st.counters).level == OK
     b = st.damper.batch  # fr: the upper gap closed at its low bound, the lower at its high
     b.U_u[1] = b.u_m[1] + b._lou[1]
     b.U_l[1] = b.u_m[1] + b._hil[1]
     assert st.damper.gaps()[0][1] == 0.0 and st.damper.gaps()[1][1] == 0.0
     assert st.damper.lock_flags().tolist() == [False, True, False, False]
-    h = st.joint_health(1, st.joint_rejected[:, 1], st.counters)
+    h = st.joint_health(1, st.joint_counts[:, 1], st.counters)
     assert h.level == ERROR and 'hydraulic lock' in h.messages[0]
-    assert st.joint_health(0, st.joint_rejected[:, 0], st.counters).level == OK
+    assert st.joint_health(0, st.joint_counts[:, 0], st.counters).level == OK
     assert st.health(T0 + MS, st.counters).level == ERROR
 
 

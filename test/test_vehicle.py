@@ -236,14 +236,14 @@ def test_vehicle_parameters_services_and_diagnostics_per_joint(context):
         msg = JointState(name=JOINTS[:3], position=[0.0] * 3)
         msg.header.stamp = now
         pub.publish(msg)
-        _spin_until(executor, lambda: st.joint_rejected[0, 3] >= 1, 10.0, 'the rejection')
+        _spin_until(executor, lambda: st.joint_counts[0, 3] >= 1, 10.0, 'the rejection')
         diag.clear()
         _spin_until(executor, lambda: any(len(d.status) == 5 for d in diag), 10.0,
                     'per-joint diagnostics')
         statuses = {s.name: s for s in next(d for d in diag if len(d.status) == 5).status}
         rr = statuses['/damper_node/rr']
         values = {kv.key: kv.value for kv in rr.values}
-        assert values['rejected_missing'] == str(int(st.joint_rejected[0, 3]))
+        assert values['rejected_missing'] == str(int(st.joint_counts[0, 3]))
         assert values['joint'] == 'rr' and 'energy_residual_upper_J' in values
     finally:
         executor.shutdown()

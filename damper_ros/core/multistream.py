@@ -26,7 +26,8 @@ an output share one model time.  What is per joint:
 * a message is rejected when a joint is missing from it (or appears twice), or when a
   joint's value is not finite, beyond ``max_displacement`` or implies a speed beyond
   ``max_velocity``; the message counts once in the stream's counters and once for each
-  joint that caused it (:attr:`MultiStepper.joint_rejected`, rows :data:`JOINT_REJECTIONS`);
+  joint that caused it (:attr:`MultiStepper.joint_counts`, rows :data:`JOINT_COUNTS`), as
+  does each force clamped at ``max_force``;
 * the model: parameters, state, energies, projections and lock of each damper;
 * :meth:`MultiStepper.reset_joint`: one damper's sub-pistons to their initial state,
   refused (as ``~/reset`` is) if that would step its force by more than
@@ -51,11 +52,14 @@ from .stream import (
     Verdict, WARN,
 )
 
-__all__ = ['JOINT_REJECTIONS', 'MultiStepper']
+__all__ = ['JOINT_COUNTS', 'JOINT_REJECTIONS', 'MultiStepper']
 
-#: The per-joint rejection counts, rows of :attr:`MultiStepper.joint_rejected`.
-JOINT_REJECTIONS = ('missing', 'nonfinite', 'displacement', 'velocity')
-_MISSING, _NONFINITE, _DISPLACEMENT, _VELOCITY = range(len(JOINT_REJECTIONS))
+#: The per-joint counts, rows of :attr:`MultiStepper.joint_counts`: the messages rejected
+#: for that joint, by reason, and its forces clamped at ``max_force``.
+JOINT_COUNTS = ('missing', 'nonfinite', 'displacement', 'velocity', 'clamped')
+_MISSING, _NONFINITE, _DISPLACEMENT, _VELOCITY, _CLAMPED = range(len(JOINT_COUNTS))
+#: The rows of :data:`JOINT_COUNTS` that count rejected messages.
+JOINT_REJECTIONS = JOINT_COUNTS[:_CLAMPED]
 
 
 class MultiStepper(LiveStepper):
@@ -73,7 +77,7 @@ class MultiStepper(LiveStepper):
             raise ValueError(f'joint names appear twice: {list(joints)}')
         self.joints = tuple(joints)
         self._bank_params = list(params)
-        self.joint_rejected = np.zeros((len(JOINT_REJECTIONS), len(joints)), dtype=np.int64)
+        self.joint_counts = np.zeros((len(JOINT_COUNTS), len(joints)), dtype=np.int64)
         self._layout: Optional[tuple[int, list]] = None  # (entries, the joints' indices)
         super().__init__(params[0], settings, **kwargs)
         self.params = list(params)
@@ -99,10 +103,10 @@ class MultiStepper(LiveStepper):
         bad = np.array([not math.isfinite(x) for x in u])
         if bad.any():
             c.rejected_nonfinite += 1
-            self.joint_rejected[_NONFINITE] += bad
+            self.joint_counts[_NONFINITE] += bad
             return Verdict.NONFINITE
         c.rejected_displacement += 1
-        self.joint_rejected[_DISPLACEMENT] += np.abs(u) > max_u
+        self.joint_counts[_DISPLACEMENT] += np.abs(u) > max_u
         return Verdict.DISPLACEMENT
 
     @staticmethod
@@ -113,7 +117,7 @@ class MultiStepper(LiveStepper):
         limit = self._rules.max_v * span_s
         fast = [abs(a - b) > limit for a, b in zip(u, u_ref)]
         if any(fast):
-            self.joint_rejected[_VELOCITY] += fast
+            self.joint_counts[_VELOCITY] += fast
             return True
         return False
 
@@ -137,10 +141,12 @@ class MultiStepper(LiveStepper):
         return all(map(math.isfinite, F)) and all(map(math.isfinite, E_u)) and all(
             map(math.isfinite, E_l))
 
-    @staticmethod
-    def _clamp(F: list, limit: float) -> tuple[list, int]:
-        over = sum(abs(f) > limit for f in F)
-        return ([math.copysign(min(abs(f), limit), f) for f in F] if over else F), over
+    def _clamp(self, F: list, limit: float) -> tuple[list, int]:
+        over = [abs(f) > limit for f in F]
+        if not any(over):
+            return F, 0
+        self.joint_counts[_CLAMPED] += over
+        return [math.copysign(min(abs(f), limit), f) for f in F], sum(over)
 
     def _fmt(self, u) -> str:
         if isinstance(u, float):
@@ -205,7 +211,7 @@ class MultiStepper(LiveStepper):
             where.setdefault(name, []).append(k)
         missing = np.array([len(where.get(j, ())) != 1 for j in self.joints])
         if missing.any():
-            self.joint_rejected[_MISSING] += missing
+            self.joint_counts[_MISSING] += missing
             doubled = any(len(where.get(j, ())) > 1 for j in self.joints)
             return None, Verdict.DUPLICATE_JOINT if doubled else Verdict.NO_JOINT
         index = [where[j][0] for j in self.joints]
@@ -250,20 +256,24 @@ class MultiStepper(LiveStepper):
         return True, message
 
     # -- health --------------------------------------------------------------------------
-    def joint_health(self, j: int, rejected: np.ndarray, period: StreamCounters) -> Health:
+    def joint_health(self, j: int, counts: np.ndarray, period: StreamCounters) -> Health:
         """
         Return damper ``j``'s level, state and reasons.
 
-        ``rejected`` holds its rejection counts of the last period (rows
-        :data:`JOINT_REJECTIONS`), ``period`` the stream's counts of that period.
+        ``counts`` holds its counts of the last period (rows :data:`JOINT_COUNTS`),
+        ``period`` the stream's counts of that period.
         """
         if self.latest is None:
             return Health(WARN, 'waiting', ['waiting for the first sample'])
         level, msgs = OK, []
-        for row, count in zip(JOINT_REJECTIONS, rejected):
+        for row, count in zip(JOINT_REJECTIONS, counts):
             if count:
                 level = max(level, WARN)
                 msgs.append(f'{count} messages rejected: {row}')
+        if counts[_CLAMPED]:
+            level = ERROR
+            msgs.append(f'{counts[_CLAMPED]} forces clamped at max_force = '
+                        f'{self.settings.max_force:g} N')
         if self.anchored and bool(self.damper.lock_flags()[j]):
             level = ERROR
             msgs.append('hydraulic lock: both channels closed, C_m held at C_m_max')

@@ -23,7 +23,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import ReliabilityPolicy
 
-from ..core.multistream import JOINT_REJECTIONS, MultiStepper
+from ..core.multistream import JOINT_COUNTS, JOINT_REJECTIONS, MultiStepper
 from ..core.params import NodeSettings
 from ..core.stream import LiveStepper, StreamCounters, WARN
 
@@ -133,13 +133,13 @@ def _model_values(stepper: LiveStepper) -> dict[str, str]:
     }
 
 
-def joint_statuses(name: str, stepper: MultiStepper, rejected: Any,
+def joint_statuses(name: str, stepper: MultiStepper, counts: Any,
                    period: StreamCounters) -> list[DiagnosticStatus]:
     """
     Return one status per damper of a multi-damper node, named ``<name>/<joint>``.
 
-    ``rejected``: each joint's rejection counts of the last period (rows
-    ``JOINT_REJECTIONS``); ``period``: the stream's counts of that period.
+    ``counts``: each joint's counts of the last period (rows
+    ``JOINT_COUNTS``); ``period``: the stream's counts of that period.
     """
     bank = stepper.damper
     E_u, E_l = bank.energies()
@@ -149,7 +149,7 @@ def joint_statuses(name: str, stepper: MultiStepper, rejected: Any,
     latest = stepper.latest
     out = []
     for j, joint in enumerate(stepper.joints):
-        health = stepper.joint_health(j, rejected[:, j], period)
+        health = stepper.joint_health(j, counts[:, j], period)
         kv = {
             'joint': joint,
             'state': health.state,
@@ -163,8 +163,8 @@ def joint_statuses(name: str, stepper: MultiStepper, rejected: Any,
             'lock': 'true' if stepper.anchored and locks[j] else 'false',
             'lock_steps': str(int(bank.lock_steps[j])),
             **{key: str(v) for key, v in bank.proj_of(j).items()},
-            **{f'rejected_{row}': str(int(c))
-               for row, c in zip(JOINT_REJECTIONS, stepper.joint_rejected[:, j])},
+            **{(f'rejected_{row}' if row in JOINT_REJECTIONS else f'forces_{row}'): str(int(c))
+               for row, c in zip(JOINT_COUNTS, stepper.joint_counts[:, j])},
         }
         status = DiagnosticStatus(level=bytes([health.level]), name=f'{name}/{joint}',
                                   message='; '.join(health.messages or [health.state]),

@@ -120,7 +120,7 @@ class DamperNode(Node):
             self.stepper = LiveStepper(params, settings, log=self.events,
                                        sim_time=self.parameters.sim_time)
         self._period_mark = self.stepper.counters.copy()
-        self._joint_mark = self.stepper.joint_rejected.copy() if joints else None
+        self._joint_mark = self.stepper.joint_counts.copy() if joints else None
         self._last_diag_ns: Optional[int] = None
         self.diagnostics_published = 0
         self._joint = settings.input_type == 'joint_state'
@@ -303,10 +303,10 @@ class DamperNode(Node):
             raise_to(status, WARN, pending)
         statuses = [status]
         if self._joint_mark is not None:  # one status per damper
-            rejected = self.stepper.joint_rejected
-            statuses += joint_statuses(status.name, self.stepper, rejected - self._joint_mark,
+            counts = self.stepper.joint_counts
+            statuses += joint_statuses(status.name, self.stepper, counts - self._joint_mark,
                                        self.stepper.counters.minus(self._period_mark))
-            self._joint_mark = rejected.copy()
+            self._joint_mark = counts.copy()
         self._period_mark = self.stepper.counters.copy()
         self._last_diag_ns = self.now_ns()
         msg = DiagnosticArray(status=statuses)
