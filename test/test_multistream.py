@@ -287,3 +287,13 @@ def test_a_message_of_the_layout_last_found_costs_no_name_comparison():
     assert st.latest[1] == (0.1, 0.2, 0.3, 0.41)
     with pytest.raises(AssertionError, match='read'):  # another layout: looked up again
         st.on_joint_state(unread, [0.0] * 5, T0 + 2 * MS, T0 + 2 * MS, layout=8)
+
+
+def test_a_stale_input_is_a_warning_in_every_joint_status():
+    st = MultiStepper(PARAMS, NodeSettings(input_type='joint_state'), JOINTS)
+    st.on_joint_state(list(JOINTS), [0.0] * 4, T0, T0)
+    st.on_tick(T0 + MS)
+    assert st.joint_health(2, st.joint_counts[:, 2], st.counters).state == 'running'
+    st.on_tick(T0 + 500 * MS)  # no sample for 0.5 s: beyond the stale bound
+    health = st.joint_health(2, st.joint_counts[:, 2], st.counters)
+    assert health.state == 'stale' and health.level == 1 and 'stale' in health.messages[-1]

@@ -277,4 +277,7 @@ class MultiStepper(LiveStepper):
         if self.anchored and bool(self.damper.lock_flags()[j]):
             level = ERROR
             msgs.append('hydraulic lock: both channels closed, C_m held at C_m_max')
+        if self.stale:  # the message's input, every joint's
+            level = max(level, WARN)
+            msgs.append('input stale: u_m held')
         return Health(level, 'stale' if self.stale else 'running', msgs)
