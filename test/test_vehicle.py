@@ -93,6 +93,7 @@ def _spin_until(executor, cond, timeout, what):
 
 
 @pytest.mark.slow  # starts processes
+@pytest.mark.long  # about 30 s a run: scripts/test.sh runs it (colcon test with --long)
 @pytest.mark.parametrize('load', ['quiet', 'one core busy'])
 def test_four_joints_over_dds_equal_the_offline_replay_of_each_joint(context, tmp_path, load):
     overrides = [Parameter('joint_names', value=JOINTS),
