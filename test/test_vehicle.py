@@ -107,13 +107,18 @@ def test_four_joints_over_dds_equal_the_offline_replay_of_each_joint(context, tm
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     executor.add_node(listener.node)
+    # every joint's wrench and the efforts matched before the rig starts: each joint's
+    # forces from the first one on
+    pubs = [j.wrench.pub for j in node.outputs.joints] + [node.outputs.effort]
+    _spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in pubs), 10.0,
+                'discovery of the listener')
     record = str(tmp_path / 'rig.csv')
     hog = (subprocess.Popen([sys.executable, '-c', 'while True: pass'])
            if load != 'quiet' else None)
     rig = subprocess.Popen(
         [sys.executable, '-m', 'damper_ros.ros.rig', '--type', 'joint_state', '--joint',
          ','.join(JOINTS), '--case', CASES, '--scale', SCALES, '--duration', str(DURATION_S),
-         '--wait-for', 'damper_node,vehicle_listener', '--settle', '0.5', '--record', record],
+         '--wait-for', 'damper_node', '--settle', '0.5', '--record', record],
         env=dict(os.environ), stderr=subprocess.PIPE, text=True)
     c = node.stepper.counters
     try:
