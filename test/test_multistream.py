@@ -92,8 +92,9 @@ def test_each_joint_equals_the_offline_replay_of_its_samples_and_parameters(step
     assert len({round(max(abs(o.F[j]) for o in outs)) for j in range(4)}) == 4
 
 
+@pytest.mark.parametrize('stamp', ['header', 'receipt'])
 @pytest.mark.parametrize('step_on', ['timer', 'input'])
-def test_the_bank_equals_one_single_damper_stepper_per_joint(step_on):
+def test_the_bank_equals_one_single_damper_stepper_per_joint(step_on, stamp):
     """The same rules on N lines: late samples, a stale pause, a burst, as N separate nodes."""
     n = 1200
     stamps, arrive = _arrivals(n, seed=4, late=6.0)
@@ -101,7 +102,8 @@ def test_the_bank_equals_one_single_damper_stepper_per_joint(step_on):
         arrive[k] = stamps[560] + 300 * MS
     arrive = list(np.maximum.accumulate(arrive))
     rows = _signals(n)
-    settings = {'step_on': step_on, 'input_type': 'joint_state', 'max_force': 900.0}
+    settings = {'step_on': step_on, 'input_type': 'joint_state', 'max_force': 900.0,
+                'input_stamp': stamp}
     bank = MultiStepper(PARAMS, NodeSettings(**settings), JOINTS)
     singles = [LiveStepper(p, NodeSettings(joint_name=j, **settings))
                for j, p in zip(JOINTS, PARAMS)]

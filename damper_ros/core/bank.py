@@ -285,9 +285,9 @@ class DamperBank:
             E = np.empty((2, self.N))
             self._energies(self.batch._state, self._E_half, E)
             return E[0], E[1]
-        x = self.batch._state[self._E_rows]
-        x *= x
-        x *= self._E_half
+        rows = self.batch._state[self._E_rows]
+        x = self._E_half * rows  # (M/2 V) V + (K/2 U) U: the scalar Damper's order of operations
+        x *= rows
         E = x[:2] + x[2:]
         return E[0], E[1]
 
