@@ -52,7 +52,7 @@ from .replay import bench_replay
 from .report import machine_info, met_text, Table
 from .soak import bench_soak
 from .toolkit import bench_toolkit
-from .vehicle import bench_vehicle
+from .vehicle import bench_vehicle, bench_vehicle_stream
 
 __all__ = ['main', 'SECTIONS']
 
@@ -73,7 +73,7 @@ SECTIONS: dict[str, Callable[[bool, dict], list[Table]]] = {
     'hil': lambda quick, env: [bench_hil(quick, env)],
     'faults': lambda quick, env: [bench_faults(quick, env)],
     'joints': lambda quick, env: [bench_joints(quick, env)],
-    'vehicle': lambda quick, env: [bench_vehicle(quick, env)],
+    'vehicle': lambda quick, env: [bench_vehicle_stream(quick), bench_vehicle(quick, env)],
 }
 
 

@@ -74,6 +74,50 @@ def _rig_command(n: int, seconds: float) -> list[str]:
             '--case', '2', '--rate', '1000', '--duration', str(seconds), '--wait-for', '']
 
 
+def bench_vehicle_stream(quick: bool) -> Table:
+    """Time the stream policy's Python per sample and tick, ROS-free: N dampers against one."""
+    from damper_ros.core.cases import CASES  # noqa: PLC0415
+    from damper_ros.core.multistream import MultiStepper  # noqa: PLC0415
+    from damper_ros.core.params import ModelParams, NodeSettings  # noqa: PLC0415
+    from damper_ros.core.stream import LiveStepper  # noqa: PLC0415
+
+    n, reps = (1000, 3) if quick else (3000, 5)
+    t0_ns, ms = 10**12, 1_000_000
+    table = Table(
+        'N dampers behind one JointState, in-process (no ROS): one 1 kHz sample and one tick '
+        '(10 steps each) through the stream policy',
+        ['stepper', 'dampers', 'per sample + tick [us]', 'x the single damper'],
+    )
+
+    def per_tick(make, joints: list[str]) -> float:
+        u = [CASES[2].u_m(k * 1e-3) for k in range(n)]
+        names = ['other'] + joints
+        best = float('inf')
+        for _ in range(reps):
+            st = make()
+            t = time.perf_counter()
+            for k in range(n):
+                st.on_joint_state(names, [0.0] + [u[k]] * len(joints), t0_ns + k * ms,
+                                  t0_ns + k * ms + ms // 4, None, k + 1, layout=1)
+                st.on_tick(t0_ns + (k + 1) * ms)
+            best = min(best, (time.perf_counter() - t) / n * 1e6)
+        return best
+
+    settings = NodeSettings(input_type='joint_state')
+    one = per_tick(lambda: LiveStepper(ModelParams(), NodeSettings(input_type='joint_state',
+                                                                   joint_name='j0')), ['j0'])
+    table.rows.append(['LiveStepper (joint_name)', '1', f'{one:.1f}', '1'])
+    for size in SIZES:
+        joints = _joints(size)
+        us = per_tick(lambda: MultiStepper([ModelParams()] * size, settings, joints), joints)
+        table.rows.append(['MultiStepper (joint_names)', str(size), f'{us:.1f}',
+                           f'{us / one:.2f}'])
+    table.notes.append(f'the best of {reps} runs of {n} samples of Case 2 (every joint the '
+                       'same signal), each arriving 0.25 ms after its stamp; the callbacks of '
+                       'the node and its publishing are not in these figures.')
+    return table
+
+
 def bench_vehicle(quick: bool, env: dict) -> Table:
     """Node CPU with N dampers behind one 1 kHz JointState, interleaved with one damper's."""
     window = 2.0 if quick else 5.0

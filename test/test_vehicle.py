@@ -165,6 +165,7 @@ def test_four_joints_over_dds_equal_the_offline_replay_of_each_joint(context, tm
         within = t <= ref['t'][-1]
         assert within.sum() >= len(t_ns) / 2
         worst[j] = np.max(force_error(ref['t'], ref['F_d'], t[within], F[within], dt)) / scale
+    print(f'[{load}] worst error per joint (share of its offline max|F|): {worst}')
     assert max(worst.values()) <= 0.02, worst
     # the joints are four different dampers: their forces differ
     peaks = [np.max(np.abs([f for _, f in listener.wrench[j]])) for j in JOINTS]
