@@ -137,25 +137,6 @@ class BankInput(PiecewiseLinearInput):
         return tuple([(b - a) / span for a, b in zip(self._u[k - 1], self._u[k])])
 
 
-class _BankLedger:
-    """The energy figures (3.5) of one side of every damper, J, shape (N,)."""
-
-    def __init__(self, bank: 'DamperBank', side: str) -> None:
-        self._bank, self._side = bank, side
-
-    @property
-    def E(self) -> np.ndarray:
-        return self._bank.energies()[0 if self._side == 'u' else 1]
-
-    @property
-    def P(self) -> np.ndarray:
-        return getattr(self._bank.batch, 'P_' + self._side).copy()
-
-    @property
-    def residual(self) -> np.ndarray:
-        return self._bank.batch.residuals()[0 if self._side == 'u' else 1]
-
-
 class DamperBank:
     """
     N dampers (one ``dt``) as the stream policy drives one: the state of each is its own.
@@ -176,7 +157,6 @@ class DamperBank:
         self._run = compiled.run if compiled else None
         self._energies = compiled.energies if compiled else None
         self._energy_rows()
-        self.ledger_u, self.ledger_l = _BankLedger(self, 'u'), _BankLedger(self, 'l')
         self._forced: Optional[tuple[np.ndarray, np.ndarray]] = None  # (v, F) of the state
 
     # -- state ----------------------------------------------------------------
