@@ -48,7 +48,7 @@ from .bank import BankInput, DamperBank
 from .batch import BatchDamper
 from .params import ModelParams, NodeSettings
 from .stream import (
-    ERROR, Health, LiveStepper, OK, Output, RESET_FORCE_STEP_N, StreamCounters, TRACK_KEEP,
+    ERROR, Health, LiveStepper, OK, RESET_FORCE_STEP_N, StreamCounters, TRACK_KEEP,
     Verdict, WARN,
 )
 
@@ -110,6 +110,10 @@ class MultiStepper(LiveStepper):
         return Verdict.DISPLACEMENT
 
     @staticmethod
+    def _value_at(positions, place: list) -> tuple:
+        return tuple([float(positions[i]) for i in place])
+
+    @staticmethod
     def _repeated(u: tuple, u_ref: tuple) -> bool:
         return u == u_ref
 
@@ -166,42 +170,16 @@ class MultiStepper(LiveStepper):
         return float(now_F[j]), float(reset_F[j])
 
     # -- input -------------------------------------------------------------------------
-    def on_joint_state(
-        self, names, positions, header_ns: int, receipt_ns: int,
-        source_ns: Optional[int] = None, seq: Optional[int] = None,
-        now_ns: Optional[int] = None, nanosec: int = 0, layout: int = 0,
-    ) -> tuple[Verdict, list[Output]]:
+    # on_joint_state is LiveStepper's: a message's checks and its layout, with every joint's
+    # place (a message without one of the joints, or with one twice, is rejected and counted
+    # in that joint's ``missing`` count) and the joints' positions as its value
+    def _find_place(self, names) -> tuple[Optional[list], Optional[Verdict]]:
         """
-        Take a sensor_msgs/JointState: the position of every joint, sampled at ``header_ns``.
+        Return the joints' places in ``names`` (or the verdict that rejects the message).
 
-        The joints' places are found once per layout (the entries' count and their names at
-        the places found): a message of the same layout costs N name comparisons.  A message
-        without one of the joints, with one twice, with ``name`` and ``position`` of
-        different lengths or with a zero or invalid stamp is rejected (``rejected_message``;
-        a missing or doubled joint also in that joint's ``missing`` count).  ``layout``: the
-        in-place reader's number of the ``name`` block; the layout last found costs nothing.
+        Found once per layout (the entries' count and the names at the places found): a
+        message of the same layout costs N name comparisons.
         """
-        verdict = None
-        n = len(names)
-        if n != len(positions):
-            verdict = Verdict.MISMATCH
-        elif layout and self._layout is not None and layout == self._layout_seen:
-            index = self._layout[1]  # byte for byte the names the joints were found in
-        else:
-            index, verdict = self._indices(names)
-            self._layout_seen = layout if verdict is None else 0
-        if verdict is None and (header_ns == 0 or nanosec >= 1_000_000_000):
-            verdict = Verdict.NO_STAMP
-        if verdict is not None:
-            c = self.counters
-            c.received += 1
-            c.rejected_message += 1
-            return verdict, []
-        u = tuple([float(positions[i]) for i in index])
-        return self.on_message(u, receipt_ns, source_ns, seq, header_ns, now_ns)
-
-    def _indices(self, names) -> tuple[Optional[list], Optional[Verdict]]:
-        """Return the joints' places in ``names`` (or the verdict that rejects the message)."""
         layout, n = self._layout, len(names)
         if layout is not None and layout[0] == n and all(
                 names[i] == joint for i, joint in zip(layout[1], self.joints)):

@@ -260,7 +260,8 @@ class LiveStepper:
         self._stale_logged_ns: Optional[int] = None
         self._grid: Optional[tuple[int, int, int]] = None  # (origin, index, time) of ticks
         self._joint_index, self._joint_layout = 0, -1  # the joint's place in the last layout
-        self._layout_seen = 0  # the reader's number of the layout the joint was found in
+        self._layout_seen = 0  # the reader's number of the layout the place was found in
+        self._place = None  # where the joint (the joints of a bank) stand in that layout
         self._taken_ns = 0  # the receipt of the owner's latest sample, held ones included
         self._anchor_published = False  # timer mode: the first sample's force is out
 
@@ -480,29 +481,38 @@ class LiveStepper:
         in-place reader's number of the message's ``name`` block (0: unknown); a message of
         the layout last found costs no comparison.
         """
-        joint = self.settings.joint_name
-        verdict = None
-        n = len(names)
-        if n != len(positions):
+        place, verdict = None, None
+        if len(names) != len(positions):
             verdict = Verdict.MISMATCH
-        elif joint:
-            i = self._joint_index
-            if not (layout and layout == self._layout_seen) and not (
-                    i < n and names[i] == joint and self._joint_layout == n):
-                i, verdict = self._find_joint(names, joint)
-            self._layout_seen = layout if verdict is None else 0
-        elif n == 1:
-            i = 0
+        elif layout and layout == self._layout_seen:
+            place = self._place  # byte for byte the names the place was found in
         else:
-            verdict = Verdict.NO_JOINT
+            place, verdict = self._find_place(names)
+            self._place, self._layout_seen = place, (layout if verdict is None else 0)
         if verdict is None and (header_ns == 0 or nanosec >= 1_000_000_000):
             verdict = Verdict.NO_STAMP
-        c = self.counters
         if verdict is not None:
+            c = self.counters
             c.received += 1
             c.rejected_message += 1
             return verdict, []
-        return self.on_message(float(positions[i]), receipt_ns, source_ns, seq, header_ns, now_ns)
+        return self.on_message(self._value_at(positions, place), receipt_ns, source_ns, seq,
+                               header_ns, now_ns)
+
+    def _find_place(self, names) -> tuple[int, Optional[Verdict]]:
+        """Return ``joint_name``'s index in ``names`` (or the verdict that rejects them)."""
+        joint, n = self.settings.joint_name, len(names)
+        if not joint:
+            return (0, None) if n == 1 else (0, Verdict.NO_JOINT)
+        i = self._joint_index
+        if i < n and names[i] == joint and self._joint_layout == n:
+            return i, None
+        return self._find_joint(names, joint)
+
+    @staticmethod
+    def _value_at(positions, place: int) -> float:
+        """Return u_m of a message: the position at the joint's place, m."""
+        return float(positions[place])
 
     def _find_joint(self, names, joint: str) -> tuple[int, Optional[Verdict]]:
         """Return the joint's index in a new layout (or the verdict that rejects it)."""
