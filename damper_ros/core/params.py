@@ -116,7 +116,18 @@ class Spec:
 
     # -- checks -----------------------------------------------------------
     def _check_names(self, value: Any) -> tuple:
-        return _names_check(self, value)
+        """Return a string array as a tuple: entries that match, none twice, at most MAX_JOINTS."""
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            raise ValueError(f"parameter '{self.name}' = {value!r} is not allowed; expected a "
+                             f'string array of {self.pattern_text}')
+        bad = [v for v in value if re.fullmatch(self.pattern, v) is None]
+        twice = sorted({v for v in value if list(value).count(v) > 1})
+        if bad or twice or len(value) > MAX_JOINTS:
+            what = (f'{bad[0]!r} is not a name' if bad else f'{twice[0]!r} appears twice' if twice
+                    else f'{len(value)} names')
+            raise ValueError(f"parameter '{self.name}' = {list(value)!r} is not allowed "
+                             f'({what}); allowed: {self.pattern_text}')
+        return tuple(value)
 
     def check(self, value: Any) -> Any:
         """
@@ -171,21 +182,6 @@ class Spec:
                 f'allowed range {self.range_text()}'
             )
         return value
-
-
-def _names_check(spec: Spec, value: Any) -> tuple:
-    """Return a string array as a tuple if each entry matches, none twice, at most MAX_JOINTS."""
-    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-        raise ValueError(f"parameter '{spec.name}' = {value!r} is not allowed; expected a string "
-                         f'array of {spec.pattern_text}')
-    bad = [v for v in value if re.fullmatch(spec.pattern, v) is None]
-    twice = sorted({v for v in value if list(value).count(v) > 1})
-    if bad or twice or len(value) > MAX_JOINTS:
-        what = (f'{bad[0]!r} is not a name' if bad else f'{twice[0]!r} appears twice' if twice
-                else f'{len(value)} names')
-        raise ValueError(f"parameter '{spec.name}' = {list(value)!r} is not allowed ({what}); "
-                         f'allowed: {spec.pattern_text}')
-    return tuple(value)
 
 
 def _num(x: float) -> str:
