@@ -258,6 +258,35 @@ def _udp_sockets(pid):
     return out
 
 
+# DDSI-RTPS 2.5, 9.6.1.1: the well-known ports PB + DG * domain + offset (+ PG * participant)
+RTPS_PB, RTPS_DG, RTPS_PG = 7400, 250, 2
+RTPS_D0, RTPS_D1, RTPS_D2, RTPS_D3 = 0, 10, 1, 11  # multicast/unicast builtin, multicast/unicast user
+
+
+def _rtps_receive_sockets(sockets, domain_id):
+    """
+    Return the sockets on the well-known RTPS receive ports of ``domain_id``.
+
+    Fast DDS also opens sending sockets on each interface, bound to port 0: the kernel gives
+    them an ephemeral port, which may fall inside the domain's range of 250 ports (on
+    32768-60999 for a domain id from 101 up).  A unicast receive port comes as a pair
+    (d1, d3 of one participant); a lone port at a pair's place is such a sending socket.
+    """
+    base = RTPS_PB + RTPS_DG * domain_id
+    ports = {p for _, p in sockets}
+    out = []
+    for a, p in sockets:
+        off = p - base
+        if off in (RTPS_D0, RTPS_D2):
+            out.append((a, p))
+        elif RTPS_D1 <= off < RTPS_DG:
+            k, r = divmod(off - RTPS_D1, RTPS_PG)
+            other = base + RTPS_D1 + RTPS_PG * k + (RTPS_D3 - RTPS_D1 if r == 0 else 0)
+            if r in (0, 1) and other in ports:
+                out.append((a, p))
+    return out
+
+
 @pytest.mark.parametrize('profile', [False, True])
 def test_the_loopback_profile_keeps_the_rtps_ports_on_loopback(context, domain_id, profile):
     """config/fastdds_loopback.xml: every RTPS port of the node on 127.0.0.1 (else 0.0.0.0)."""
@@ -276,8 +305,7 @@ def test_the_loopback_profile_keeps_the_rtps_ports_on_loopback(context, domain_i
         while n.count_publishers('force') < 1 and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
         assert n.count_publishers('force') >= 1  # it talks to us over loopback
-        base = 7400 + 250 * domain_id
-        rtps = [(a, p) for a, p in _udp_sockets(proc.pid) if base <= p < base + 250]
+        rtps = _rtps_receive_sockets(_udp_sockets(proc.pid), domain_id)
         assert rtps
         if profile:
             assert all(a == '127.0.0.1' for a, _ in rtps), rtps
