@@ -260,7 +260,7 @@ def _udp_sockets(pid):
 
 # DDSI-RTPS 2.5, 9.6.1.1: the well-known ports PB + DG * domain + offset (+ PG * participant)
 RTPS_PB, RTPS_DG, RTPS_PG = 7400, 250, 2
-RTPS_D0, RTPS_D1, RTPS_D2, RTPS_D3 = 0, 10, 1, 11  # builtin and user, multicast/unicast
+RTPS_D0, RTPS_D1, RTPS_D2, RTPS_D3 = 0, 10, 1, 11  # d0, d1: builtin; d2, d3: user
 
 
 def _rtps_receive_sockets(sockets, domain_id):
