@@ -27,6 +27,7 @@ from damper_ros.core.stamps import (
     REMAP_AGREEING,
     SampleTimes,
     StampTiming,
+    TRANSPORT_NS,
     WriterStreams,
 )
 from hypothesis import given, strategies as st
@@ -187,8 +188,25 @@ def test_the_clock_states_first_locked_and_a_pause_resynchronises():
     assert clock.state == 'locked' and clock.resyncs == 1
     assert any('re-synchronised' in m for m in logs)
     t = np.array([out[k].t_ns for k in ks])
-    # every time within tens of microseconds of the truth, after the pause too
-    assert np.abs(t[20:] - true[20:] - 40_000).max() <= 5_000
+    # the writer's stamps are the node's clock: every time at the writer's least delay (2 us
+    # after the truth), not the receipts' (40 us), after the pause too
+    assert np.abs(t[20:] - true[20:] - 2_000).max() <= 1_000
+
+
+@pytest.mark.parametrize('behind_ns, placed_at', [
+    (0, 2_000),  # the node's clock: the writer's line places the samples
+    (TRANSPORT_NS // 2, 2_000 - TRANSPORT_NS // 2),  # within TRANSPORT_NS: still the writer's
+    (3 * TRANSPORT_NS, 40_000),  # further behind: another clock, the receipts' line
+])
+def test_the_writer_line_places_samples_only_while_its_stamps_are_the_nodes_clock(
+        behind_ns, placed_at):
+    clock = ClockTiming()
+    ks = np.arange(1, 400)
+    true = T0 + ks * P
+    out = feed(clock, ks, true + 40_000, true + 2_000 - behind_ns)
+    assert clock.state == 'locked'
+    t = np.array([out[k].t_ns for k in ks])
+    assert np.abs(t[20:] - true[20:] - placed_at).max() <= 1_000, (t[20:] - true[20:])[:5]
 
 
 def test_a_backlog_goes_on_the_clock_and_a_lone_late_sample_is_held_then_released():
@@ -200,13 +218,13 @@ def test_a_backlog_goes_on_the_clock_and_a_lone_late_sample_is_held_then_release
     out = feed(clock, ks, sent + 40_000, sent)
     t = np.array([out[k].t_ns for k in ks])
     assert clock.resyncs == 0 and clock.state == 'locked'
-    assert np.abs(t[20:] - true[20:] - 40_000).max() <= 5_000
+    assert np.abs(t[20:] - true[20:] - 2_000).max() <= 1_000  # at the writer's least delay
     # the last sample late after a silence, and then nothing: released by the poll
     late = T0 + 400 * P + 3 * P
     assert clock.take(400, late + 40_000, late, 400).code == 'held'
     assert clock.poll(late + 40_000 + P) == []
     (rel,) = clock.poll(late + 40_000 + 3 * P)
-    assert abs(rel.t_ns - (T0 + 400 * P + 40_000)) <= 5_000
+    assert abs(rel.t_ns - (T0 + 400 * P + 2_000)) <= 5_000  # at the writer's line
 
 
 def test_a_wandering_phase_falls_back_to_the_source_stamps_and_says_so():
@@ -226,4 +244,4 @@ def test_a_fixed_rate_locks_from_the_first_sample_line():
     true = T0 + ks * P
     out = feed(clock, ks, true + 40_000, true)
     assert clock.period == P
-    assert all(out[k].t_ns - true[k - 1] == 40_000 for k in ks[20:])
+    assert all(out[k].t_ns == true[k - 1] for k in ks[20:])  # the writer's stamps: no delay

@@ -504,11 +504,12 @@ def test_clock_input_answers_the_first_sample_at_once_and_times_all_on_the_clock
     c = st.counters
     assert c.samples_held > 0 and c.accepted == n == len(outs)
     assert st.times.state().state == 'locked'
-    # each time is the true instant plus the least delay (30 us), within 20 us and a step;
-    # the young clock's first sample went out before its line, at its own stamp
+    # each time is the true instant plus the writer's least delay (under 20 us: its stamps
+    # are the node's clock, so the receipts' 30 us are not added), within a step; the young
+    # clock's first sample went out before its line, at its own stamp
     t = np.array([o.t_ns for o in outs])
     dt = ModelParams().dt_ns
-    assert np.all(np.abs(t[1:] - (true[1:] + 30_000)) <= 20_000 + dt)
+    assert np.all(np.abs(t[1:] - true[1:]) <= 20_000 + dt)
     assert np.max(src - true) > MS  # what the stamps alone would have given
 
 

@@ -125,6 +125,21 @@ YOUNG_AGREE = 0.1
 #: host or a LAN is this slow at its fastest, nor this much faster than its fastest seen, so
 #: a least delay outside it, or a stamp this far below its map, is another clock or a step.
 LINK_DELAY_NS = 10_000_000
+#: The receipts' line is lowered by the least transport delay seen (a receipt less its
+#: source stamp) while the stamps are the node's clock and that least delay is at most
+#: this: the transport and the reader add it to every receipt (measured between two
+#: processes here: 5-8 us at 1 kHz, 86-160 us at 100 Hz, where the receiving thread sleeps
+#: between samples), and at 100 Hz it is more than a model step.  A least delay beyond it
+#: is a writer's clock behind the node's, not a transport: the receipts alone place.
+TRANSPORT_NS = 500_000
+#: The writer's line places the samples (its delays are the publisher's alone, the nearest
+#: bound of the sampling instants) while its stamps are the node's clock: the receipts'
+#: line stays within this of the writer's line raised by the least transport delay.  A
+#: writer on the node's clock keeps the two together to the unevenness of the receipts'
+#: floor; one whose clock drifts from the node's leaves it at its rate (1000 ppm: in 0.1 s),
+#: and from then on the receipts place its samples, less the least transport delay.  One
+#: model step of the default dt: the most the writer's line is off by when they take over.
+SAME_CLOCK_NS = 100_000
 #: This many samples in a row that agree on a new clock are one: stamps off their map by
 #: the same offset (within LINK_DELAY_NS), or held samples at one regular spacing and one
 #: lateness (within LATE_SHARE of a period).  One wild stamp or two is a writer's fault or
@@ -703,6 +718,7 @@ class ClockTiming(_StateMachine):
         self._releasing_young = False  # the young clock's samples are being placed
         # never restarted by a re-synchronisation: the evidence that the phase wanders
         self._long_recv, self._long_sent = LowerHull(), LowerHull()
+        self._drifts = False  # the source stamps were seen to leave the receipts
 
     # -- the clock's line ----------------------------------------------------------------
     def line(self) -> Optional[Line]:
@@ -992,7 +1008,7 @@ class ClockTiming(_StateMachine):
                      last.seq, last.receipt, last.sent)
         line = self.recv.line()
         for h in held:
-            t = min(line.value(h.seq), h.receipt)
+            t = min(line.value(h.seq), h.receipt) - self._lead()
             releases.append(Release(h.payload, t, 0))
             self._last = (h.seq, t, h.source, h.receipt)
 
@@ -1003,8 +1019,9 @@ class ClockTiming(_StateMachine):
 
         The relabel is how far the previous sample's time moved: under the receipt line, or
         under the stamps' map (source).  After a real gap there is none.  No time is later
-        than its sample's receipt: a held sample received under a line that rose since (a
-        late pair received together) is timed at its receipt.
+        than its sample's receipt less the least transport delay (:meth:`_lead`): a held
+        sample received under a line that rose since (a late pair received together) is
+        timed there.
         """
         last = self._last
         by_stamp = self.state == 'source' and source is not None
@@ -1012,30 +1029,85 @@ class ClockTiming(_StateMachine):
         if by_stamp:
             t = min(self.stamps.time(source), receipt)
         else:
-            t = min(line(seq), receipt) if line is not None else receipt
+            bound = self._bound(source, receipt)
+            t = min(line(seq), bound) if line is not None else bound
         shift = 0
         if last is not None and not real_gap:
             k0, t0, s0, r0 = last
             if not by_stamp and line is not None:
-                shift = min(line(k0), r0) - t0
+                shift = min(line(k0), self._bound(s0, r0)) - t0
             elif by_stamp and s0 is not None:
                 shift = min(self.stamps.time(s0), r0) - t0
         self._last = (seq, t, source, receipt)
         releases.append(Release(payload, t, shift))
         return Timing('timed', releases)
 
+    def _lead(self) -> int:
+        """
+        Return the least transport delay, ns: what the receipts add to every sample's time.
+
+        The least receipt less source stamp seen, while the stamps are the node's clock
+        (:class:`StampMap`) and it is within ``TRANSPORT_NS``; else 0.  It is the least ever
+        seen, so a writer's clock that falls behind leaves it alone (only the receipts'
+        line, which follows the node's clock, moves), and one that runs ahead lowers it
+        smoothly to zero, where the map finds it ahead.
+        """
+        least = self.stamps.least
+        if not self._by_source or not self.stamps.synced or least is None:
+            return 0
+        return least if 0 <= least <= TRANSPORT_NS else 0
+
+    def _writer_places(self) -> bool:
+        """
+        Return True if the writer's line places the samples (``SAME_CLOCK_NS``).
+
+        Once the receipts' line leaves the writer's, the writer's clock is another one for
+        good (a clock that drifts goes on drifting): the receipts place until a new owner.
+        """
+        if self._drifts or not self._by_source or not self.stamps.synced:
+            return False
+        sent, recv = self.sent.line(), self.recv.line()
+        if sent is None or recv is None or sent.num <= 0 or recv.num <= 0:
+            return False
+        k = self.recv.hull.last[0]
+        if recv.value(k) - sent.value(k) - self._lead() > SAME_CLOCK_NS:
+            self._drifts = True
+            self._log(WARN, f'{self._name}: the source stamps leave the receipts '
+                            f'({(recv.value(k) - sent.value(k)) * 1e-3:.0f} us apart): another '
+                            'clock; the receipts place the samples')
+            return False
+        return True
+
+    def _bound(self, source: Optional[int], receipt: int) -> int:
+        """
+        Return the latest time a sample can have been taken: its stamp, or its receipt.
+
+        Its source stamp where that is the node's clock (the map says so, no drift was seen,
+        and it lies within ``TRANSPORT_NS`` before the receipt); else its receipt less the
+        least transport delay.
+        """
+        if (source is not None and self._by_source and self.stamps.synced
+                and not self._drifts and 0 <= receipt - source <= TRANSPORT_NS):
+            return source
+        return receipt - self._lead()
+
     def _placing_line(self) -> Optional[Callable[[int], int]]:
         """
-        Return the line that places sample k on the node's clock: the receipts' line.
+        Return the line that places sample k on the node's clock.
 
-        While the receipts are bunched under a straight line of stamps (:meth:`_disagree`),
-        the writer's line, mapped onto the node's clock by the stamps' map, places them.
+        The writer's line while its stamps are the node's clock (:meth:`_writer_places`),
+        and while the receipts are bunched under a straight line of stamps
+        (:meth:`_disagree`), mapped onto the node's clock by the stamps' map; else the
+        receipts' line, less the least transport delay (:meth:`_lead`).
         """
-        if (self._releasing_young and self._disagree(young=True)) or self._disagree():
+        if (self._writer_places() or (self._releasing_young and self._disagree(young=True))
+                or self._disagree()):
             sent, stamps = self.sent.line(), self.stamps
             return lambda k: stamps.time(sent.value(k))
-        line = self.recv.line()
-        return line.value if line is not None else None
+        line, lead = self.recv.line(), self._lead()
+        if line is None:
+            return None
+        return line.value if not lead else (lambda k: line.value(k) - lead)
 
     # -- transitions ---------------------------------------------------------------------------
     def _first(self, seq: int, receipt: int, source: Optional[int]) -> None:
@@ -1112,6 +1184,7 @@ class ClockTiming(_StateMachine):
         self.recv = _Clock(self.fixed)
         self.sent = _Clock(self.fixed)
         self.stamps = StampMap()
+        self._drifts = False
         self.held = []
         self._last = self._seen = self._started = None
         self.bend_ns = 0
