@@ -209,6 +209,23 @@ def test_the_writer_line_places_samples_only_while_its_stamps_are_the_nodes_cloc
     assert np.abs(t[20:] - true[20:] - placed_at).max() <= 1_000, (t[20:] - true[20:])[:5]
 
 
+def test_a_writer_clock_that_drifts_is_left_for_the_receipts_once_and_for_good():
+    """Stamps 1000 ppm slow: the writer's line is left within 0.1 s, with one WARN line."""
+    logs = []
+    clock = ClockTiming(log=lambda level, m: logs.append((level, m)))
+    ks = np.arange(1, 1500)
+    true = T0 + ks * P
+    drift = (ks * P * 1e-3).astype(np.int64)  # the stamps fall behind 1 us per ms
+    out = feed(clock, ks, true + 40_000, true + 2_000 - drift)
+    t = np.array([out[k].t_ns for k in ks])
+    left = [m for _, m in logs if 'leave the receipts' in m]
+    assert len(left) == 1, logs
+    # the first 100 ms at most one model step off; later on the receipts less the least
+    # delay seen (38 us, at the start): 2 us after the truth, whatever the stamps do
+    assert np.abs(t[:100] - true[:100]).max() <= 100_000 + 2_000
+    assert np.abs(t[200:] - true[200:] - 2_000).max() <= 1_000
+
+
 def test_a_backlog_goes_on_the_clock_and_a_lone_late_sample_is_held_then_released():
     clock = ClockTiming()
     ks = np.arange(1, 400)

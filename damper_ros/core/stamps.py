@@ -28,8 +28,10 @@ timed by what it says about itself, never by when the node happened to take it
   sequence numbers (the message info of these rclpy wheels names no writer) and gives the
   input to its first writer.
 * :class:`ClockTiming` is ``input_stamp: clock``: sample k of a writer that samples on
-  a clock was taken at ``t(k) = a + b k``; the receipts lie on or above that line, so the
-  hull of (k, receipt) recovers it on the node's own clock.  Its state machine is
+  a clock was taken at ``t(k) = a + b k``; the receipts and the source stamps lie on or
+  above that line, so the hull of (k, receipt) recovers it on the node's own clock, and the
+  hull of (k, source stamp) more nearly while those stamps are the node's clock.  Its
+  state machine is
   WAITING -> FIRST -> LOCKED <-> SOURCE, with a re-synchronisation on a restart, a pause,
   a clock step or a new rate.
 * :class:`StampTiming` is ``input_stamp: source`` and ``header``: the sample's own stamp,
@@ -664,12 +666,16 @@ class ClockTiming(_StateMachine):
     the (k, stamp) points gives it back (:meth:`LowerHull.line`).  Two clocks are kept on
     the same sequence numbers:
 
-    * the *receipt* clock, on the (k, receipt) points: the line on the node's own clock
-      (whatever the writer's clock does) that times every sample;
+    * the *receipt* clock, on the (k, receipt) points: the line on the node's own clock,
+      whatever the writer's clock does;
     * the *writer's* clock, on the (k, source stamp) points: the writer's side alone, whose
       delays are its publication's (microseconds for a rig; the receipts add the transport,
-      tens of microseconds, as much as a 10 kHz period), which decides what a late sample
-      is.  Without source stamps the receipts serve for both.
+      tens of microseconds at 1 kHz, more than a model step at 100 Hz), which decides what a
+      late sample is.  Without source stamps the receipts serve for both.
+
+    Sample k's time is the writer's line at k while its stamps are the node's clock
+    (:meth:`_writer_places`), else the receipts' line less the least transport delay
+    (:meth:`_lead`).
 
     States and transitions (one method each, each logged once and kept for diagnostics):
 
@@ -678,7 +684,7 @@ class ClockTiming(_StateMachine):
     * ``first`` -> ``locked`` (:meth:`_lock`): the young clock holds its samples until it
       has ``FIRST_SAMPLES`` of them or ``FIRST_NS`` (at least ``FIRST_LEAST``), relabelling
       the first one as its line forms; then they are released on the line.  While locked,
-      sample k's time is the receipt line at k, and any change of the line relabels the
+      sample k's time is the clock's line at k, and any change of the line relabels the
       times taken before (``Release.shift_ns``): the model always sees the clock's spacing
       b, never a jump in it.
     * re-synchronisation (:meth:`_resync`): a restarted sequence, a new owner, held samples
