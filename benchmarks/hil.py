@@ -160,6 +160,12 @@ def _hil_run(listener: _HilListener, env: dict, node_args: tuple, rig_args: tupl
     span_s = (t_true[-1] - f[0, 2]) * 1e-9 if len(f) else 0.0
     d = listener.diag
     rate = 1e9 / float(np.median(np.diff(t_true))) if len(t_true) > 1 else 1000.0
+    # input mode: each force at its sample's time; how far after the sampling instant
+    late_us = np.zeros(0)
+    if len(f) and not any(a == 'step_on:=timer' for a in node_args):
+        j = np.clip(np.searchsorted(t_true, f[:, 0].astype(np.int64)), 1, len(t_true) - 1)
+        near = np.where(np.abs(t_true[j] - f[:, 0]) < np.abs(t_true[j - 1] - f[:, 0]), j, j - 1)
+        late_us = (f[:, 0] - t_true[near]) * 1e-3
     return {
         'n': int(valid.sum()),
         'max': float(err.max()) if err.size else math.nan,
@@ -175,6 +181,10 @@ def _hil_run(listener: _HilListener, env: dict, node_args: tuple, rig_args: tupl
         'accepted': int(d.get('samples_accepted', '-1')),
         'forces': len(f),
         'in_use': d.get('input_stamp_in_use', '?'),
+        'placed_by': d.get('sample_clock_placed_by', '-'),
+        'least_us': d.get('sample_clock_least_delay_us', '-'),
+        'late_med_us': float(np.median(late_us)) if late_us.size else math.nan,
+        'late_max_us': float(np.max(np.abs(late_us))) if late_us.size else math.nan,
         'reported': max(listener.levels, default=0) >= 1,
     }
 
@@ -194,6 +204,20 @@ def _hil_verdict(kind: str, r: dict, timer: bool) -> tuple[bool, str]:
     return True, '-'
 
 
+def _lateness(results: list) -> str:
+    """Return the worst repetition's median and the largest time after sampling, us."""
+    med = max(r['late_med_us'] for r in results)
+    top = max(r['late_max_us'] for r in results)
+    return '-' if math.isnan(med) else f'{med:.0f} / {top:.0f}'
+
+
+def _timed_by(r: dict) -> str:
+    """Return what timed the samples: the clock with what placed them and the delay off."""
+    if r['in_use'] != 'clock':
+        return r['in_use']
+    return f"clock: {r['placed_by']} (least delay {r['least_us']} us)"
+
+
 def bench_hil(quick: bool, env: dict) -> Table:
     """HIL timing: every force against the model at the samples' true times, repeated."""
     import tempfile  # noqa: PLC0415
@@ -207,7 +231,7 @@ def bench_hil(quick: bool, env: dict) -> Table:
         f'process, 5 % of samples 0-2 ms late, {duration:g} s per run; the worst repetition)',
         ['row', 'machine', 'runs met', 'max error', 'p99.9 error', 'max error (strict)',
          'largest / offline max', 'first force [ms]', 'ticks published', 'forces / accepted',
-         'timed by'],
+         'time after sampling [us], median / largest', 'timed by'],
     )
     listener = _HilListener()
     burner = None
@@ -230,7 +254,8 @@ def bench_hil(quick: bool, env: dict) -> Table:
                         f"{max(r['first_s'] for r in results) * 1e3:.1f}",
                         f"{min(r['ticks'] for r in results) * 100:.1f} %" if timer else '-',
                         f"{worst['forces']} / {worst['accepted']}" if not timer else '-',
-                        worst['in_use'],
+                        _lateness(results) if not timer else '-',
+                        _timed_by(worst),
                     ])
                     if kind != 'compare':
                         what = _hil_verdict(kind, worst, timer)[1]
@@ -255,6 +280,10 @@ def bench_hil(quick: bool, env: dict) -> Table:
          'the offline force over its model time +- one step (a model time is defined to one '
          'step; the force jumps within a step at every sample: docs/SAMPLE_CLOCK.md); strict: '
          'interpolated at the model time itself.  Only model times within the stream count.'),
+        ("time after sampling (input mode): each force's model time less the true sampling "
+         "instant of its sample; timed by: for the clock, what placed the samples (the writer's "
+         "source stamps while they are the node's clock, else the receipts) and the least "
+         "transport delay taken off the receipts, from the node's diagnostics."),
         ('runs met: repetitions that meet the row: gates = max <= 5 %, p99.9 <= 2 %, the first '
          'force within one period + 20 ms of the first sample, >= 99 % of the ticks (timer) or '
          'one force per accepted sample (input); reported = WARN/ERROR diagnostics and no force '

@@ -25,6 +25,7 @@ from damper_ros.core.stamps import (
     LINK_DELAY_NS,
     LowerHull,
     REMAP_AGREEING,
+    SAME_CLOCK_NS,
     SampleTimes,
     StampTiming,
     TRANSPORT_NS,
@@ -193,24 +194,25 @@ def test_the_clock_states_first_locked_and_a_pause_resynchronises():
     assert np.abs(t[20:] - true[20:] - 2_000).max() <= 1_000
 
 
-@pytest.mark.parametrize('behind_ns, placed_at', [
-    (0, 2_000),  # the node's clock: the writer's line places the samples
-    (TRANSPORT_NS // 2, 2_000 - TRANSPORT_NS // 2),  # within TRANSPORT_NS: still the writer's
-    (3 * TRANSPORT_NS, 40_000),  # further behind: another clock, the receipts' line
+@pytest.mark.parametrize('behind_ns, placed_at, by', [
+    (0, 2_000, 'source stamps'),  # the node's clock: the writer's line places the samples
+    (TRANSPORT_NS // 2, 2_000 - TRANSPORT_NS // 2, 'source stamps'),  # within TRANSPORT_NS
+    (3 * TRANSPORT_NS, 40_000, 'receipts'),  # further behind: another clock, the receipts
 ])
 def test_the_writer_line_places_samples_only_while_its_stamps_are_the_nodes_clock(
-        behind_ns, placed_at):
+        behind_ns, placed_at, by):
     clock = ClockTiming()
     ks = np.arange(1, 400)
     true = T0 + ks * P
     out = feed(clock, ks, true + 40_000, true + 2_000 - behind_ns)
-    assert clock.state == 'locked'
+    assert clock.state == 'locked' and clock.placed_by() == by
+    assert clock.lead() == (38_000 + behind_ns if by == 'source stamps' else 0)
     t = np.array([out[k].t_ns for k in ks])
     assert np.abs(t[20:] - true[20:] - placed_at).max() <= 1_000, (t[20:] - true[20:])[:5]
 
 
 def test_a_writer_clock_that_drifts_is_left_for_the_receipts_once_and_for_good():
-    """Stamps 1000 ppm slow: the writer's line is left within 0.1 s, with one WARN line."""
+    """Stamps 1000 ppm slow: the writer's line is left within 0.6 s, with one WARN line."""
     logs = []
     clock = ClockTiming(log=lambda level, m: logs.append((level, m)))
     ks = np.arange(1, 1500)
@@ -218,12 +220,13 @@ def test_a_writer_clock_that_drifts_is_left_for_the_receipts_once_and_for_good()
     drift = (ks * P * 1e-3).astype(np.int64)  # the stamps fall behind 1 us per ms
     out = feed(clock, ks, true + 40_000, true + 2_000 - drift)
     t = np.array([out[k].t_ns for k in ks])
-    left = [m for _, m in logs if 'leave the receipts' in m]
-    assert len(left) == 1, logs
-    # the first 100 ms at most one model step off; later on the receipts less the least
-    # delay seen (38 us, at the start): 2 us after the truth, whatever the stamps do
-    assert np.abs(t[:100] - true[:100]).max() <= 100_000 + 2_000
-    assert np.abs(t[200:] - true[200:] - 2_000).max() <= 1_000
+    left = [m for _, m in logs if 'drift from the receipts (+1001 ppm)' in m]
+    assert len(left) == 1 and clock.placed_by() == 'receipts', logs
+    assert clock.lead() == 39_000  # the least delay seen: the first sample's
+    # until then at most SAME_CLOCK_NS off; later on the receipts less the least delay seen
+    # (39 us, at the first sample): 1-2 us after the truth, whatever the stamps do
+    assert np.abs(t[:600] - true[:600]).max() <= SAME_CLOCK_NS + 2_000
+    assert np.abs(t[700:] - true[700:] - 2_000).max() <= 1_000
 
 
 def test_a_backlog_goes_on_the_clock_and_a_lone_late_sample_is_held_then_released():

@@ -135,13 +135,15 @@ LINK_DELAY_NS = 10_000_000
 #: is a writer's clock behind the node's, not a transport: the receipts alone place.
 TRANSPORT_NS = 500_000
 #: The writer's line places the samples (its delays are the publisher's alone, the nearest
-#: bound of the sampling instants) while its stamps are the node's clock: the receipts'
-#: line stays within this of the writer's line raised by the least transport delay.  A
-#: writer on the node's clock keeps the two together to the unevenness of the receipts'
-#: floor; one whose clock drifts from the node's leaves it at its rate (1000 ppm: in 0.1 s),
-#: and from then on the receipts place its samples, less the least transport delay.  One
-#: model step of the default dt: the most the writer's line is off by when they take over.
-SAME_CLOCK_NS = 100_000
+#: bound of the sampling instants) while its stamps are the node's clock: the least delay
+#: within TRANSPORT_NS, and the stamps' map (never restarted, so a late run or a
+#: re-synchronisation leaves it) tilted by at most this over its span, beyond what its
+#: envelope bends.  The floor of receipt less stamp wanders by itself: measured between two
+#: processes here up to 141 us beyond the bend (the receiving thread's wake-ups).  A writer
+#: whose clock drifts from the node's passes it at its rate (1000 ppm: in 0.5 s), and from
+#: then on, for good, the receipts place its samples; the switch relabels the times by at
+#: most this, so it is kept within a few model steps rather than above every wander.
+SAME_CLOCK_NS = 500_000
 #: This many samples in a row that agree on a new clock are one: stamps off their map by
 #: the same offset (within LINK_DELAY_NS), or held samples at one regular spacing and one
 #: lateness (within LATE_SHARE of a period).  One wild stamp or two is a writer's fault or
@@ -412,6 +414,8 @@ class StampState(NamedTuple):
     offset_ns: float  # the stamps' map: the node's time minus the stamp, at the last sample
     held: int  # samples waiting for the next one to tell their time
     last_transition: str  # the latest state change and its reason
+    placed_by: str = '-'  # clock: what places the samples, 'source stamps' or 'receipts'
+    least_delay_ns: float = 0.0  # clock: the least receipt minus source stamp taken off, ns
 
     @property
     def in_use(self) -> str:
@@ -725,6 +729,7 @@ class ClockTiming(_StateMachine):
         # never restarted by a re-synchronisation: the evidence that the phase wanders
         self._long_recv, self._long_sent = LowerHull(), LowerHull()
         self._drifts = False  # the source stamps were seen to leave the receipts
+        self._placed = 'receipts'  # what placed the last sample (diagnostics)
 
     # -- the clock's line ----------------------------------------------------------------
     def line(self) -> Optional[Line]:
@@ -1063,6 +1068,14 @@ class ClockTiming(_StateMachine):
             return 0
         return least if 0 <= least <= TRANSPORT_NS else 0
 
+    def lead(self) -> int:
+        """Return the least transport delay taken off the receipts, ns (:meth:`_lead`)."""
+        return self._lead()
+
+    def placed_by(self) -> str:
+        """Return what places the samples now: 'source stamps' or 'receipts'."""
+        return 'source stamps' if self.state == 'source' else self._placed
+
     def _writer_places(self) -> bool:
         """
         Return True if the writer's line places the samples (``SAME_CLOCK_NS``).
@@ -1070,17 +1083,20 @@ class ClockTiming(_StateMachine):
         Once the receipts' line leaves the writer's, the writer's clock is another one for
         good (a clock that drifts goes on drifting): the receipts place until a new owner.
         """
-        if self._drifts or not self._by_source or not self.stamps.synced:
+        least = self.stamps.least
+        if (self._drifts or not self._by_source or not self.stamps.synced or least is None
+                or not 0 <= least <= TRANSPORT_NS):
             return False
-        sent, recv = self.sent.line(), self.recv.line()
-        if sent is None or recv is None or sent.num <= 0 or recv.num <= 0:
+        sent = self.sent.line()
+        if sent is None or sent.num <= 0:
             return False
-        k = self.recv.hull.last[0]
-        if recv.value(k) - sent.value(k) - self._lead() > SAME_CLOCK_NS:
+        h = self.stamps.hull  # never restarted: a late run or a re-synchronisation leaves it
+        tilt = h.line()
+        if tilt is not None and abs(tilt.slope - 1.0) * h.span - h.bend(tilt) > SAME_CLOCK_NS:
             self._drifts = True
-            self._log(WARN, f'{self._name}: the source stamps leave the receipts '
-                            f'({(recv.value(k) - sent.value(k)) * 1e-3:.0f} us apart): another '
-                            'clock; the receipts place the samples')
+            self._log(WARN, f'{self._name}: the source stamps drift from the receipts '
+                            f'({(tilt.slope - 1.0) * 1e6:+.0f} ppm): another clock; the '
+                            'receipts place the samples')
             return False
         return True
 
@@ -1106,8 +1122,9 @@ class ClockTiming(_StateMachine):
         (:meth:`_disagree`), mapped onto the node's clock by the stamps' map; else the
         receipts' line, less the least transport delay (:meth:`_lead`).
         """
-        if (self._writer_places() or (self._releasing_young and self._disagree(young=True))
-                or self._disagree()):
+        writer = self._writer_places()
+        self._placed = 'source stamps' if writer else 'receipts'
+        if writer or (self._releasing_young and self._disagree(young=True)) or self._disagree():
             sent, stamps = self.sent.line(), self.stamps
             return lambda k: stamps.time(sent.value(k))
         line, lead = self.recv.line(), self._lead()
@@ -1190,7 +1207,7 @@ class ClockTiming(_StateMachine):
         self.recv = _Clock(self.fixed)
         self.sent = _Clock(self.fixed)
         self.stamps = StampMap()
-        self._drifts = False
+        self._drifts, self._placed = False, 'receipts'
         self.held = []
         self._last = self._seen = self._started = None
         self.bend_ns = 0
@@ -1317,7 +1334,8 @@ class SampleTimes:
             p = c.period
             return StampState(self.mode, c.state, 1e9 / p if p else 0.0, float(c.bend_ns),
                               self.resyncs, c.offset_ns(),
-                              len(c.held), c.last_transition)
+                              len(c.held), c.last_transition, c.placed_by(),
+                              float(c.lead()))
         if self.stamp is not None:
             s = self.stamp
             return StampState(self.mode, s.state, 0.0, 0.0, self.resyncs,

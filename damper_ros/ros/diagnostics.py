@@ -64,6 +64,8 @@ def build_status(
         'input_rate_hz': f'{rate(period.accepted):.1f}',
         'sample_clock_rate_hz': f'{stamps.rate_hz:.3f}',
         'sample_clock_bend_us': f'{stamps.bend_ns * 1e-3:.1f}',
+        'sample_clock_placed_by': stamps.placed_by,
+        'sample_clock_least_delay_us': f'{stamps.least_delay_ns * 1e-3:.1f}',
         'sample_clock_resyncs': str(stamps.resyncs),
         'stamp_offset_us': f'{stamps.offset_ns * 1e-3:.1f}',
         'stale_bound_s': f'{stepper.stale_ns * 1e-9:.4g}',
