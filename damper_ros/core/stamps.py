@@ -127,22 +127,21 @@ YOUNG_AGREE = 0.1
 #: host or a LAN is this slow at its fastest, nor this much faster than its fastest seen, so
 #: a least delay outside it, or a stamp this far below its map, is another clock or a step.
 LINK_DELAY_NS = 10_000_000
-#: The receipts' line is lowered by the least transport delay seen (a receipt less its
-#: source stamp) while the stamps are the node's clock and that least delay is at most
-#: this: the transport and the reader add it to every receipt (measured between two
-#: processes here: 5-8 us at 1 kHz, 86-160 us at 100 Hz, where the receiving thread sleeps
-#: between samples), and at 100 Hz it is more than a model step.  A least delay beyond it
-#: is a writer's clock behind the node's, not a transport: the receipts alone place.
+#: The least transport delay seen (a receipt less its source stamp) is taken off the
+#: receipts while the stamps are the node's clock and it is at most this: the transport and
+#: the reader add it to every receipt (``sample_clock_least_delay_us``; BENCHMARKS.md's hil
+#: table shows it per row), a few microseconds at 1 kHz but more than a model step at 100 Hz,
+#: where the receiving thread sleeps between samples.  A least delay beyond it is a writer's
+#: clock behind the node's, not a transport: the receipts alone place its samples.
 TRANSPORT_NS = 500_000
 #: The writer's line places the samples (its delays are the publisher's alone, the nearest
 #: bound of the sampling instants) while its stamps are the node's clock: the least delay
 #: within TRANSPORT_NS, and the stamps' map (never restarted, so a late run or a
 #: re-synchronisation leaves it) tilted by at most this over its span, beyond what its
-#: envelope bends.  The floor of receipt less stamp wanders by itself: measured between two
-#: processes here up to 141 us beyond the bend (the receiving thread's wake-ups).  A writer
-#: whose clock drifts from the node's passes it at its rate (1000 ppm: in 0.5 s), and from
-#: then on, for good, the receipts place its samples; the switch relabels the times by at
-#: most this, so it is kept within a few model steps rather than above every wander.
+#: envelope bends.  The floor of receipt less stamp wanders by itself (the receiving
+#: thread's wake-ups), so the bound sits well above a model step.  A writer whose clock
+#: drifts from the node's passes it at its rate (1000 ppm: in 0.5 s), and from then on, for
+#: good, the receipts place its samples; the switch relabels the times by at most this.
 SAME_CLOCK_NS = 500_000
 #: This many samples in a row that agree on a new clock are one: stamps off their map by
 #: the same offset (within LINK_DELAY_NS), or held samples at one regular spacing and one
