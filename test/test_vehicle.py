@@ -156,8 +156,8 @@ def test_four_joints_over_dds_equal_the_offline_replay_of_each_joint(context, tm
     # most forces sent arrive (the outputs keep 10, a listener that falls behind loses the
     # oldest); how many ticks the node ran beside the rig and a busy core is the HIL
     # benchmark's figure, not this test's
-    assert 0 < c.published and len(times['fl']) >= c.published / 2, (len(times['fl']),
-                                                                      c.published)
+    received = len(times['fl'])
+    assert 0 < c.published and received >= c.published / 2, (received, c.published)
     dt = ModelParams().dt
     worst = {}
     for j in JOINTS:
