@@ -678,7 +678,7 @@ class ClockTiming(_StateMachine):
 
     Sample k's time is the writer's line at k while its stamps are the node's clock
     (:meth:`_writer_places`), else the receipts' line less the least transport delay
-    (:meth:`_lead`).
+    (:meth:`lead`).
 
     States and transitions (one method each, each logged once and kept for diagnostics):
 
@@ -1016,9 +1016,9 @@ class ClockTiming(_StateMachine):
         last = held[-1]
         self._resync(f'{len(held)} samples held for the stale bound, late and disagreeing',
                      last.seq, last.receipt, last.sent)
-        line = self.recv.line()
+        line = self._placing_line()
         for h in held:
-            t = min(line.value(h.seq), h.receipt) - self._lead()
+            t = self._place(line, h.seq, h.source, h.receipt)
             releases.append(Release(h.payload, t, 0))
             self._last = (h.seq, t, h.source, h.receipt)
 
@@ -1027,11 +1027,11 @@ class ClockTiming(_StateMachine):
         """
         Time the sample, with the relabel that keeps the spacing it should have.
 
-        The relabel is how far the previous sample's time moved: under the receipt line, or
-        under the stamps' map (source).  After a real gap there is none.  No time is later
-        than its sample's receipt less the least transport delay (:meth:`_lead`): a held
-        sample received under a line that rose since (a late pair received together) is
-        timed there.
+        The relabel is how far the previous sample's time moved: under the placing line
+        (:meth:`_placing_line`), or under the stamps' map (source).  After a real gap there
+        is none.  No time is later than its sample's bound (:meth:`_bound`): a held sample
+        received under a line that rose since (a late pair received together) is timed
+        there.
         """
         last = self._last
         by_stamp = self.state == 'source' and source is not None
@@ -1039,20 +1039,19 @@ class ClockTiming(_StateMachine):
         if by_stamp:
             t = min(self.stamps.time(source), receipt)
         else:
-            bound = self._bound(source, receipt)
-            t = min(line(seq), bound) if line is not None else bound
+            t = self._place(line, seq, source, receipt)
         shift = 0
         if last is not None and not real_gap:
             k0, t0, s0, r0 = last
             if not by_stamp and line is not None:
-                shift = min(line(k0), self._bound(s0, r0)) - t0
+                shift = self._place(line, k0, s0, r0) - t0
             elif by_stamp and s0 is not None:
                 shift = min(self.stamps.time(s0), r0) - t0
         self._last = (seq, t, source, receipt)
         releases.append(Release(payload, t, shift))
         return Timing('timed', releases)
 
-    def _lead(self) -> int:
+    def lead(self) -> int:
         """
         Return the least transport delay, ns: what the receipts add to every sample's time.
 
@@ -1066,10 +1065,6 @@ class ClockTiming(_StateMachine):
         if not self._by_source or not self.stamps.synced or least is None:
             return 0
         return least if 0 <= least <= TRANSPORT_NS else 0
-
-    def lead(self) -> int:
-        """Return the least transport delay taken off the receipts, ns (:meth:`_lead`)."""
-        return self._lead()
 
     def placed_by(self) -> str:
         """Return what places the samples now: 'source stamps' or 'receipts'."""
@@ -1099,6 +1094,12 @@ class ClockTiming(_StateMachine):
             return False
         return True
 
+    def _place(self, line: Optional[Callable[[int], int]], seq: int, source: Optional[int],
+               receipt: int) -> int:
+        """Return sample ``seq``'s time: on ``line``, never after its bound."""
+        bound = self._bound(source, receipt)
+        return min(line(seq), bound) if line is not None else bound
+
     def _bound(self, source: Optional[int], receipt: int) -> int:
         """
         Return the latest time a sample can have been taken: its stamp, or its receipt.
@@ -1110,7 +1111,7 @@ class ClockTiming(_StateMachine):
         if (source is not None and self._by_source and self.stamps.synced
                 and not self._drifts and 0 <= receipt - source <= TRANSPORT_NS):
             return source
-        return receipt - self._lead()
+        return receipt - self.lead()
 
     def _placing_line(self) -> Optional[Callable[[int], int]]:
         """
@@ -1119,14 +1120,14 @@ class ClockTiming(_StateMachine):
         The writer's line while its stamps are the node's clock (:meth:`_writer_places`),
         and while the receipts are bunched under a straight line of stamps
         (:meth:`_disagree`), mapped onto the node's clock by the stamps' map; else the
-        receipts' line, less the least transport delay (:meth:`_lead`).
+        receipts' line, less the least transport delay (:meth:`lead`).
         """
         writer = self._writer_places()
         self._placed = 'source stamps' if writer else 'receipts'
         if writer or (self._releasing_young and self._disagree(young=True)) or self._disagree():
             sent, stamps = self.sent.line(), self.stamps
             return lambda k: stamps.time(sent.value(k))
-        line, lead = self.recv.line(), self._lead()
+        line, lead = self.recv.line(), self.lead()
         if line is None:
             return None
         return line.value if not lead else (lambda k: line.value(k) - lead)
