@@ -190,9 +190,11 @@ def test_non_finite_huge_and_jumping_samples(setup):
     assert int(kv['rejected_nonfinite']) == 3 and int(kv['rejected_displacement']) == 3
     assert int(kv['rejected_velocity']) == 1
     assert int(kv['samples_accepted']) == 293
-    # the young sample clock held its first samples for its line, then took them
+    # the young sample clock held its first samples for its line, then took them; this
+    # writer publishes from a loop that also spins its executor, so about one run in ten
+    # its phase wanders and the clock times it by its source stamps (SAMPLE_CLOCK.md)
     assert 0 < int(kv['samples_held']) and int(kv['samples_held_now']) == 0
-    assert kv['input_stamp_in_use'] == 'clock'
+    assert kv['input_stamp_in_use'] in ('clock', 'source'), kv['input_stamp_last_transition']
     assert any(
         level == 1 and 'rejected' in msg
         for level, msg, _ in [(ord(a), b, c) for a, b, c in w.diags]
