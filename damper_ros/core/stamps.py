@@ -727,7 +727,8 @@ class ClockTiming(_StateMachine):
         self._releasing_young = False  # the young clock's samples are being placed
         # never restarted by a re-synchronisation: the evidence that the phase wanders
         self._long_recv, self._long_sent = LowerHull(), LowerHull()
-        self._drifts = False  # the source stamps were seen to leave the receipts
+        self._drifts = False  # the source stamps were seen to drift from the receipts
+        self._tilt_judged = -1  # the map's point count at the last drift judgement
         self._placed = 'receipts'  # what placed the last sample (diagnostics)
 
     # -- the clock's line ----------------------------------------------------------------
@@ -1061,10 +1062,16 @@ class ClockTiming(_StateMachine):
         line, which follows the node's clock, moves), and one that runs ahead lowers it
         smoothly to zero, where the map finds it ahead.
         """
+        least = self._link_delay()
+        return least if least is not None else 0
+
+    def _link_delay(self) -> Optional[int]:
+        """Return the least receipt less source stamp if it is a transport's, else None."""
         least = self.stamps.least
-        if not self._by_source or not self.stamps.synced or least is None:
-            return 0
-        return least if 0 <= least <= TRANSPORT_NS else 0
+        if (not self._by_source or not self.stamps.synced or least is None
+                or not 0 <= least <= TRANSPORT_NS):
+            return None
+        return least
 
     def placed_by(self) -> str:
         """Return what places the samples now: 'source stamps' or 'receipts'."""
@@ -1074,17 +1081,19 @@ class ClockTiming(_StateMachine):
         """
         Return True if the writer's line places the samples (``SAME_CLOCK_NS``).
 
-        Once the receipts' line leaves the writer's, the writer's clock is another one for
-        good (a clock that drifts goes on drifting): the receipts place until a new owner.
+        Once the stamps' map tilts beyond it, the writer's clock is another one for good (a
+        clock that drifts goes on drifting): the receipts place until a new owner.  The
+        tilt is judged once per new point of the map, not at every placement.
         """
-        least = self.stamps.least
-        if (self._drifts or not self._by_source or not self.stamps.synced or least is None
-                or not 0 <= least <= TRANSPORT_NS):
+        if self._drifts or self._link_delay() is None:
             return False
         sent = self.sent.line()
         if sent is None or sent.num <= 0:
             return False
         h = self.stamps.hull  # never restarted: a late run or a re-synchronisation leaves it
+        if h.points == self._tilt_judged:
+            return True
+        self._tilt_judged = h.points
         tilt = h.line()
         if tilt is not None and abs(tilt.slope - 1.0) * h.span - h.bend(tilt) > SAME_CLOCK_NS:
             self._drifts = True
@@ -1207,7 +1216,7 @@ class ClockTiming(_StateMachine):
         self.recv = _Clock(self.fixed)
         self.sent = _Clock(self.fixed)
         self.stamps = StampMap()
-        self._drifts, self._placed = False, 'receipts'
+        self._drifts, self._tilt_judged, self._placed = False, -1, 'receipts'
         self.held = []
         self._last = self._seen = self._started = None
         self.bend_ns = 0
