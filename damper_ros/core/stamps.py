@@ -143,6 +143,10 @@ TRANSPORT_NS = 500_000
 #: drifts from the node's passes it at its rate (1000 ppm: in 0.5 s), and from then on, for
 #: good, the receipts place its samples; the switch relabels the times by at most this.
 SAME_CLOCK_NS = 500_000
+#: The map's tilt is judged again once its newest stamp is this far past the one judged
+#: last: a clock drifting 1000 ppm tilts it by 5 us meanwhile, a twentieth of a model step,
+#: and at 1 kHz four samples in five are placed without the judgement's cost.
+TILT_EVERY_NS = 5_000_000
 #: This many samples in a row that agree on a new clock are one: stamps off their map by
 #: the same offset (within LINK_DELAY_NS), or held samples at one regular spacing and one
 #: lateness (within LATE_SHARE of a period).  One wild stamp or two is a writer's fault or
@@ -181,11 +185,6 @@ class Line(NamedTuple):
         return self.num / self.den
 
 
-def _cross_not_left(x1: int, y1: int, x2: int, y2: int, x3: int, y3: int) -> bool:
-    """Return True if (x2, y2) lies on or above the segment (x1, y1)-(x3, y3) (x1 < x2 < x3)."""
-    return (y2 - y1) * (x3 - x1) >= (y3 - y1) * (x2 - x1)
-
-
 class LowerHull:
     """
     The lower convex hull of points ``(x, y)`` arriving with increasing ``x``.
@@ -219,21 +218,30 @@ class LowerHull:
         return self._x[-1] - self._x[0] if self._x else 0
 
     def add(self, x: int, y: int) -> None:
-        """Add a point; ``x`` must exceed the newest point's."""
+        """Add a point; ``x`` must exceed the newest point's (every sample's hot path)."""
         xs, ys = self._x, self._y
-        if xs and x <= xs[-1]:
+        n = len(xs)
+        if n and x <= xs[-1]:
             raise ValueError(f'hull abscissa {x} not after {xs[-1]}')
-        while len(xs) >= 2 and _cross_not_left(xs[-2], ys[-2], xs[-1], ys[-1], x, y):
+        # the newest vertex goes while it lies on or above the segment from the one before
+        # it to (x, y): the chain stays convex
+        while n >= 2:
+            x1, y1 = xs[-2], ys[-2]
+            if (ys[-1] - y1) * (x - x1) < (y - y1) * (xs[-1] - x1):
+                break
             xs.pop()
             ys.pop()
+            n -= 1
         xs.append(x)
         ys.append(y)
+        n += 1
         if self._first_x is None:
             self._first_x = x
-        drop = 0
-        while len(xs) - drop > 2 and ys[drop + 1] < y - self.window:
+        floor, drop = y - self.window, 0
+        while n - drop > 2 and ys[drop + 1] < floor:
             drop += 1  # the next vertex is older than the window: this one is not needed
-        drop = max(drop, len(xs) - self.max_vertices)
+        if n - self.max_vertices > drop:
+            drop = n - self.max_vertices
         if drop:
             del xs[:drop]
             del ys[:drop]
@@ -614,27 +622,30 @@ class _Clock:
         self.hull = LowerHull()
         self.prior: Optional[tuple[int, int]] = None
         self._prior_span = 0
-        self._memo: tuple = (None, -1, None, None)  # (hull, its points, prior, line)
+        self._memo: tuple = (None, -1, None, (None, None))  # hull, points, prior, result
 
     def line(self) -> Optional[Line]:
         """Return the clock's line, or None before two points unless the slope is known."""
-        h = self.hull
-        hull, points, prior, line = self._memo
-        if hull is h and points == h.points and prior == self.prior:
-            return line  # read many times per sample: kept until a point or the prior changes
+        return self._memoised()[0]
+
+    @property
+    def period(self) -> Optional[float]:
+        """Return b, ns per sample (None while unknown or not positive)."""
+        return self._memoised()[1]
+
+    def _memoised(self) -> tuple[Optional[Line], Optional[float]]:
+        """Return (line, period), read many times per sample: kept until the points change."""
+        h, memo = self.hull, self._memo
+        if memo[0] is h and memo[1] == h.points and memo[2] is self.prior:
+            return memo[3]
         slope = self.fixed or self.prior
         if not h.points:
             line = None
         else:
             line = h.support(*slope) if slope is not None else h.line()
-        self._memo = (h, h.points, self.prior, line)
-        return line
-
-    @property
-    def period(self) -> Optional[float]:
-        """Return b, ns per sample (None while unknown or not positive)."""
-        line = self.line()
-        return line.slope if line is not None and line.num > 0 else None
+        period = line.slope if line is not None and line.num > 0 else None
+        self._memo = (h, h.points, self.prior, (line, period))
+        return line, period
 
     def add(self, k: int, y: int) -> None:
         """Add a point (and give up a prior the points now tell better or contradict)."""
@@ -728,7 +739,7 @@ class ClockTiming(_StateMachine):
         # never restarted by a re-synchronisation: the evidence that the phase wanders
         self._long_recv, self._long_sent = LowerHull(), LowerHull()
         self._drifts = False  # the source stamps were seen to drift from the receipts
-        self._tilt_judged = -1  # the map's point count at the last drift judgement
+        self._tilt_judged: Optional[int] = None  # the map's newest stamp when judged
         self._placed = 'receipts'  # what placed the last sample (diagnostics)
 
     # -- the clock's line ----------------------------------------------------------------
@@ -1083,7 +1094,7 @@ class ClockTiming(_StateMachine):
 
         Once the stamps' map tilts beyond it, the writer's clock is another one for good (a
         clock that drifts goes on drifting): the receipts place until a new owner.  The
-        tilt is judged once per new point of the map, not at every placement.
+        tilt is judged every ``TILT_EVERY_NS`` of the stamps, not at every placement.
         """
         if self._drifts or self._link_delay() is None:
             return False
@@ -1091,9 +1102,10 @@ class ClockTiming(_StateMachine):
         if sent is None or sent.num <= 0:
             return False
         h = self.stamps.hull  # never restarted: a late run or a re-synchronisation leaves it
-        if h.points == self._tilt_judged:
+        newest = h.last[0]
+        if self._tilt_judged is not None and newest - self._tilt_judged < TILT_EVERY_NS:
             return True
-        self._tilt_judged = h.points
+        self._tilt_judged = newest
         tilt = h.line()
         if tilt is not None and abs(tilt.slope - 1.0) * h.span - h.bend(tilt) > SAME_CLOCK_NS:
             self._drifts = True
@@ -1216,7 +1228,7 @@ class ClockTiming(_StateMachine):
         self.recv = _Clock(self.fixed)
         self.sent = _Clock(self.fixed)
         self.stamps = StampMap()
-        self._drifts, self._tilt_judged, self._placed = False, -1, 'receipts'
+        self._drifts, self._tilt_judged, self._placed = False, None, 'receipts'
         self.held = []
         self._last = self._seen = self._started = None
         self.bend_ns = 0
