@@ -12,16 +12,20 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The in-place JointState reader against rclpy's own deserialisation."""
+"""The in-place CDR readers and writer (JointState, Float64) against rclpy's serialisation."""
 
+import struct
 import time
 
+from damper_ros.core.cdr import float64_bytes, float64_value
 from damper_ros.core.jointstate import JointStateReader
+from damper_ros.ros.reader import float64_of
 from hypothesis import given, strategies as st
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 
 names = st.lists(st.text(min_size=0, max_size=9), min_size=0, max_size=12)
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
@@ -45,6 +49,27 @@ def test_the_reader_reads_what_rclpy_deserialises(frame, names, data, sec, nanos
         assert list(view.name) == list(ref.name)
         np.testing.assert_array_equal(np.array(list(view.position)), np.array(ref.position))
     assert reader.layouts == 1
+
+
+@given(value=floats)
+def test_float64_bytes_are_rclpys_and_read_back(value):
+    """The node's Float64 outputs are rclpy's bytes; its input reader reads rclpy's bytes."""
+    raw = serialize_message(Float64(data=value))
+    assert float64_bytes(value) == raw
+    for read in (float64_value(raw), float64_of(raw), float64_of(Float64(data=value))):
+        assert read == value or (np.isnan(read) and np.isnan(value))
+    assert np.float64(deserialize_message(float64_bytes(value), Float64).data).tobytes() == (
+        np.float64(value).tobytes())
+
+
+def test_float64_bytes_of_either_byte_order_are_read_and_others_are_nan():
+    """A big-endian writer's bytes are read in its order; bytes of no Float64 are NaN."""
+    big_endian = b'\x00\x00\x00\x00' + struct.pack('>d', -2.5)
+    assert float64_value(big_endian) == float64_of(big_endian) == -2.5
+    for junk in (b'', b'\x00\x01\x00', b'\x00\x01\x00\x00\x01'):
+        with pytest.raises(ValueError):
+            float64_value(junk)
+        assert np.isnan(float64_of(junk))
 
 
 def test_a_changed_layout_is_scanned_again_and_truncated_bytes_are_refused():

@@ -36,14 +36,12 @@ from dataclasses import dataclass
 import struct
 from typing import Optional, Sequence
 
+from .cdr import CDR_LE, F64 as _F64
+
 __all__ = ['JointStateReader', 'JointStateView']
 
-#: The encapsulation header of little-endian classic CDR (the representation identifier
-#: CDR_LE and two option bytes).
-_CDR_LE = b'\x00\x01'
 _U32 = struct.Struct('<I')
 _I32 = struct.Struct('<i')
-_F64 = struct.Struct('<d')
 
 
 def _align(offset: int, size: int) -> int:
@@ -109,7 +107,7 @@ class JointStateReader:
 
     def read(self, raw: bytes) -> JointStateView:
         """Return the stamp, names and positions of ``raw``; ``ValueError`` if it is not one."""
-        if len(raw) < 24 or raw[:2] != _CDR_LE:
+        if len(raw) < 24 or raw[:2] != CDR_LE:
             raise ValueError('not a little-endian CDR JointState')
         try:
             sec = _I32.unpack_from(raw, 4)[0]

@@ -52,7 +52,7 @@ from ._rclpy_compat import clock_now_ns
 from .diagnostics import build_status, GraphCheck, joint_statuses, raise_to
 from .parameters import first_line, ParameterBinding, ParameterStartupError
 from .publishers import DamperOutputs, JointOutputs
-from .reader import joint_state_of, Reader
+from .reader import float64_of, joint_state_of, Reader
 from ..core.eventlog import EventLog
 from ..core.jointstate import JointStateReader
 from ..core.multistream import MultiStepper
@@ -161,7 +161,7 @@ class DamperNode(Node):
             # taken by the tick (timer mode), or when a wake-up subscription says a message is
             # there (input mode with the events executor, whose callbacks cannot take the
             # message info): see reader.py
-            self.reader = self.sub = Reader(self, msg_type, topic, qos, raw=self._joint)
+            self.reader = self.sub = Reader(self, msg_type, topic, qos)
         self.graph = GraphCheck(self, self.sub.topic_name, settings)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         # timer mode: a tick at publish_rate steps and publishes (and sends the diagnostics:
@@ -233,7 +233,7 @@ class DamperNode(Node):
                 js.name, js.position, js.sec * 1_000_000_000 + js.nanosec, receipt,
                 source, seq, now, nanosec=js.nanosec, layout=js.layout)
         else:
-            _, outs = self.stepper.on_message(msg.data, receipt, source, seq, now_ns=now)
+            _, outs = self.stepper.on_message(float64_of(msg), receipt, source, seq, now_ns=now)
         for out in outs:
             self._publish(out)
 

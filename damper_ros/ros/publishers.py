@@ -20,8 +20,12 @@ One damper: ``force`` (F_d of (2.9), N), ``energy/upper`` and ``energy/lower`` (
 J, with every ``energy_every``-th force), and when set the WrenchStamped on ``wrench_topic``
 and the effort command on ``effort_topic`` (both -F_d, the force on the rod).  N dampers:
 the same three per joint under ``<joint>/``, ``<joint>/wrench`` when ``wrench_topic`` is set,
-and one effort command of N entries in ``joint_names`` order.  Every message object is made
-once and refilled; what each carries is :func:`damper_ros.core.outputs.frame`'s rule.
+and one effort command of N entries in ``joint_names`` order.  What each carries is
+:func:`damper_ros.core.outputs.frame`'s rule.
+
+The Float64 topics (three per damper and tick) are published as their serialized bytes
+(:func:`damper_ros.core.cdr.float64_bytes`): rclpy's conversion of a message object is
+most of the cost of a publish.  The other messages are made once and refilled.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from typing import Any, Callable, Sequence
 from geometry_msgs.msg import WrenchStamped
 from std_msgs.msg import Float64, Float64MultiArray
 
+from ..core.cdr import float64_bytes
 from ..core.outputs import energies_due, frame, stamp_of
 from ..core.params import NodeSettings
 from ..core.stream import Output
@@ -66,7 +71,6 @@ class DamperOutputs:
         self.force = make(Float64, prefix + 'force')
         self.e_u = make(Float64, prefix + 'energy/upper')
         self.e_l = make(Float64, prefix + 'energy/lower')
-        self._force, self._e_u, self._e_l = Float64(), Float64(), Float64()
         topic = wrench_topic or settings.wrench_topic
         self.wrench = _Wrench(make, topic, settings) if topic else None
         self.effort = (make(Float64MultiArray, settings.effort_topic)
@@ -91,12 +95,10 @@ class DamperOutputs:
 
     def _send(self, F: float, E_u: float, E_l: float, energies: bool, rod: float, sec: int,
               nanosec: int) -> None:
-        self._force.data = F
-        self.force.publish(self._force)
+        self.force.publish(float64_bytes(F))
         if energies:
-            self._e_u.data, self._e_l.data = E_u, E_l
-            self.e_u.publish(self._e_u)
-            self.e_l.publish(self._e_l)
+            self.e_u.publish(float64_bytes(E_u))
+            self.e_l.publish(float64_bytes(E_l))
         if self.wrench is not None:
             self.wrench.publish(rod, sec, nanosec)
 

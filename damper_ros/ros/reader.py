@@ -23,13 +23,16 @@ wheels such a callback raises ``SystemError: null argument to internal routine``
 (``take_message`` gives the message and its info, as the executors do) from its tick, so one
 code path serves both executors and a tick takes all its samples in one loop.
 
-A JointState reader takes the serialized bytes (``raw``) and :func:`joint_state_of` reads
-them in place (:mod:`damper_ros.core.jointstate`): a message of thousands of joints costs
-microseconds instead of rclpy's milliseconds of building every name.
+A reader takes the serialized bytes, never a message object: :func:`joint_state_of` reads
+a JointState in place (:mod:`damper_ros.core.jointstate`: a message of thousands of joints
+costs microseconds instead of rclpy's milliseconds of building every name), and
+:func:`float64_of` a Float64's double (:mod:`damper_ros.core.cdr`), sparing rclpy's
+message object at every sample.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Iterator
 
@@ -38,16 +41,17 @@ from rclpy.qos import QoSProfile
 from rclpy.type_support import check_is_valid_msg_type
 
 from ._rclpy_compat import rcl_subscription
+from ..core.cdr import float64_value
 from ..core.jointstate import JointStateReader, JointStateView
 
-__all__ = ['joint_state_of', 'Reader']
+__all__ = ['float64_of', 'joint_state_of', 'Reader']
 
 
 class Reader:
     """An rcl subscription on ``topic`` (resolved and remapped as any) outside the executor."""
 
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile,
-                 raw: bool = False) -> None:
+                 raw: bool = True) -> None:
         check_is_valid_msg_type(msg_type)
         self.msg_type, self.raw = msg_type, raw
         self.handle = rcl_subscription(node, msg_type, topic, qos)
@@ -104,3 +108,24 @@ def joint_state_of(msg: Any, reader: JointStateReader) -> JointStateView:
                 return JointStateView(0, 0, (), (0.0,))
     stamp = msg.header.stamp
     return JointStateView(stamp.sec, stamp.nanosec, msg.name, msg.position)
+
+
+def float64_of(msg: Any) -> float:
+    """
+    Return the ``data`` of a Float64: its bytes read in place, or a message's.
+
+    Bytes that are no classic CDR Float64 (another representation) are deserialised by
+    rclpy; bytes neither reads give NaN, which the stepper refuses and counts as non-finite.
+    """
+    if not isinstance(msg, (bytes, bytearray, memoryview)):
+        return msg.data
+    try:
+        return float64_value(bytes(msg))
+    except ValueError:
+        from rclpy.serialization import deserialize_message  # noqa: PLC0415
+        from std_msgs.msg import Float64  # noqa: PLC0415
+
+        try:
+            return deserialize_message(bytes(msg), Float64).data
+        except Exception:  # noqa: BLE001 - whatever rclpy raises for bytes it cannot read
+            return math.nan
