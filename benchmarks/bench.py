@@ -47,7 +47,7 @@ from .ivp import bench_ivp
 from .joints import bench_joints
 from .latency import bench_node_latency, bench_node_rate
 from .model import bench_model
-from .node import bench_node_callbacks, bench_node_cpu
+from .node import bench_node_callbacks, bench_node_cpu, bench_stream_policy
 from .replay import bench_replay
 from .report import machine_info, met_text, Table
 from .soak import bench_soak
@@ -58,7 +58,7 @@ __all__ = ['main', 'SECTIONS']
 
 
 def _node(quick: bool, env: dict) -> list[Table]:
-    return [bench_node_cpu(quick, env), bench_node_callbacks(quick),
+    return [bench_node_cpu(quick, env), bench_node_callbacks(quick), bench_stream_policy(quick),
             bench_node_latency(quick, env), bench_node_rate(quick, env)]
 
 

@@ -277,5 +277,57 @@ def bench_node_callbacks(quick: bool) -> Table:
     return table
 
 
+#: The rig of :func:`bench_stream_policy`: its sampling jitter, its least transport delay,
+#: the mean of the delay above that (exponential), and its share of samples 2 ms late, as
+#: the HIL table's 1 kHz rows show a rig on this machine (ns, ns, ns, share).
+RIG_JITTER_NS, RIG_LINK_NS, RIG_DELAY_NS, RIG_LATE = 30_000, 20_000, 30_000, 0.01
+
+
+def bench_stream_policy(quick: bool) -> Table:
+    """Time the stream policy per sample and tick by ``input_stamp``, ROS-free, a rig's stamps."""
+    from damper_ros.core.params import ModelParams  # noqa: PLC0415
+
+    n, reps = (2000, 3) if quick else (5000, 5)
+    case, ms, t0 = CASES[2], 1_000_000, 10**18  # stamps near today's epoch, as a rig's
+    u = [case.u_m(k * 1e-3) for k in range(n)]
+    rng = np.random.default_rng(1)
+    source = t0 + np.arange(n) * ms + rng.integers(0, RIG_JITTER_NS, n)
+    receipt = (source + RIG_LINK_NS + rng.exponential(RIG_DELAY_NS, n).astype(np.int64)
+               + np.where(rng.random(n) < RIG_LATE, 2 * ms, 0))
+    stamps = [(int(s), int(r)) for s, r in zip(source, receipt)]
+
+    def per_tick(mode: str) -> float:
+        best = float('inf')
+        for _ in range(reps):
+            st = LiveStepper(ModelParams(), NodeSettings(input_stamp=mode))
+            t = time.perf_counter()
+            for k, (s, r) in enumerate(stamps):
+                st.on_message(u[k], r, s, k + 1, now_ns=r)
+                st.on_tick(r + ms // 4)
+            best = min(best, (time.perf_counter() - t) / n * 1e6)
+            assert st.counters.accepted >= n - 1, st.counters
+        return best
+
+    table = Table(
+        'The stream policy in-process (no ROS) by input_stamp: one 1 kHz sample of a rig and '
+        'one tick (10 steps)',
+        ['input_stamp', 'per sample + tick [us]', 'x receipt'],
+    )
+    figures = {mode: per_tick(mode) for mode in ('receipt', 'source', 'clock')}
+    for mode, us in figures.items():
+        table.rows.append([mode, f'{us:.1f}', f"{us / figures['receipt']:.2f}"])
+    table.notes += [
+        f'the best of {reps} runs of {n} samples of Case 2 through LiveStepper.on_message and '
+        "on_tick (C kernel when built); the stamps are a rig's: source stamps "
+        f'{RIG_JITTER_NS * 1e-3:.0f} us of sampling jitter, receipts '
+        f'{RIG_LINK_NS * 1e-3:.0f} us plus an exponential {RIG_DELAY_NS * 1e-3:.0f} us after '
+        f'them, {RIG_LATE:.0%} of the samples 2 ms late.',
+        "clock (the default for Float64) recovers the rig's sample clock from these stamps "
+        '(core/stamps.py); the node callbacks table above runs with sim time, where the '
+        'samples are timed by their receipts.',
+    ]
+    return table
+
+
 #: A gap between two passes of the latency probe's loop beyond which the probe's own process
 #: counts as descheduled during that probe (ns).

@@ -46,25 +46,34 @@ def _node_command(kind: str, n: int) -> list[str]:
     return common + ['-p', f"joint_names:=[{','.join(_joints(n))}]"] + extra
 
 
-def _publish_us() -> float:
-    """Return the microseconds of one Float64 publish (rclpy's Publisher.publish), median."""
+def _publish_us() -> tuple[float, float]:
+    """
+    Return the microseconds of one Float64 publish, median: a message object, its bytes.
+
+    The node publishes the bytes (:func:`damper_ros.core.cdr.float64_bytes`); the message
+    object is what a plain rclpy node publishes.
+    """
     import rclpy  # noqa: PLC0415
     from std_msgs.msg import Float64  # noqa: PLC0415
+
+    from damper_ros.core.cdr import float64_bytes  # noqa: PLC0415
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     try:
         node = rclpy.create_node('damper_bench_publish', context=ctx)
         pubs = [node.create_publisher(Float64, f'bench_publish_{k}', 10) for k in range(12)]
-        msg, n, runs = Float64(data=1.0), 1000, []
+        msg, n = Float64(data=1.0), 1000
+        runs: dict[bool, list[float]] = {False: [], True: []}
         for _ in range(5):
-            t = time.perf_counter()
-            for _ in range(n):
-                for pub in pubs:
-                    pub.publish(msg)
-            runs.append((time.perf_counter() - t) / (n * len(pubs)) * 1e6)
+            for raw in (False, True):
+                t = time.perf_counter()
+                for k in range(n):
+                    for pub in pubs:
+                        pub.publish(float64_bytes(k) if raw else msg)
+                runs[raw].append((time.perf_counter() - t) / (n * len(pubs)) * 1e6)
         node.destroy_node()
-        return statistics.median(runs)
+        return statistics.median(runs[False]), statistics.median(runs[True])
     finally:
         ctx.try_shutdown()
 
@@ -161,10 +170,11 @@ def bench_vehicle(quick: bool, env: dict) -> Table:
         'same repetition, median (min..max); the target is judged on the worst repetition.',
         'each damper publishes its <joint>/force and both energies every tick (energy_every 1, '
         "the default): 3 N messages a tick against the one damper's 3.  One std_msgs/Float64 "
-        f'publish costs {_publish_us():.1f} us in rclpy and the rmw (measured in this run, no '
-        'subscriber; at 1 kHz each topic is that many tenths of a point of one core), so the '
-        "N dampers' topics, more than their model, set the ratio; the energy_every:=10 rows "
-        'show it.',
+        'publish costs {:.1f} us in rclpy and the rmw as the node makes it, from its serialized '
+        'bytes, and {:.1f} us from a message object (measured in this run, no subscriber; at 1 '
+        "kHz each topic is that many tenths of a point of one core), so the N dampers' "
+        'topics, more than their model, set the ratio; the energy_every:=10 rows show '
+        'it.'.format(*reversed(_publish_us())),
         'forces/s is what the listener (this process, on the same 2 cores as the node and the '
         'rig) received of j0/force: below 1000 the node or the listener fell behind.',
     ]
