@@ -22,6 +22,7 @@ produces them: sample k at ``start + k period``, then the tick at
 """
 
 import math
+import os
 
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams, NodeSettings
@@ -354,6 +355,81 @@ def test_sample_knots_hold_when_stale_and_resume_without_impulse():
         out, = st.on_tick(t + 101 * MS + j * MS + 200_000)
     assert st.counters.reanchors == 1 and not st.stale
     assert abs(out.F - F_rest) < 1.0  # a translation, not a 20 mm step in 1 ms
+
+
+def test_a_backlog_from_the_models_past_after_a_stall_is_a_translation_not_a_spike():
+    """
+    A rig stalls beyond the stale bound, then sends its backlog ten samples a tick.
+
+    Its first samples are older than the stale bound when they come: the input stays stale
+    while they change the held value, and the backlog passes the model's time later.  Each
+    change is a translation (counted with the re-anchors); joined by a segment, one is the
+    motion of the stall within a tick (forces of hundreds of times the model's).  The model
+    never moves faster than the signal; it resumes from the held state at the signal's
+    velocity, a start transient of its own (above the uninterrupted run's largest force,
+    within half of it again).
+    """
+    st = LiveStepper(ModelParams(), NodeSettings(input_timeout=0.05), knots='sample')
+    n, stall = 700, 300
+    u = case_samples(2, n)
+    ref = run_samples(ModelParams(), np.arange(n) * 1e-3, np.array(u))
+    F, v = [], []
+
+    def tick(now):
+        F.extend(o.F for o in st.on_tick(now))
+        v.append(abs(st.v_m))
+
+    for k in range(100):
+        st.on_sample(T0 + k * MS, u[k])
+        tick(T0 + k * MS + 200_000)
+    now = T0 + 99 * MS + 200_000
+    for _ in range(stall):  # the rig stalls: nothing comes, the input goes stale
+        now += MS
+        tick(now)
+    assert st.stale
+    k = 100
+    while k < n:  # its backlog, ten samples a tick, until it has caught up
+        for _ in range(10):
+            if k < n and T0 + k * MS <= now:
+                st.on_sample(T0 + k * MS, u[k])
+                k += 1
+        now += MS
+        tick(now)
+    assert not st.stale and st.counters.reanchors >= 2
+    assert max(v) <= 1.01 * np.abs(np.diff(u)).max() / 1e-3
+    assert max(map(abs, F)) <= 1.5 * np.abs(ref['F_d']).max()
+
+
+def test_a_captured_loaded_rig_is_never_answered_beyond_the_models_forces():
+    """
+    A stream captured over DDS: the HIL benchmark's rig beside a busy core (rho 835, 1 kHz).
+
+    Its sequence numbers, source stamps and receipts as a second reader took them, and the
+    rig's own record of each sample's instant and value (``test/data``).  Loaded, the rig
+    publishes late in runs that then catch up in bursts; the sample clock re-synchronises
+    on them (a WARN each).  A line through such a burst took its spacing for the period
+    and timed samples microseconds apart: forces of hundreds of times the model's.  Timer
+    mode, a tick every 1 ms, samples taken 0.3 ms after their receipt.
+    """
+    d = np.load(os.path.join(os.path.dirname(__file__), 'data', 'loaded_rig_rho835.npz'))
+    params = ModelParams.from_mapping({'rho': 835.0})
+    logs = []
+    st = LiveStepper(params, NodeSettings(input_stamp='clock'),
+                     log=lambda level, msg: logs.append((level, msg)))
+    seq, source, receipt = d['seq'], d['source_ns'], d['receipt_ns']
+    u = d['true_u'][seq - 1]
+    order = np.argsort(receipt, kind='stable')
+    lag, F, i = 300_000, [], 0
+    for now in range(int(receipt.min()) + lag, int(receipt.max()) + 20 * MS, MS):
+        while i < len(order) and receipt[order[i]] <= now - lag:
+            j = order[i]
+            st.on_message(float(u[j]), int(receipt[j]), int(source[j]), int(seq[j]), now_ns=now)
+            i += 1
+        F += [o.F for o in st.poll(now) + st.on_tick(now)]
+    ref = run_samples(params, (d['true_ns'] - d['true_ns'][0]) * 1e-9, d['true_u'])
+    assert st.counters.resyncs >= 1 and any(level == WARN for level, _ in logs)
+    assert len(F) >= 0.99 * (receipt.max() - receipt.min()) / MS
+    assert max(map(abs, F)) <= 1.05 * np.abs(ref['F_d']).max()
 
 
 def test_max_force_clamps_counts_and_reports_and_is_off_by_default():

@@ -128,6 +128,10 @@ class MultiStepper(LiveStepper):
     def _shift_of(self, u: tuple, held: tuple) -> tuple:
         return tuple([a - b for a, b in zip(u, held)])
 
+    @staticmethod
+    def _between(u0: tuple, u1: tuple, w: float) -> tuple:
+        return tuple([a + (b - a) * w for a, b in zip(u0, u1)])
+
     def _advance(self, n: int) -> tuple:
         track, t0, dt_ns = self._track, self.model_ns, self._dt_ns
         u_half, u_end = track.half_end(t0, dt_ns, n)

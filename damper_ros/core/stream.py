@@ -255,6 +255,9 @@ class LiveStepper:
         self.stale = False
         self._reset_requested = False
         self.latest: Optional[tuple[int, float]] = None  # (time ns, u_m) of the last accepted
+        # timer mode: the latest sample timed in the model's past (a backlog after a stale
+        # gap), which the line's end joins (see _accept)
+        self._behind: Optional[tuple[int, float]] = None
         self.substeps_last = 0
         self._accepted_at_tick = 0
         self._stale_logged_ns: Optional[int] = None
@@ -287,6 +290,11 @@ class LiveStepper:
     def _shift_of(u: float, held: float) -> float:
         """Return the jump from the held value to ``u``, m."""
         return u - held
+
+    @staticmethod
+    def _between(u0: float, u1: float, w: float) -> float:
+        """Return the value a share ``w`` of the way from ``u0`` to ``u1``, m."""
+        return u0 + (u1 - u0) * w
 
     def _advance(self, n: int) -> float:
         """Step ``n`` times from the model's time along the line; return v_m at the end, m/s."""
@@ -568,10 +576,60 @@ class LiveStepper:
             return Verdict.ACCEPTED, self._step_on_input(t_ns, u, previous)
         if self.sample_knots and not self.anchored:
             self._anchor(t_ns, u)  # at the first sample: the samples after it are knots
-        elif (self.sample_knots and not self.stale and not self._reset_requested
-                and t_ns > self._track.last[0]):
-            self._track.push(t_ns, u)  # a knot at the sample's own time
+        elif self.sample_knots and not self.stale and not self._reset_requested:
+            if t_ns > self._track.last[0]:
+                self._join_behind(t_ns, u)
+                self._track.push(t_ns, u)  # a knot at the sample's own time
+            else:
+                self._behind = (t_ns, u)  # before the line's end: the model stepped past it
         return Verdict.ACCEPTED, None
+
+    def _hold(self, now_ns: int, u: float) -> None:
+        """
+        While stale: the line holds the latest value to ``now_ns``.
+
+        A sample accepted meanwhile that is itself older than the stale bound (a backlog a
+        stalled publisher sends) changes that value: the model is translated by the change
+        (no velocity impulse) and the line restarts at it, as when input resumes; joined
+        by a segment, the change would be a motion within one tick.
+        """
+        t_end, held = self._track.last
+        if now_ns <= t_end:
+            return
+        if self._repeated(u, held):
+            self._track.push(now_ns, u)
+            return
+        self.damper.translate(self._shift_of(u, held))
+        self._track = self._new_track()
+        self._track.push(now_ns, u)
+        self._behind = None
+        self.counters.reanchors += 1
+
+    def _join_behind(self, t_ns: int, u: float) -> None:
+        """
+        Move the line's end onto the samples' own line if samples came from behind it.
+
+        After a stale gap the line restarts at the model's time (:meth:`_reanchor`); the
+        backlog that follows is timed in the model's past (the publisher stalled, then sent
+        what it had sampled).  The first sample beyond the line's end would otherwise join
+        the held value across a fraction of its interval: the motion of the whole stall in
+        microseconds, a velocity impulse (forces of hundreds of times the model's).  The end
+        is moved, with the model translated by as much (no impulse), to where the segment
+        from the latest sample behind it to this one passes the end's time, so the model
+        goes on at the samples' own velocity.
+        """
+        behind, self._behind = self._behind, None
+        t_end, u_end = self._track.last
+        if behind is None or behind[0] >= t_end or self.model_ns < t_end:
+            return
+        t_b, u_b = behind
+        u_join = self._between(u_b, u, (t_end - t_b) / (t_ns - t_b))
+        shift = self._shift_of(u_join, u_end)
+        self.damper.translate(shift)
+        self._track.push(t_end, u_join)  # the same time: the end's value replaced
+        self.counters.reanchors += 1
+        self._log(OK, f'input caught up: model translated by {self._fmt(shift)} m onto the '
+                      'samples sent after a stall (no velocity impulse)')
 
     # -- stepping --------------------------------------------------------------------
     def on_tick(self, now_ns: int) -> list[Output]:
@@ -613,8 +671,11 @@ class LiveStepper:
         if self._restart_if_needed(now_ns, u, at_ns=t_sample if self.sample_knots else None):
             out = self._output()
             return [out] if out is not None else []
-        if stale or (new and not self.sample_knots):
-            self._track.push(now_ns, u)  # stale: u is the held value, the last knot's
+        if stale and self.anchored:
+            self._hold(now_ns, u)
+            target = now_ns
+        elif stale or (new and not self.sample_knots):
+            self._track.push(now_ns, u)
             target = now_ns
         else:
             target = self._track.last[0]  # the latest sample (sample knots) or the last knot
@@ -704,6 +765,7 @@ class LiveStepper:
         self.damper.reset(u)
         self._track = self._new_track()
         self._track.push(now_ns, u)
+        self._behind = None
         self.model_ns = now_ns
         self.v_m = 0.0
         self.anchored = True
@@ -733,6 +795,7 @@ class LiveStepper:
         self.damper.translate(shift)
         self._track = self._new_track()
         self._track.push(t_last if at_ns is None else at_ns, u)
+        self._behind = None
         self.counters.reanchors += 1
         self._log(OK, f'input resumed: model translated by {self._fmt(shift)} m '
                       '(no velocity impulse)')
