@@ -647,8 +647,14 @@ class _Clock:
         self._memo = (h, h.points, self.prior, (line, period))
         return line, period
 
-    def add(self, k: int, y: int) -> None:
-        """Add a point (and give up a prior the points now tell better or contradict)."""
+    def add(self, k: int, y: int, catching_up: bool = False) -> None:
+        """
+        Add a point (and give up a prior the points now tell better or contradict).
+
+        ``catching_up``: the point lies above the writer's long line, so a line through it
+        that is steeper down than the prior (a shorter period) is a late run catching up,
+        which no faster clock explains (delays only add): the prior stays.
+        """
         self.hull.add(k, y)
         if self.prior is None:
             return
@@ -656,6 +662,8 @@ class _Clock:
         if own is None:
             return
         num, den = self.prior
+        if catching_up and own.slope < num / den:
+            return
         contradicted = abs(own.slope - num / den) * self.hull.span > BEND_SHARE * num / den
         if contradicted or self.hull.span >= self._prior_span:
             self.prior = None
@@ -761,10 +769,26 @@ class ClockTiming(_StateMachine):
         return self.sent if self._by_source else self.recv
 
     def _add(self, seq: int, receipt: int, sent: int) -> None:
-        self.recv.add(seq, receipt)
+        catching_up = self._catching_up(seq, sent)
+        self.recv.add(seq, receipt, catching_up)
         if self._by_source:
-            self.sent.add(seq, sent)
+            self.sent.add(seq, sent, catching_up)
         self._add_long(seq, receipt, sent)
+
+    def _catching_up(self, seq: int, sent: int) -> bool:
+        """
+        Return True if sample ``seq`` is no earlier than the writer's long line allows.
+
+        The long hull is never restarted, so after a re-synchronisation on a late run its
+        line is still the clock's: samples above it were sent late, and a run of them whose
+        spacing is shorter than the period is a publisher catching up (a loaded rig, a
+        blocked write), not a faster clock, which only samples below it can show.
+        """
+        hull = self._long_sent if self._by_source else self._long_recv
+        line = hull.line()
+        if line is None or line.num <= 0:
+            return False
+        return sent - line.value(seq) > -LATE_SHARE * line.slope
 
     def _add_long(self, seq: int, receipt: int, sent: int) -> None:
         if not self._long_recv.points or seq > self._long_recv.last[0]:
@@ -1197,8 +1221,11 @@ class ClockTiming(_StateMachine):
         publisher catching up), a young hull's tilt, a faster rate, a clock stepped back.
         The times before it are relabelled to the new line (no jump in the spacing).
         """
-        if self.state == 'locked' and self._started is not None and seq - self._started <= 1:
-            # early again at the next sample: the period is wrong, not only the phase
+        if (self.state == 'locked' and self._started is not None and seq - self._started <= 1
+                and not self._catching_up(seq, sent)):
+            # early again at the next sample, and earlier than the long line: the period is
+            # wrong, not only the phase (a run above the long line is catching up: a line
+            # through its bunched samples would take their spacing for the period)
             self.recv.prior = self.sent.prior = None
         self._resync(reason, seq, receipt, sent)
 
