@@ -76,6 +76,7 @@ class Publisher:
     header_offset_ns: int = 0  # a JointState's header.stamp: its host's clock minus the node's
     header_odd: tuple = ()  # (at, offset_ns): one header stamp that far off
     burst: tuple = ()  # (at, n): n samples from ``at`` received at once (the reader stalled)
+    send_ns: float = 0.0  # the least time between two publishes: a backlog goes out this slowly
 
 
 @dataclass
@@ -137,6 +138,9 @@ def publish(pub: Publisher, seed: int = 0, writer: int = 0) -> Messages:
         x = (rel[inside] - a) / length
         sent[inside] += lag * (0.5 + 0.5 * np.abs(np.sin(x * 17.0)))
     sent = np.maximum.accumulate(sent)  # a writer publishes in order
+    if pub.send_ns:  # each publish at least send_ns after the last
+        step = np.arange(n) * pub.send_ns
+        sent = np.maximum.accumulate(sent - step) + step
     if pub.irregular:  # each value is taken as it is published
         # sampled as published, each publish at least a microsecond after the last
         step = np.arange(n) * 1_000.0

@@ -75,6 +75,10 @@ REPORTED = {
     'the rate halves': variant(BASE, rate_change=(0.7, 500.0)),
     'the rate doubles': variant(BASE, rate_change=(0.7, 2000.0)),
     '30 % of the samples up to 3 ms late': variant(BASE, late_share=0.3, late_max_ns=3e6),
+    # beyond the stale bound, then the backlog sent at 10 kHz (a loaded rig's publishes): it
+    # comes from the model's past for 30 ms, while the input is stale
+    'a 300 ms stall, then the backlog sent in 30 ms': variant(
+        BASE, stall_every=1.0, stall=0.3, send_ns=100_000.0),
 }
 
 _REFS: dict = {}
