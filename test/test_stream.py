@@ -26,7 +26,7 @@ import os
 
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams, NodeSettings
-from damper_ros.core.simulate import run_samples
+from damper_ros.core.simulate import force_error, run_samples
 from damper_ros.core.stream import ERROR, LiveStepper, OK, Verdict, WARN
 import numpy as np
 import pytest
@@ -400,18 +400,23 @@ def test_a_backlog_from_the_models_past_after_a_stall_is_a_translation_not_a_spi
     assert max(map(abs, F)) <= 1.5 * np.abs(ref['F_d']).max()
 
 
-def test_a_captured_loaded_rig_is_never_answered_beyond_the_models_forces():
+@pytest.mark.parametrize('capture, gates', [
+    ('loaded_rig_rho835', False), ('loaded_rig_rho835_b', True)])
+def test_a_captured_loaded_rig_is_never_answered_beyond_the_models_forces(capture, gates):
     """
-    A stream captured over DDS: the HIL benchmark's rig beside a busy core (rho 835, 1 kHz).
+    Streams captured over DDS: the HIL benchmark's rig beside a busy core (rho 835, 1 kHz).
 
-    Its sequence numbers, source stamps and receipts as a second reader took them, and the
-    rig's own record of each sample's instant and value (``test/data``).  Loaded, the rig
-    publishes late in runs that then catch up in bursts; the sample clock re-synchronises
-    on them (a WARN each).  A line through such a burst took its spacing for the period
-    and timed samples microseconds apart: forces of hundreds of times the model's.  Timer
-    mode, a tick every 1 ms, samples taken 0.3 ms after their receipt.
+    Their sequence numbers, source stamps and receipts as a second reader took them, and
+    the rig's own record of each sample's instant and value (``test/data``).  Loaded, the
+    rig publishes late in runs that then catch up in bursts.  In the first an 11 ms late
+    run catches up at 20 kHz: the clock re-synchronises on it (a WARN each), and a line
+    through the burst took its spacing for the period and timed samples microseconds
+    apart (forces of hundreds of times the model's).  In the second, late runs of one to
+    three samples only: they must meet the HIL gates (three of them agreeing within half a
+    period re-synchronised the clock: 53 %).  Timer mode, a tick every 1 ms, samples taken
+    0.3 ms after their receipt.
     """
-    d = np.load(os.path.join(os.path.dirname(__file__), 'data', 'loaded_rig_rho835.npz'))
+    d = np.load(os.path.join(os.path.dirname(__file__), 'data', f'{capture}.npz'))
     params = ModelParams.from_mapping({'rho': 835.0})
     logs = []
     st = LiveStepper(params, NodeSettings(input_stamp='clock'),
@@ -425,11 +430,19 @@ def test_a_captured_loaded_rig_is_never_answered_beyond_the_models_forces():
             j = order[i]
             st.on_message(float(u[j]), int(receipt[j]), int(source[j]), int(seq[j]), now_ns=now)
             i += 1
-        F += [o.F for o in st.poll(now) + st.on_tick(now)]
+        F += [(o.t_ns, o.F) for o in st.poll(now) + st.on_tick(now)]
     ref = run_samples(params, (d['true_ns'] - d['true_ns'][0]) * 1e-9, d['true_u'])
-    assert st.counters.resyncs >= 1 and any(level == WARN for level, _ in logs)
+    scale = np.abs(ref['F_d']).max()
     assert len(F) >= 0.99 * (receipt.max() - receipt.min()) / MS
-    assert max(map(abs, F)) <= 1.05 * np.abs(ref['F_d']).max()
+    if not gates:
+        assert st.counters.resyncs >= 1 and any(level == WARN for level, _ in logs)
+        assert max(abs(f) for _, f in F) <= 1.05 * scale
+        return
+    t = (np.array([t for t, _ in F]) - d['true_ns'][0]) * 1e-9
+    inside = (t >= 0) & (t <= ref['t'][-1])
+    err = force_error(ref['t'], ref['F_d'], t[inside], np.array([f for _, f in F])[inside],
+                      params.dt) / scale
+    assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, (err.max(), logs)
 
 
 def test_max_force_clamps_counts_and_reports_and_is_off_by_default():

@@ -148,10 +148,12 @@ SAME_CLOCK_NS = 500_000
 #: and at 1 kHz four samples in five are placed without the judgement's cost.
 TILT_EVERY_NS = 5_000_000
 #: This many samples in a row that agree on a new clock are one: stamps off their map by
-#: the same offset (within LINK_DELAY_NS), or held samples at one regular spacing and one
-#: lateness (within LATE_SHARE of a period).  One wild stamp or two is a writer's fault or
-#: chance (5 % of a rig's samples late make three agreeing late ones a 1e-5 event); three
-#: agreeing ones are a step of the clock, a new phase or a new rate.
+#: the same offset (within LINK_DELAY_NS), or held samples at one regular spacing (within
+#: LATE_SHARE of a period) and one lateness (within BEND_SHARE: a loaded rig's late runs
+#: spread their lateness by more, a new phase keeps the writer's own jitter).  One wild
+#: stamp or two is a writer's fault or chance (5 % of a rig's samples late make three
+#: agreeing late ones a 1e-5 event); three agreeing ones are a step of the clock, a new
+#: phase or a new rate.
 REMAP_AGREEING = 3
 #: Input is stale after input_timeout, or after this many periods of the publisher's
 #: clock if that is longer: one sample lost and the next one late is not a stall.
@@ -999,7 +1001,7 @@ class ClockTiming(_StateMachine):
         spacings = regular(run)
         if spacings is None:
             return 0
-        if max(h.late for h in run) - min(h.late for h in run) <= tol:
+        if max(h.late for h in run) - min(h.late for h in run) <= BEND_SHARE * period:
             return REMAP_AGREEING  # one lateness: a new phase
         # a slower rate (the lateness grows) must show itself over twice the samples: a
         # publisher catching up can space three late samples alike by chance
