@@ -401,7 +401,7 @@ def test_a_backlog_from_the_models_past_after_a_stall_is_a_translation_not_a_spi
 
 
 @pytest.mark.parametrize('capture, gates', [
-    ('loaded_rig_rho835', False), ('loaded_rig_rho835_b', True)])
+    ('loaded_rig_rho835', False), ('loaded_rig_rho835_b', True), ('loaded_rig_rho835_c', False)])
 def test_a_captured_loaded_rig_is_never_answered_beyond_the_models_forces(capture, gates):
     """
     Streams captured over DDS: the HIL benchmark's rig beside a busy core (rho 835, 1 kHz).
@@ -413,8 +413,10 @@ def test_a_captured_loaded_rig_is_never_answered_beyond_the_models_forces(captur
     through the burst took its spacing for the period and timed samples microseconds
     apart (forces of hundreds of times the model's).  In the second, late runs of one to
     three samples only: they must meet the HIL gates (three of them agreeing within half a
-    period re-synchronised the clock: 53 %).  Timer mode, a tick every 1 ms, samples taken
-    0.3 ms after their receipt.
+    period re-synchronised the clock: 53 %).  In the third, late runs among the first 16
+    samples bent the young envelope, which was taken for a wandering phase: timed by their
+    source stamps, bunched by the catch-up (27 times the model's largest force).  Timer
+    mode, a tick every 1 ms, samples taken 0.3 ms after their receipt.
     """
     d = np.load(os.path.join(os.path.dirname(__file__), 'data', f'{capture}.npz'))
     params = ModelParams.from_mapping({'rho': 835.0})

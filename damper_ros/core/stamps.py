@@ -928,8 +928,11 @@ class ClockTiming(_StateMachine):
         writer = self._writer()
         self.bend_ns = writer.hull.bend(writer.line())
         bent_r = self.recv.hull.bend(self.recv.line()) > BEND_SHARE * self.recv.period
-        # a wandering phase bends both envelopes; stamps the writer makes up bend its alone
-        if self._by_source and bent_r and self.bend_ns > BEND_SHARE * writer.period:
+        # a wandering phase bends both envelopes, and leaves most samples off the line;
+        # stamps the writer makes up bend its alone; a loaded rig's late runs bend them
+        # where they cover a quarter point, with most samples still on the line
+        if (self._by_source and bent_r and self.bend_ns > BEND_SHARE * writer.period
+                and not self._mostly_on_line(writer, seq, sent)):
             self._to_source(f'the first {writer.hull.points} samples bend '
                             f'{self.bend_ns * 1e-3:.0f} us from their line')
         else:
@@ -940,6 +943,13 @@ class ClockTiming(_StateMachine):
             return self._release(payload, seq, receipt, source, releases)
         finally:
             self._releasing_young = False
+
+    def _mostly_on_line(self, writer: _Clock, seq: int, sent: int) -> bool:
+        """Return True if half the young samples lie within BEND_SHARE of the writer's line."""
+        line, tol = writer.line(), BEND_SHARE * writer.period
+        points = [(h.seq, h.sent) for h in self.held] + [(seq, sent)]
+        near = sum(1 for k, y in points if y - line.value(k) <= tol)
+        return 2 * near >= len(points)
 
     def _follow_line(self) -> int:
         """
