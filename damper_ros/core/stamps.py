@@ -771,7 +771,9 @@ class ClockTiming(_StateMachine):
         return self.sent if self._by_source else self.recv
 
     def _add(self, seq: int, receipt: int, sent: int) -> None:
-        catching_up = self._catching_up(seq, sent)
+        # only a prior can be kept: without one (most samples) the long line is not read
+        catching_up = ((self.recv.prior is not None or self.sent.prior is not None)
+                       and self._catching_up(seq, sent))
         self.recv.add(seq, receipt, catching_up)
         if self._by_source:
             self.sent.add(seq, sent, catching_up)

@@ -578,7 +578,8 @@ class LiveStepper:
             self._anchor(t_ns, u)  # at the first sample: the samples after it are knots
         elif self.sample_knots and not self.stale and not self._reset_requested:
             if t_ns > self._track.last[0]:
-                self._join_behind(t_ns, u)
+                if self._behind is not None:
+                    self._join_behind(t_ns, u)
                 self._track.push(t_ns, u)  # a knot at the sample's own time
             else:
                 self._behind = (t_ns, u)  # before the line's end: the model stepped past it
@@ -598,12 +599,8 @@ class LiveStepper:
             return
         if self._repeated(u, held):
             self._track.push(now_ns, u)
-            return
-        self.damper.translate(self._shift_of(u, held))
-        self._track = self._new_track()
-        self._track.push(now_ns, u)
-        self._behind = None
-        self.counters.reanchors += 1
+        else:
+            self._translate_to(u, now_ns)
 
     def _join_behind(self, t_ns: int, u: float) -> None:
         """
@@ -620,7 +617,7 @@ class LiveStepper:
         """
         behind, self._behind = self._behind, None
         t_end, u_end = self._track.last
-        if behind is None or behind[0] >= t_end or self.model_ns < t_end:
+        if behind[0] >= t_end or self.model_ns < t_end:
             return
         t_b, u_b = behind
         u_join = self._between(u_b, u, (t_end - t_b) / (t_ns - t_b))
@@ -790,6 +787,12 @@ class LiveStepper:
         are kept (:meth:`Damper.translate`) and the input line restarts at the new
         value, from ``at_ns`` (default: the last knot).
         """
+        shift = self._translate_to(u, at_ns)
+        self._log(OK, f'input resumed: model translated by {self._fmt(shift)} m '
+                      '(no velocity impulse)')
+
+    def _translate_to(self, u: float, at_ns: Optional[int] = None) -> float:
+        """Translate the model to ``u`` and restart the line there (default: at its end)."""
         t_last, held = self._track.last
         shift = self._shift_of(u, held)
         self.damper.translate(shift)
@@ -797,8 +800,7 @@ class LiveStepper:
         self._track.push(t_last if at_ns is None else at_ns, u)
         self._behind = None
         self.counters.reanchors += 1
-        self._log(OK, f'input resumed: model translated by {self._fmt(shift)} m '
-                      '(no velocity impulse)')
+        return shift
 
     def _advance_to(self, target_ns: int, carry: bool) -> None:
         """
