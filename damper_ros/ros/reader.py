@@ -50,10 +50,9 @@ __all__ = ['float64_of', 'joint_state_of', 'Reader']
 class Reader:
     """An rcl subscription on ``topic`` (resolved and remapped as any) outside the executor."""
 
-    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile,
-                 raw: bool = True) -> None:
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile) -> None:
         check_is_valid_msg_type(msg_type)
-        self.msg_type, self.raw = msg_type, raw
+        self.msg_type = msg_type
         self.handle = rcl_subscription(node, msg_type, topic, qos)
         self.topic_name = self.handle.get_topic_name()
 
@@ -66,13 +65,13 @@ class Reader:
         they are taken (a JointState of thousands of joints); the rest wait in the queue for
         the next call, their receipt stamps kept by DDS.
         """
-        take, msg_type, raw = self.handle.take_message, self.msg_type, self.raw
+        take, msg_type = self.handle.take_message, self.msg_type
         deadline = time.monotonic() + budget_s
         for _ in range(limit):
             if time.monotonic() > deadline:
                 return
             with self.handle:
-                taken = take(msg_type, raw)
+                taken = take(msg_type, True)  # the serialized bytes
             if taken is None:
                 return
             yield taken
