@@ -622,32 +622,32 @@ class _Clock:
     def __init__(self, fixed: Optional[tuple[int, int]]) -> None:
         self.fixed = fixed
         self.hull = LowerHull()
-        self.prior: Optional[tuple[int, int]] = None
+        self._prior: Optional[tuple[int, int]] = None
         self._prior_span = 0
-        self._memo: tuple = (None, -1, None, (None, None))  # hull, points, prior, result
-
-    def line(self) -> Optional[Line]:
-        """Return the clock's line, or None before two points unless the slope is known."""
-        return self._memoised()[0]
+        #: the clock's line, or None before two points unless the slope is known; and b, ns
+        #: per sample (None while unknown or not positive).  Read many times per sample:
+        #: made again at each change of the points or the prior, not at each read.
+        self.line: Optional[Line] = None
+        self.period: Optional[float] = None
 
     @property
-    def period(self) -> Optional[float]:
-        """Return b, ns per sample (None while unknown or not positive)."""
-        return self._memoised()[1]
+    def prior(self) -> Optional[tuple[int, int]]:
+        """Return the slope kept from before a re-synchronisation, (num, den), or None."""
+        return self._prior
 
-    def _memoised(self) -> tuple[Optional[Line], Optional[float]]:
-        """Return (line, period), read many times per sample: kept until the points change."""
-        h, memo = self.hull, self._memo
-        if memo[0] is h and memo[1] == h.points and memo[2] is self.prior:
-            return memo[3]
-        slope = self.fixed or self.prior
+    @prior.setter
+    def prior(self, slope: Optional[tuple[int, int]]) -> None:
+        self._prior = slope
+        self._refresh()
+
+    def _refresh(self) -> None:
+        h, slope = self.hull, self.fixed or self._prior
         if not h.points:
             line = None
         else:
             line = h.support(*slope) if slope is not None else h.line()
-        period = line.slope if line is not None and line.num > 0 else None
-        self._memo = (h, h.points, self.prior, (line, period))
-        return line, period
+        self.line = line
+        self.period = line.slope if line is not None and line.num > 0 else None
 
     def add(self, k: int, y: int, catching_up: bool = False) -> None:
         """
@@ -658,27 +658,25 @@ class _Clock:
         which no faster clock explains (delays only add): the prior stays.
         """
         self.hull.add(k, y)
-        if self.prior is None:
-            return
-        own = self.hull.line()
-        if own is None:
-            return
-        num, den = self.prior
-        if catching_up and own.slope < num / den:
-            return
-        contradicted = abs(own.slope - num / den) * self.hull.span > BEND_SHARE * num / den
-        if contradicted or self.hull.span >= self._prior_span:
-            self.prior = None
+        prior = self._prior
+        own = self.hull.line() if prior is not None else None
+        if own is not None and not (catching_up and own.slope < prior[0] / prior[1]):
+            slope = prior[0] / prior[1]
+            contradicted = abs(own.slope - slope) * self.hull.span > BEND_SHARE * slope
+            if contradicted or self.hull.span >= self._prior_span:
+                self._prior = None
+        self._refresh()
 
     def restart(self, k: int, y: int) -> None:
         """Start a new hull at (k, y), keeping the period as the prior."""
-        line = self.line()
+        line = self.line
         if self.fixed is None and line is not None and line.num > 0:
-            if self.prior is None:
+            if self._prior is None:
                 self._prior_span = self.hull.span
-            self.prior = (line.num, line.den)
+            self._prior = (line.num, line.den)
         self.hull = LowerHull()
         self.hull.add(k, y)
+        self._refresh()
 
 
 class ClockTiming(_StateMachine):
@@ -755,7 +753,7 @@ class ClockTiming(_StateMachine):
     # -- the clock's line ----------------------------------------------------------------
     def line(self) -> Optional[Line]:
         """Return the clock's line on the node's clock (None before two samples)."""
-        return self.recv.line()
+        return self.recv.line
 
     @property
     def period(self) -> Optional[float]:
@@ -831,7 +829,7 @@ class ClockTiming(_StateMachine):
         if mine is None or theirs is None:
             return None
         if young:
-            line = self.sent.line()
+            line = self.sent.line
             if (mine >= (1 - YOUNG_AGREE) * theirs
                     or self.sent.hull.bend(line) > BEND_SHARE * theirs):
                 return None
@@ -875,8 +873,8 @@ class ClockTiming(_StateMachine):
         # sample sent late is received late, so a true lateness shows on both sides (a
         # transport delay on the receipts alone, a stamp the writer makes up on its alone)
         period = writer.period
-        late = sent - writer.line().value(seq)
-        late_r = receipt - self.recv.line().value(seq)
+        late = sent - writer.line.value(seq)
+        late_r = receipt - self.recv.line.value(seq)
         bound, bound_r = LATE_SHARE * period, LATE_SHARE * self.recv.period
         if late < -bound and late_r < -bound_r:  # delays only add: the lines are too high
             self._release_held(releases)
@@ -928,8 +926,8 @@ class ClockTiming(_StateMachine):
             self.held.append(_Held(seq, receipt, source, sent, 0, payload))
             return Timing('held', releases, self._follow_line())
         writer = self._writer()
-        self.bend_ns = writer.hull.bend(writer.line())
-        bent_r = self.recv.hull.bend(self.recv.line()) > BEND_SHARE * self.recv.period
+        self.bend_ns = writer.hull.bend(writer.line)
+        bent_r = self.recv.hull.bend(self.recv.line) > BEND_SHARE * self.recv.period
         # a wandering phase bends both envelopes, and leaves most samples off the line;
         # stamps the writer makes up bend its alone; a loaded rig's late runs bend them
         # where they cover a quarter point, with most samples still on the line
@@ -948,7 +946,7 @@ class ClockTiming(_StateMachine):
 
     def _mostly_on_line(self, writer: _Clock, seq: int, sent: int) -> bool:
         """Return True if half the young samples lie within BEND_SHARE of the writer's line."""
-        line, tol = writer.line(), BEND_SHARE * writer.period
+        line, tol = writer.line, BEND_SHARE * writer.period
         points = [(h.seq, h.sent) for h in self.held] + [(seq, sent)]
         near = sum(1 for k, y in points if y - line.value(k) <= tol)
         return 2 * near >= len(points)
@@ -960,7 +958,7 @@ class ClockTiming(_StateMachine):
         Its stamp and the young line are both upper bounds of its instant (delays only
         add): the earlier of the two is the nearer; the lock relabels it to the line.
         """
-        line, last = self.recv.line(), self._last
+        line, last = self.recv.line, self._last
         if line is None or line.num <= 0 or last is None:
             return 0
         k0, t0, s0, r0 = last
@@ -1136,7 +1134,7 @@ class ClockTiming(_StateMachine):
         """
         if self._drifts or self._link_delay() is None:
             return False
-        sent = self.sent.line()
+        sent = self.sent.line
         if sent is None or sent.num <= 0:
             return False
         h = self.stamps.hull  # never restarted: a late run or a re-synchronisation leaves it
@@ -1184,9 +1182,11 @@ class ClockTiming(_StateMachine):
         writer = self._writer_places()
         self._placed = 'source stamps' if writer else 'receipts'
         if writer or (self._releasing_young and self._disagree(young=True)) or self._disagree():
-            sent, stamps = self.sent.line(), self.stamps
+            sent, stamps = self.sent.line, self.stamps
+            if stamps.synced:  # the stamps are the node's clock: the writer's line as it is
+                return sent.value
             return lambda k: stamps.time(sent.value(k))
-        line, lead = self.recv.line(), self.lead()
+        line, lead = self.recv.line, self.lead()
         if line is None:
             return None
         return line.value if not lead else (lambda k: line.value(k) - lead)
@@ -1254,7 +1254,7 @@ class ClockTiming(_StateMachine):
         writer = self._writer()
         if self.state != 'source' or writer.hull.span < RETURN_SAMPLES:
             return
-        line, period = writer.line(), writer.period
+        line, period = writer.line, writer.period
         if line is None or not period:
             return
         self.bend_ns = writer.hull.bend(line)
