@@ -33,6 +33,7 @@ from __future__ import annotations
 from typing import Any, Callable, Sequence
 
 from geometry_msgs.msg import WrenchStamped
+from rclpy.publisher import Publisher
 from std_msgs.msg import Float64, Float64MultiArray
 
 from ..core.cdr import float64_bytes
@@ -45,6 +46,18 @@ __all__ = ['DamperOutputs', 'JointOutputs']
 #: ``make(msg_type, topic)``: the node's publisher factory (a lifecycle publisher in the
 #: managed node).
 MakeFn = Callable[[Any, str], Any]
+
+
+def _bytes_publish(pub: Any) -> Callable[[bytes], None]:
+    """
+    Return the call that publishes serialized bytes on ``pub``.
+
+    A plain Publisher: the rcl publisher's own ``publish_raw`` (``Publisher.publish`` checks
+    the argument's type and takes the handle on each call, a third of a publish's time; the
+    node destroys its publishers only with itself, on the thread that publishes).  Any other
+    (a lifecycle publisher, which publishes only while active): its ``publish``.
+    """
+    return pub.handle.publish_raw if type(pub) is Publisher else pub.publish
 
 
 class _Wrench:
@@ -71,6 +84,7 @@ class DamperOutputs:
         self.force = make(Float64, prefix + 'force')
         self.e_u = make(Float64, prefix + 'energy/upper')
         self.e_l = make(Float64, prefix + 'energy/lower')
+        self._raw = tuple(_bytes_publish(p) for p in (self.force, self.e_u, self.e_l))
         topic = wrench_topic or settings.wrench_topic
         self.wrench = _Wrench(make, topic, settings) if topic else None
         self.effort = (make(Float64MultiArray, settings.effort_topic)
@@ -95,10 +109,11 @@ class DamperOutputs:
 
     def _send(self, F: float, E_u: float, E_l: float, energies: bool, rod: float, sec: int,
               nanosec: int) -> None:
-        self.force.publish(float64_bytes(F))
+        force, e_u, e_l = self._raw
+        force(float64_bytes(F))
         if energies:
-            self.e_u.publish(float64_bytes(E_u))
-            self.e_l.publish(float64_bytes(E_l))
+            e_u(float64_bytes(E_u))
+            e_l(float64_bytes(E_l))
         if self.wrench is not None:
             self.wrench.publish(rod, sec, nanosec)
 
