@@ -744,8 +744,9 @@ class ClockTiming(_StateMachine):
         self.bend_ns = 0
         self._near = [0, 0]  # in SOURCE: samples seen since the hull started, near its line
         self._releasing_young = False  # the young clock's samples are being placed
-        # never restarted by a re-synchronisation: the evidence that the phase wanders
-        self._long_recv, self._long_sent = LowerHull(), LowerHull()
+        # never restarted by a re-synchronisation: the evidence that the phase wanders; the
+        # clocks' own hulls until the first re-synchronisation parts them (same points)
+        self._long: Optional[tuple[LowerHull, LowerHull]] = None
         self._drifts = False  # the source stamps were seen to drift from the receipts
         self._tilt_judged: Optional[int] = None  # the map's newest stamp when judged
         self._placed = 'receipts'  # what placed the last sample (diagnostics)
@@ -792,11 +793,22 @@ class ClockTiming(_StateMachine):
             return False
         return sent - line.value(seq) > -LATE_SHARE * line.slope
 
+    @property
+    def _long_recv(self) -> LowerHull:
+        return self._long[0] if self._long is not None else self.recv.hull
+
+    @property
+    def _long_sent(self) -> LowerHull:
+        return self._long[1] if self._long is not None else self.sent.hull
+
     def _add_long(self, seq: int, receipt: int, sent: int) -> None:
-        if not self._long_recv.points or seq > self._long_recv.last[0]:
-            self._long_recv.add(seq, receipt)
+        if self._long is None:
+            return  # the clocks' hulls took the point
+        recv, writer = self._long
+        if not recv.points or seq > recv.last[0]:
+            recv.add(seq, receipt)
             if self._by_source:
-                self._long_sent.add(seq, sent)
+                writer.add(seq, sent)
 
     def _wanders(self) -> bool:
         """
@@ -1212,10 +1224,12 @@ class ClockTiming(_StateMachine):
         self.resyncs += 1
         again = self._started is not None and seq - self._started < REGULAR_SAMPLES
         self._started = seq
-        self._add_long(seq, receipt, sent)
+        if self._long is None:  # the long hulls go on with the points so far
+            self._long = (self.recv.hull, self.sent.hull)
         self.recv.restart(seq, receipt)
         if self._by_source:
             self.sent.restart(seq, sent)
+        self._add_long(seq, receipt, sent)
         self.bend_ns = 0
         self._near = [0, 0]
         if self.state == 'source':
@@ -1273,7 +1287,7 @@ class ClockTiming(_StateMachine):
         self.held = []
         self._last = self._seen = self._started = None
         self.bend_ns = 0
-        self._long_recv, self._long_sent = LowerHull(), LowerHull()
+        self._long = None
         self._enter('waiting', reason, WARN)
 
     def offset_ns(self) -> float:
