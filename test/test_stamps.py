@@ -247,6 +247,48 @@ def test_a_backlog_goes_on_the_clock_and_a_lone_late_sample_is_held_then_release
     assert abs(rel.t_ns - (T0 + 400 * P + 2_000)) <= 5_000  # at the writer's line
 
 
+def test_a_young_line_tilted_by_a_loaded_start_does_not_outlive_its_prior():
+    """
+    The first 16 samples published ever later (0 to 0.6 ms), then on time: the young line.
+
+    Its period is 4 % long, the first on-time sample re-synchronises with that period as
+    the prior, and the long line (all the samples) soon contradicts it: the period is the
+    clock's again and the samples are placed at their instants.  A prior kept on would
+    stretch the time axis by 4 %: every velocity, so every force, 4 % low.
+    """
+    clock = ClockTiming()
+    ks = np.arange(1, 400)
+    true = T0 + ks * P
+    sent = true + 2_000 + np.where(ks <= 16, (ks - 1) * 40_000, 0)
+    out = feed(clock, ks, sent + 40_000, sent)
+    assert clock.resyncs == 1 and clock.state == 'locked'
+    assert clock.sent.prior is None and clock.recv.prior is None
+    assert abs(clock.period - P) <= 10
+    t = np.array([out[k].t_ns for k in ks])
+    assert np.abs(np.diff(t[100:]) - P).max() <= 100  # the clock's spacing
+    assert np.abs(t[100:] - true[100:] - 2_000).max() <= 1_000
+
+
+def test_three_late_samples_catching_up_are_no_new_phase():
+    """
+    A loaded rig's late run: three samples 0.66, 0.58, 0.51 ms late (spaced 0.924 ms).
+
+    Their lateness falls at each sample: a publisher catching up, not a new phase (which
+    keeps its lateness); they go on the clock, and no re-synchronisation moves the phase
+    by their lateness (a one-tick dip of 30 % of the force in a captured run).
+    """
+    clock = ClockTiming()
+    ks = np.arange(1, 400)
+    true = T0 + ks * P
+    sent = true + 2_000
+    for i, late in enumerate((660_000, 584_000, 508_000)):
+        sent[199 + i] = true[199 + i] + late
+    out = feed(clock, ks, sent + 40_000, sent)
+    assert clock.resyncs == 0 and clock.state == 'locked'
+    t = np.array([out[k].t_ns for k in ks])
+    assert np.abs(t[20:] - true[20:] - 2_000).max() <= 1_000
+
+
 def test_a_wandering_phase_falls_back_to_the_source_stamps_and_says_so():
     rng = np.random.default_rng(4)
     logs = []

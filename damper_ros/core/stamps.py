@@ -155,6 +155,12 @@ TILT_EVERY_NS = 5_000_000
 #: agreeing late ones a 1e-5 event); three agreeing ones are a step of the clock, a new
 #: phase or a new rate.
 REMAP_AGREEING = 3
+#: Held samples whose lateness falls at each sample, by more than this share of a period
+#: over the run, are a publisher catching up (a loaded rig sends its late run faster than
+#: the period), never a new phase, which keeps one lateness (the writer's jitter, tens of
+#: microseconds, cannot fall twice in a row by this much); a faster clock needs no such
+#: run: its samples come before the line.
+CATCH_UP_SHARE = 0.05
 #: Input is stale after input_timeout, or after this many periods of the publisher's
 #: clock if that is longer: one sample lost and the next one late is not a stall.
 STALE_PERIODS = 3
@@ -661,11 +667,22 @@ class _Clock:
         prior = self._prior
         own = self.hull.line() if prior is not None else None
         if own is not None and not (catching_up and own.slope < prior[0] / prior[1]):
-            slope = prior[0] / prior[1]
-            contradicted = abs(own.slope - slope) * self.hull.span > BEND_SHARE * slope
-            if contradicted or self.hull.span >= self._prior_span:
+            if (self.contradicts(own, self.hull.span)
+                    or self.hull.span >= self._prior_span):
                 self._prior = None
         self._refresh()
+
+    def contradicts(self, line: Line, span: int) -> bool:
+        """
+        Return True if ``line`` leaves the prior's slope by over BEND_SHARE of a period.
+
+        Over ``span`` samples (a new rate, or a prior that was never the clock's).
+        """
+        prior = self._prior
+        if prior is None:
+            return False
+        slope = prior[0] / prior[1]
+        return abs(line.slope - slope) * span > BEND_SHARE * slope
 
     def restart(self, k: int, y: int) -> None:
         """Start a new hull at (k, y), keeping the period as the prior."""
@@ -771,12 +788,32 @@ class ClockTiming(_StateMachine):
 
     def _add(self, seq: int, receipt: int, sent: int) -> None:
         # only a prior can be kept: without one (most samples) the long line is not read
-        catching_up = ((self.recv.prior is not None or self.sent.prior is not None)
-                       and self._catching_up(seq, sent))
+        catching_up = False
+        if self.recv.prior is not None or self.sent.prior is not None:
+            self._correct_priors()
+            catching_up = self._catching_up(seq, sent)
         self.recv.add(seq, receipt, catching_up)
         if self._by_source:
             self.sent.add(seq, sent, catching_up)
         self._add_long(seq, receipt, sent)
+
+    def _correct_priors(self) -> None:
+        """
+        Give each clock whose long line contradicts its prior that line's slope instead.
+
+        A prior is the period of the hull before a re-synchronisation, which may be a young
+        clock's line tilted by a loaded start (its samples ever later: a period a few per
+        cent long).  The long hull holds every sample since, so its slope is the evidence
+        over the longer span: kept on, a wrong prior would stretch or squeeze the time axis
+        (every velocity off by its share), and given up, it would leave a catch-up burst's
+        own line to place the samples.
+        """
+        for clock, hull in ((self.recv, self._long_recv), (self.sent, self._long_sent)):
+            if clock.prior is None:
+                continue
+            line = hull.line()
+            if line is not None and line.num > 0 and clock.contradicts(line, hull.span):
+                clock.prior = (line.num, line.den)
 
     def _catching_up(self, seq: int, sent: int) -> bool:
         """
@@ -1021,7 +1058,7 @@ class ClockTiming(_StateMachine):
 
         run = held[-REMAP_AGREEING:]
         spacings = regular(run)
-        if spacings is None:
+        if spacings is None or _catches_up([h.late for h in run], period):
             return 0
         if max(h.late for h in run) - min(h.late for h in run) <= BEND_SHARE * period:
             return REMAP_AGREEING  # one lateness: a new phase
@@ -1297,6 +1334,12 @@ class ClockTiming(_StateMachine):
             return 0.0
         x = h.last[0]
         return float(self.stamps.time(x) - x)
+
+
+def _catches_up(lates: list, period: float) -> bool:
+    """Return True if the lateness falls at each sample, by CATCH_UP_SHARE over the run."""
+    return (all(b < a for a, b in zip(lates, lates[1:]))
+            and lates[0] - lates[-1] > CATCH_UP_SHARE * period)
 
 
 def _ratio(x: float) -> tuple[int, int]:
