@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run the benchmarks (benchmarks/bench.py, not installed with the package); sets up .venv first.
-#   bash scripts/bench.sh               # every section; writes BENCHMARKS.md (about 12 minutes)
+#   bash scripts/bench.sh               # every section; writes BENCHMARKS.md (about 45 minutes on 2 cores)
 #   bash scripts/bench.sh --quick       # small sizes, one repetition; writes out/bench_quick.md
 #   bash scripts/bench.sh --soak 600    # the soak of RELIABILITY.md
 set -euo pipefail
