@@ -229,6 +229,28 @@ def test_a_writer_clock_that_drifts_is_left_for_the_receipts_once_and_for_good()
     assert np.abs(t[700:] - true[700:] - 2_000).max() <= 1_000
 
 
+def test_a_discovery_burst_is_no_drift_of_the_writers_clock():
+    """
+    The first 16 samples delivered within 0.1 ms (queued while the reader was discovered).
+
+    The stamps' map is flat over them (slope 0: receipts bunched), which is no clock's rate:
+    the writer's line goes on placing the samples, at their instants, and no drift is
+    reported (taken for one, the receipts of the burst placed them: forces 26 % off).
+    """
+    logs = []
+    clock = ClockTiming(log=lambda level, m: logs.append(m))
+    ks = np.arange(1, 400)
+    true = T0 + ks * P
+    sent = true + 2_000
+    receipt = sent + 40_000
+    receipt[:16] = sent[15] + 40_000 + ks[:16] * 5_000  # one burst, 5 us apart
+    out = feed(clock, ks, receipt, sent)
+    assert not any('drift' in m for m in logs), logs
+    assert clock.placed_by() == 'source stamps'
+    t = np.array([out[k].t_ns for k in ks])
+    assert np.abs(t[20:] - true[20:] - 2_000).max() <= 1_000
+
+
 def test_a_backlog_goes_on_the_clock_and_a_lone_late_sample_is_held_then_released():
     clock = ClockTiming()
     ks = np.arange(1, 400)

@@ -1179,7 +1179,10 @@ class ClockTiming(_StateMachine):
 
         Once the stamps' map tilts beyond it, the writer's clock is another one for good (a
         clock that drifts goes on drifting): the receipts place until a new owner.  The
-        tilt is judged every ``TILT_EVERY_NS`` of the stamps, not at every placement.
+        tilt is judged every ``TILT_EVERY_NS`` of the stamps, not at every placement.  A map
+        whose slope is off 1 by more than ``RATE_SPREAD`` is no clock's rate but receipts
+        bunched (the first samples delivered at once after discovery): it is judged again
+        at the next sample, and tells of no drift.
         """
         if self._drifts or self._link_delay() is None:
             return False
@@ -1190,8 +1193,10 @@ class ClockTiming(_StateMachine):
         newest = h.last[0]
         if self._tilt_judged is not None and newest - self._tilt_judged < TILT_EVERY_NS:
             return True
-        self._tilt_judged = newest
         tilt = h.line()
+        if tilt is not None and abs(tilt.slope - 1.0) > RATE_SPREAD:
+            return True  # bunched receipts: no rate, so no drift (the writer's line places)
+        self._tilt_judged = newest
         if tilt is not None and abs(tilt.slope - 1.0) * h.span - h.bend(tilt) > SAME_CLOCK_NS:
             self._drifts = True
             self._log(WARN, f'{self._name}: the source stamps drift from the receipts '
