@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
+import shlex
 import sys
 import time
 from typing import Callable, Optional
@@ -42,7 +43,7 @@ from damper_ros.testing import claim_domain, release_domain
 
 from .batch import bench_batch
 from .faults import bench_faults
-from .hil import bench_hil
+from .hil import bench_hil, hil_choice, HIL_LOADS, HilChoice
 from .ivp import bench_ivp
 from .joints import bench_joints
 from .latency import bench_node_latency, bench_node_rate
@@ -77,8 +78,16 @@ SECTIONS: dict[str, Callable[[bool, dict], list[Table]]] = {
 }
 
 
-def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
-    """Run the sections (``only``: these, else all) and return the Markdown; write ``out``."""
+def run(quick: bool, only: Optional[list[str]], out: Optional[str],
+        hil: Optional[HilChoice] = None) -> str:
+    """
+    Run the sections (``only``: these, else all) and return the Markdown; write ``out``.
+
+    ``hil``: the rows, machine states and repetitions of the hil section (default: all).
+    """
+    sections = dict(SECTIONS)
+    if hil is not None:
+        sections['hil'] = lambda quick, env: [bench_hil(quick, env, hil)]
     started = time.monotonic()
     domain, lock = claim_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -87,10 +96,10 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
     try:
         for section in only or SECTIONS:
             print(f'damper_bench: {section} ...', file=sys.stderr, flush=True)
-            tables += SECTIONS[section](quick, env)
+            tables += sections[section](quick, env)
     finally:
         release_domain(lock)
-    cmd = ' '.join(['bash scripts/bench.sh', *sys.argv[1:]])
+    cmd = 'bash scripts/bench.sh ' + shlex.join(sys.argv[1:])
     head = [
         '# Benchmarks',
         '',
@@ -123,11 +132,15 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str]) -> str:
     return text
 
 
-def default_out(quick: bool, only: Optional[list[str]]) -> str:
-    """Where a run writes by default: the tracked BENCHMARKS.md only from a full run."""
+def default_out(quick: bool, only: Optional[list[str]], partial: bool = False) -> str:
+    """
+    Where a run writes by default: the tracked BENCHMARKS.md only from a full run.
+
+    ``partial``: some of the hil section's rows, states or another number of repetitions.
+    """
     if quick:
         return os.path.join('out', 'bench_quick.md')
-    if only and set(only) != set(SECTIONS):
+    if partial or (only and set(only) != set(SECTIONS)):
         return os.path.join('out', 'bench.md')
     return 'BENCHMARKS.md'
 
@@ -153,11 +166,23 @@ def main(args: Optional[list[str]] = None) -> int:
         default=None,
         help=(
             "Markdown file to write ('-': stdout only; default: BENCHMARKS.md for a full run of "
-            'every section, out/bench_quick.md with --quick, out/bench.md with --only, '
+            'every section, out/bench_quick.md with --quick, out/bench.md with --only or --hil-*, '
             'out/soak.md with --soak)'
         ),
     )
+    ap.add_argument(
+        '--hil-row', action='append', metavar='LABEL',
+        help="hil: run only the row of this label (repeatable), e.g. 'clock, input, 100 Hz'"
+    )
+    ap.add_argument('--hil-load', action='append', choices=HIL_LOADS,
+                    help='hil: only this machine state (repeatable; default: both)')
+    ap.add_argument('--hil-reps', type=int, metavar='N',
+                    help="hil: N repetitions of every row chosen (default: each row's own)")
     opts = ap.parse_args(sys.argv[1:] if args is None else args)
+    try:
+        hil = hil_choice(opts.hil_row, opts.hil_load, opts.hil_reps)
+    except ValueError as exc:
+        ap.error(str(exc))
     if opts.soak is not None:
         domain, lock = claim_domain()
         env = dict(
@@ -168,7 +193,7 @@ def main(args: Optional[list[str]] = None) -> int:
             table, ok = bench_soak(opts.soak, env)
         finally:
             release_domain(lock)
-        cmd = 'bash scripts/bench.sh ' + ' '.join(sys.argv[1:] if args is None else args)
+        cmd = 'bash scripts/bench.sh ' + shlex.join(sys.argv[1:] if args is None else args)
         text = (
             f"Written by `{cmd}` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}.\n\n"
             + '\n'.join(f'- {line}' for line in machine_info())
@@ -184,8 +209,8 @@ def main(args: Optional[list[str]] = None) -> int:
         if not ok:
             print('damper_bench: soak: a hard check failed (see the table)', file=sys.stderr)
         return 0 if ok else 1
-    out = opts.out or default_out(opts.quick, opts.only)
-    text = run(opts.quick, opts.only, None if out == '-' else out)
+    out = opts.out or default_out(opts.quick, opts.only, hil is not None)
+    text = run(opts.quick, opts.only, None if out == '-' else out, hil)
     print(text)
     return 0
 

@@ -22,6 +22,7 @@ import os
 import subprocess
 import sys
 import time
+from typing import NamedTuple, Optional
 
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_samples
@@ -103,6 +104,33 @@ _HIL_ROWS = (
     ('source stamps alone, input', ('input_stamp:=source', 'step_on:=input'), (), 'compare'),
     ('receipt alone, input', ('input_stamp:=receipt', 'step_on:=input'), (), 'compare'),
 )
+
+
+#: The machine states of the hil section: as it is, and with one core kept busy.
+HIL_LOADS = ('quiet', 'loaded')
+
+
+class HilChoice(NamedTuple):
+    """Which rows, machine states and repetitions the hil section runs (None: its own)."""
+
+    rows: Optional[tuple[str, ...]] = None
+    loads: Optional[tuple[str, ...]] = None
+    reps: Optional[int] = None
+
+
+def hil_choice(rows: Optional[list[str]], loads: Optional[list[str]],
+               reps: Optional[int]) -> Optional[HilChoice]:
+    """Return the choice of ``--hil-row``, ``--hil-load``, ``--hil-reps`` (None: all of it)."""
+    if rows is None and loads is None and reps is None:
+        return None
+    labels = [r[0] for r in _HIL_ROWS]
+    for label in rows or ():
+        if label not in labels:
+            raise ValueError(f'--hil-row {label!r}: no such row; the rows are '
+                             + '; '.join(repr(x) for x in labels))
+    if reps is not None and reps < 1:
+        raise ValueError(f'--hil-reps {reps}: at least 1')
+    return HilChoice(tuple(rows) if rows else None, tuple(loads) if loads else None, reps)
 
 
 def _hil_run(listener: _HilListener, env: dict, node_args: tuple, rig_args: tuple,
@@ -218,14 +246,22 @@ def _timed_by(r: dict) -> str:
     return f"clock: {r['placed_by']} (least delay {r['least_us']} us)"
 
 
-def bench_hil(quick: bool, env: dict) -> Table:
-    """HIL timing: every force against the model at the samples' true times, repeated."""
+def bench_hil(quick: bool, env: dict, choice: Optional[HilChoice] = None) -> Table:
+    """
+    HIL timing: every force against the model at the samples' true times, repeated.
+
+    ``choice``: only some rows or machine states, or another number of repetitions.
+    """
     import tempfile  # noqa: PLC0415
 
+    choice = choice or HilChoice()
     duration = 2.0 if quick else 3.0
-    loads = ('quiet',) if quick else ('quiet', 'loaded')
+    loads = choice.loads or (('quiet',) if quick else HIL_LOADS)
     reps = {'gates': 1 if quick else 5, 'reported': 1 if quick else 2, 'source': 1 if quick else 2,
             'compare': 1}
+    if choice.reps is not None:
+        reps = dict.fromkeys(reps, choice.reps)
+    rows = [r for r in _HIL_ROWS if choice.rows is None or r[0] in choice.rows]
     table = Table(
         'HIL timing: every force against the model at its own model time (Case 2, a rig '
         f'process, 5 % of samples 0-2 ms late, {duration:g} s per run; the worst repetition)',
@@ -237,10 +273,12 @@ def bench_hil(quick: bool, env: dict) -> Table:
     burner = None
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            for load in loads:
+            for load in HIL_LOADS:
+                if load not in loads:
+                    continue
                 if load == 'loaded':  # a background process keeps one of the cores busy
                     burner = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
-                for label, node_args, rig_args, kind in _HIL_ROWS:
+                for label, node_args, rig_args, kind in rows:
                     timer = 'step_on:=timer' in node_args
                     results = [_hil_run(listener, env, node_args, rig_args, duration, tmp,
                                         11 + rep) for rep in range(reps[kind])]
