@@ -193,3 +193,18 @@ def test_benchmark_smoke(tmp_path):
     assert r.returncode == 0, r.stderr
     text = out.read_text()
     assert 'Full model step' in text and 'plain Python step (peer)' in text and 'machine:' in text
+
+
+def test_benchmark_hil_choice_refuses_an_unknown_row_in_one_line():
+    """``--hil-row`` names a row of the hil table; a typo is a usage error, not a traceback."""
+    r = subprocess.run(
+        [sys.executable, '-m', 'benchmarks.bench', '--only', 'hil', '--hil-row', 'clock, 1 kHz'],
+        capture_output=True, text=True, cwd=ROOT, env=repository_env(), timeout=120,
+    )
+    assert r.returncode == 2 and 'Traceback' not in r.stderr, r.stderr
+    assert "--hil-row 'clock, 1 kHz': no such row; the rows are 'clock, timer, 1 kHz'" in r.stderr
+    r = subprocess.run(
+        [sys.executable, '-m', 'benchmarks.bench', '--only', 'hil', '--hil-reps', '0'],
+        capture_output=True, text=True, cwd=ROOT, env=repository_env(), timeout=120,
+    )
+    assert r.returncode == 2 and '--hil-reps 0: at least 1' in r.stderr, r.stderr
