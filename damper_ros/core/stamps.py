@@ -489,7 +489,7 @@ class StampMap:
         if self.synced:
             return stamp
         line = self.hull.line()
-        if line is None or abs(line.slope - 1.0) > RATE_SPREAD:
+        if line is None or _off_rate(line):
             x, y = self.hull.last
             line = self.hull.support(1, 1) if line is not None else Line(x, y, 1, 1)
         return line.value(stamp)
@@ -1194,7 +1194,7 @@ class ClockTiming(_StateMachine):
         if self._tilt_judged is not None and newest - self._tilt_judged < TILT_EVERY_NS:
             return True
         tilt = h.line()
-        if tilt is not None and abs(tilt.slope - 1.0) > RATE_SPREAD:
+        if tilt is not None and _off_rate(tilt):
             return True  # bunched receipts: no rate, so no drift (the writer's line places)
         self._tilt_judged = newest
         if tilt is not None and abs(tilt.slope - 1.0) * h.span - h.bend(tilt) > SAME_CLOCK_NS:
@@ -1339,6 +1339,11 @@ class ClockTiming(_StateMachine):
             return 0.0
         x = h.last[0]
         return float(self.stamps.time(x) - x)
+
+
+def _off_rate(line: Line) -> bool:
+    """Return True if the slope of a map of stamps onto receipts is no clock's rate."""
+    return abs(line.slope - 1.0) > RATE_SPREAD
 
 
 def _catches_up(lates: list, period: float) -> bool:
