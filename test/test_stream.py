@@ -169,6 +169,33 @@ def test_stalled_source_then_burst_is_its_mean_slope_not_a_spike():
     assert max(abs(F) for F in d.F) <= 1.05 * float(np.max(np.abs(true['F_d'])))
 
 
+def test_a_stalled_node_steps_through_the_backlog_its_samples_hold():
+    """
+    The node, not the input, stalls 300 ms (a GC pause): the samples are all there after it.
+
+    The backlog (3000 steps, beyond the 1100 that a stale input's lag may carry) is
+    stepped through, 1100 steps a tick, and nothing is dropped: every force published is
+    the offline replay's at its model time (a drop's translation gave 1.5x the offline
+    max|F| on a vehicle run).
+    """
+    st = LiveStepper(ModelParams(), NodeSettings(input_stamp='receipt'), knots='sample')
+    samples = case_samples(2, 700)
+    outs = []
+    for k, u in enumerate(samples):
+        assert st.on_sample(T0 + k * MS, u)[0] is Verdict.ACCEPTED
+        if not 100 <= k < 400:  # no tick for 300 ms; the samples keep their times
+            outs += st.on_tick(T0 + (k + 1) * MS)
+    c = st.counters
+    assert c.dropped_steps == 0 and c.overruns >= 3
+    assert st.model_ns == T0 + 699 * MS  # caught up
+    ref = run_samples(ModelParams(), [k * 1e-3 for k in range(700)], samples)
+    t = np.array([(o.t_ns - T0) * 1e-9 for o in outs])
+    F = np.array([o.F for o in outs])
+    assert len(F) > 390 and np.all(np.isfinite(F))
+    err = force_error(ref['t'], ref['F_d'], t, F, ModelParams().dt)
+    assert np.max(err) <= 1e-6 * np.max(np.abs(ref['F_d'])), np.max(err)
+
+
 def test_far_behind_drops_the_backlog_by_a_translation():
     d = Driver()
     samples = case_samples(2, 500)

@@ -76,6 +76,25 @@ class PiecewiseLinearInput:
     def last(self) -> tuple[int, float]:
         return self._t[-1], self._u[-1]
 
+    def covers(self, t0_ns: int, t1_ns: int, max_gap_ns: float) -> bool:
+        """
+        Return True if samples hold ``[t0_ns, t1_ns]``: no gap between them above ``max_gap_ns``.
+
+        False if the line starts after ``t0_ns`` (its oldest samples were dropped) or ends
+        before ``t1_ns``.
+        """
+        ts = self._t
+        if not ts or ts[0] > t0_ns or ts[-1] < t1_ns:
+            return False
+        prev = ts[0]
+        for t in ts[1:]:
+            if t - prev > max_gap_ns:
+                return False
+            if t >= t1_ns:
+                return True
+            prev = t
+        return True
+
     def _segment(self, t_ns: int) -> int:
         """Index k >= 1 of the segment (t_{k-1}, t_k] holding t_ns, or 0/len for outside."""
         ts = self._t

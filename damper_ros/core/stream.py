@@ -42,7 +42,10 @@ The rules (each one is a method of its own below):
   velocity impulse) and the input line restarts.
 * At most ``max_substeps`` steps per call.  Timer mode carries the rest (the
   model lags) up to ``input_timeout + max_substeps dt``; beyond that, and in
-  input mode at once, the start of the stretch is skipped by a translation.
+  input mode at once, the start of the stretch is skipped by a translation,
+  unless samples hold the whole stretch (a stall of the node, not of the
+  input): timer mode then steps through it, ``input_timeout + max_substeps dt``
+  a call, and drops nothing.
 * The clock going backwards, or a reset, re-anchors the model at rest at the
   latest sample.
 * A non-finite output (never expected) is suppressed and re-anchors the model.
@@ -808,7 +811,10 @@ class LiveStepper:
 
         A call that needs more is an overrun.  With ``carry`` (timer mode) the
         rest is carried unless the lag exceeds ``input_timeout + max_substeps dt``;
-        without it (input mode) everything beyond the cap is dropped at once, so
+        a backlog that samples hold throughout (the node stalled while the input
+        went on, its samples taken after the stall) is stepped through instead,
+        that many steps a call, so every force stays the model's on the samples;
+        without ``carry`` (input mode) everything beyond the cap is dropped at once, so
         each output is at its sample's time.  A drop skips the start of the stretch
         by a translation, which keeps gaps, velocities and F_d (no force jump).
         The remainder below one ``dt`` carries to the next call.
@@ -821,7 +827,13 @@ class LiveStepper:
         if behind > cap:
             c.overruns += 1
             carry_limit = (self.stale_ns + r.cap * dt_ns) // dt_ns  # the stale bound's steps
-            if behind > (carry_limit if carry else cap):
+            limit = carry_limit if carry else cap  # beyond it the backlog is not carried
+            if behind > limit and carry and self._track.covers(
+                    self.model_ns, target_ns, self.stale_ns):
+                # the node stalled, not the input: the samples hold the whole backlog, which
+                # is stepped through (the stale bound's steps a call) and never dropped
+                cap = carry_limit
+            elif behind > limit:
                 skip = behind - cap
                 t_new = self.model_ns + skip * dt_ns
                 self.damper.translate(self._track.value(t_new) - self.damper.u_m)
