@@ -22,7 +22,7 @@ parameter sets given as ``<joint>.<name>``) runs in this process on its executor
 force of every joint, read from ``<joint>/wrench`` (stamped with its model time), must be
 the offline replay of that joint's recorded samples with that joint's parameters at that
 time (the replay ``damper_sim`` runs, :func:`run_samples`): within 2 % of the joint's
-offline max|F|, quiet and with one core busy.
+offline max|F|, quiet, with one core busy, and through a stall of the node's executor.
 """
 
 import csv
@@ -53,6 +53,9 @@ SCALES = '1,1,1,0.6'
 STIFF = {'K_u': 40000.0, 'K_l': 40000.0, 'r_u': 8.0e-5}
 SECOND = ('fr', 'rr')
 DURATION_S = 2.6
+#: The node's own stall in the 'stalled' run, s: its executor stops (a garbage collection, a
+#: descheduled process) while the rig goes on; beyond input_timeout + max_substeps dt.
+STALL_S = 0.3
 
 
 def _params(joint):
@@ -94,8 +97,15 @@ def _spin_until(executor, cond, timeout, what):
 
 @pytest.mark.slow  # starts processes
 @pytest.mark.long  # about 30 s a run: scripts/test.sh runs it (colcon test with --long)
-@pytest.mark.parametrize('load', ['quiet', 'one core busy'])
+@pytest.mark.parametrize('load', ['quiet', 'one core busy', 'stalled'])
 def test_four_joints_over_dds_equal_the_offline_replay_of_each_joint(context, tmp_path, load):
+    """
+    Every force of every joint is the offline replay's, quiet, beside a busy core, or stalled.
+
+    ``stalled``: once the node has taken a second of samples its executor stops for
+    ``STALL_S`` while the rig goes on; the samples queued meanwhile hold the whole backlog,
+    which the node steps through (nothing dropped), so the forces stay the model's.
+    """
     overrides = [Parameter('joint_names', value=JOINTS),
                  Parameter('input_type', value='joint_state'),
                  Parameter('wrench_topic', value='wrench'),
@@ -114,7 +124,7 @@ def test_four_joints_over_dds_equal_the_offline_replay_of_each_joint(context, tm
                 'discovery of the listener')
     record = str(tmp_path / 'rig.csv')
     hog = (subprocess.Popen([sys.executable, '-c', 'while True: pass'])
-           if load != 'quiet' else None)
+           if load == 'one core busy' else None)
     rig = subprocess.Popen(
         [sys.executable, '-m', 'damper_ros.ros.rig', '--type', 'joint_state', '--joint',
          ','.join(JOINTS), '--case', CASES, '--scale', SCALES, '--duration', str(DURATION_S),
@@ -122,6 +132,9 @@ def test_four_joints_over_dds_equal_the_offline_replay_of_each_joint(context, tm
         env=dict(os.environ), stderr=subprocess.PIPE, text=True)
     c = node.stepper.counters
     try:
+        if load == 'stalled':
+            _spin_until(executor, lambda: c.accepted >= 1000, 60.0, 'a second of samples')
+            time.sleep(STALL_S)  # the node's executor stops; the rig goes on
         _spin_until(executor, lambda: rig.poll() is not None, 60.0, 'the rig to finish')
         t_ns, u = _read_record(record)
         _spin_until(executor, lambda: c.received + c.samples_lost >= len(t_ns), 60.0,
@@ -150,6 +163,9 @@ def test_four_joints_over_dds_equal_the_offline_replay_of_each_joint(context, tm
         listener.node.destroy_node()
     assert rig.returncode == 0, err
     assert c.rejected == 0 and c.samples_lost == 0 and len(t_ns) > 2500
+    assert c.dropped_steps == 0, c  # a stall of the node is stepped through
+    if load == 'stalled':
+        assert c.overruns >= 1, c  # the stall happened: a backlog beyond one tick's cap
     # one sample time for all joints: each joint's forces at the same model times
     times = {j: [t for t, _ in listener.wrench[j]] for j in JOINTS}
     assert all(times[j] == times['fl'] for j in JOINTS)
