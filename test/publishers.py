@@ -172,6 +172,30 @@ def publish(pub: Publisher, seed: int = 0, writer: int = 0) -> Messages:
                     to_int(clock) + pub.stamp_offset_ns, to_int(receipt), writer, kept, header)
 
 
+#: A simulated loaded start that a young clock took for a wandering phase: the extra delay
+#: of each late sample among the first 16, ns (the rest go out 2 us after their instant).
+LOADED_START_NS = {2: 1_601_928, 3: 1_075_461, 7: 845_868, 12: 432_384, 13: 1_524_455,
+                   15: 1_582_182, 16: 903_526}
+
+
+def loaded_start(n: int = 400) -> Messages:
+    """
+    Return a 1 kHz rig on its clock whose first 16 samples go out in late runs and bursts.
+
+    Each sample is published at its instant plus 2 us, the late ones (``LOADED_START_NS``)
+    later still, and never within 20 us of the one before: the samples behind a late one go
+    out in a catch-up burst.  Received 40 us after each publish; Case 2's displacements.
+    """
+    ks = np.arange(1, n + 1)
+    true = T0 + (ks - 1) * 1_000_000
+    sent, prev = np.empty(n, dtype=np.int64), 0
+    for i, k in enumerate(ks):
+        prev = max(int(true[i]) + 2_000 + LOADED_START_NS.get(int(k), 0), prev + 20_000)
+        sent[i] = prev
+    u = np.array([CASES[2].u_m(i * 1e-3) for i in range(n)])
+    return Messages(true, u, ks, sent, sent + 40_000, kept=np.ones(n, dtype=bool), header_ns=true)
+
+
 @dataclass
 class NodeRun:
     """What the simulated node did."""

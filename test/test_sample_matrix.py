@@ -190,6 +190,22 @@ def test_a_wandering_phase_is_timed_by_its_stamps_and_reported():
         assert judge(part, owner).meets(), seed
 
 
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
+def test_a_loaded_start_is_no_wandering_phase(step_on):
+    """
+    Late runs and catch-up bursts in the first 16 samples: the clock, not the stamps.
+
+    Its young stamps bend as a wandering phase's do; timed by them, the bursts' samples are
+    20 us apart and the force reached 4.7x the offline max|F| (424 % error).  Their values
+    are smoother on the clock's line, which places them: every force meets the gates.
+    """
+    owner = pubs.loaded_start(1500)
+    run = pubs.run_node([owner], step_on=step_on)
+    assert run.stepper.times.state().state == 'locked'
+    j = judge(run, owner)
+    assert j.meets() and j.ratio <= 1.0, j
+
+
 @pytest.mark.parametrize('value, verdict', [
     (0.01, Verdict.ACCEPTED), (math.nan, Verdict.NONFINITE), (math.inf, Verdict.NONFINITE),
     (5.0, Verdict.DISPLACEMENT),

@@ -20,6 +20,7 @@ piece is checked on its own: the lower hull and its line (the invariants the est
 rests on), the writers on an input, the stamp map, and the clock's transitions.
 """
 
+from damper_ros.core.cases import CASES
 from damper_ros.core.stamps import (
     ClockTiming,
     LINK_DELAY_NS,
@@ -33,6 +34,7 @@ from damper_ros.core.stamps import (
 )
 from hypothesis import given, strategies as st
 import numpy as np
+import publishers as pubs
 import pytest
 
 T0 = 1_797_000_000_000_000_000  # a wall-clock epoch, ns: beyond what a float holds exactly
@@ -320,6 +322,42 @@ def test_a_wandering_phase_falls_back_to_the_source_stamps_and_says_so():
         times.take(int(x) + 40_000, int(x), k + 1, None, 1e8, k)
     assert times.state().state == 'source'
     assert any(level == 1 and 'fit no clock' in m for level, m in logs)
+
+
+def _timed_in_order(clock, ks, sent, payloads):
+    times, states = [], []
+    for k, s, u in zip(ks, sent, payloads):
+        times += [rel.t_ns for rel in clock.take(int(k), int(s) + 40_000, int(s), u).releases]
+        states.append(clock.state)
+    assert len(times) == len(ks)
+    return np.array(times), states
+
+
+def test_a_loaded_start_is_told_from_a_wandering_phase_by_its_values():
+    """
+    Late runs and catch-up bursts at the start bend the young stamps as a wandering phase does.
+
+    Timed by those stamps, the bursts' samples are 20 us apart on values 1 ms apart: the
+    velocity jumps fiftyfold (forces of eight times the model's over DDS).  With the
+    displacements as payloads the values are smoother on the line: the clock locks and
+    places every sample at its instant.  Without them (payloads that are no displacement)
+    the stamps alone cannot tell, and it is SOURCE, reported.  A true wandering phase with
+    its displacements stays SOURCE: on the line its velocity jumps instead.
+    """
+    m = pubs.loaded_start()
+    ks, true, sent = m.seq, m.true_ns, m.source_ns
+    t, states = _timed_in_order(ClockTiming(), ks, sent, [float(x) for x in m.u])
+    assert 'source' not in states
+    assert np.abs(t - true - 2_000).max() <= 1_000
+    _, states = _timed_in_order(ClockTiming(), ks, sent, [int(k) for k in ks])
+    assert 'source' in states
+    rng = np.random.default_rng(4)
+    true = T0 + np.cumsum(rng.uniform(0.3, 1.7, 2000) * P).astype(np.int64)
+    u = [CASES[2].u_m((x - true[0]) * 1e-9) for x in true]
+    times = SampleTimes('clock')
+    for k, (x, v) in enumerate(zip(true, u)):
+        times.take(int(x) + 40_000, int(x), k + 1, None, 1e8, v)
+    assert times.state().state == 'source'
 
 
 def test_a_fixed_rate_locks_from_the_first_sample_line():

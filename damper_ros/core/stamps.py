@@ -981,7 +981,8 @@ class ClockTiming(_StateMachine):
         # stamps the writer makes up bend its alone; a loaded rig's late runs bend them
         # where they cover a quarter point, with most samples still on the line
         if (self._by_source and bent_r and self.bend_ns > BEND_SHARE * writer.period
-                and not self._mostly_on_line(writer, seq, sent)):
+                and not self._mostly_on_line(writer, seq, sent)
+                and not self._smoother_on_line(writer, seq, sent, payload)):
             self._to_source(f'the first {writer.hull.points} samples bend '
                             f'{self.bend_ns * 1e-3:.0f} us from their line')
         else:
@@ -999,6 +1000,26 @@ class ClockTiming(_StateMachine):
         points = [(h.seq, h.sent) for h in self.held] + [(seq, sent)]
         near = sum(1 for k, y in points if y - line.value(k) <= tol)
         return 2 * near >= len(points)
+
+    def _smoother_on_line(self, writer: _Clock, seq: int, sent: int, payload: Any) -> bool:
+        """
+        Return True if the young values move more smoothly on the line than at their stamps.
+
+        A loaded rig that samples on its clock publishes a late run as a burst: stamps
+        microseconds apart on values a period apart, so timed by the stamps the velocity
+        jumps by orders of magnitude at each burst (the forces of a young clock taken for a
+        wandering phase: eight times the model's).  A publisher whose phase wanders took each
+        sample when it stamped it, so on the line its velocity jumps instead.  The velocity's
+        total variation under each timing tells them apart (a piston's acceleration is
+        bounded); payloads that are not displacements (m, or one per joint) tell nothing.
+        """
+        points = [(h.seq, h.sent, h.payload) for h in self.held] + [(seq, sent, payload)]
+        values = [_values(p) for _, _, p in points]
+        if any(v is None for v in values):
+            return False
+        line = writer.line
+        on_line = _speed_variation([line.value(k) for k, _, _ in points], values)
+        return on_line < _speed_variation([y for _, y, _ in points], values)
 
     def _follow_line(self) -> int:
         """
@@ -1339,6 +1360,27 @@ class ClockTiming(_StateMachine):
             return 0.0
         x = h.last[0]
         return float(self.stamps.time(x) - x)
+
+
+def _values(payload: Any) -> Optional[tuple]:
+    """Return a payload's displacements as a tuple (one, or one per joint), else None."""
+    if isinstance(payload, float):
+        return (payload,)
+    if isinstance(payload, (tuple, list)) and all(isinstance(x, float) for x in payload):
+        return tuple(payload)
+    return None
+
+
+def _speed_variation(times: list, values: list) -> float:
+    """Return the total variation of the velocity of ``values`` at ``times`` (m/ns, summed)."""
+    total, before = 0.0, None
+    for i in range(1, len(times)):
+        dt = max(times[i] - times[i - 1], 1)  # stamps alike: one ns apart
+        speed = [(b - a) / dt for a, b in zip(values[i - 1], values[i])]
+        if before is not None:
+            total += sum(abs(x - y) for x, y in zip(speed, before))
+        before = speed
+    return total
 
 
 def _off_rate(line: Line) -> bool:
