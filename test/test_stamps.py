@@ -313,6 +313,37 @@ def test_three_late_samples_catching_up_are_no_new_phase():
     assert np.abs(t[20:] - true[20:] - 2_000).max() <= 1_000
 
 
+def test_three_late_samples_at_one_lateness_keep_to_the_clock_by_their_values():
+    """
+    A loaded rig's late run at one lateness: three samples 0.7 ms late, spaced a period.
+
+    By their stamps they agree on a new phase (REMAP_AGREEING); their displacements, taken
+    at the clock's instants, say they were sent late: smoother on the line, where the gap
+    before them is a period, than at their stamps, where it is 1.7 periods.  They go on the
+    clock, and nothing re-synchronises (without the values: twice, there and back, and the
+    first sample's spacing of 1.7 periods gave a one-tick dip of a fifth of the force).  A
+    20 ms pause, after which the rig samples at a new phase, still re-synchronises.
+    """
+    ks = np.arange(1, 400)
+    true = T0 + ks * P
+    sent = true + 2_000
+    sent[199:202] += 700_000
+    u = [CASES[2].u_m(k * 1e-3) for k in ks]
+    clock = ClockTiming()
+    t, _ = _timed_in_order(clock, ks, sent, u)
+    assert clock.resyncs == 0 and clock.state == 'locked'
+    assert np.abs(t[20:] - true[20:] - 2_000).max() <= 1_000
+    blind = ClockTiming()
+    _timed_in_order(blind, ks, sent, [int(k) for k in ks])
+    assert blind.resyncs >= 1  # the stamps alone cannot tell
+    paused = true + np.where(ks > 200, 20 * P + 300_000, 0)  # a new phase after the pause
+    clock = ClockTiming()
+    t, _ = _timed_in_order(clock, ks, paused + 2_000,
+                           [CASES[2].u_m((x - T0) * 1e-9) for x in paused])
+    assert clock.resyncs == 1
+    assert np.abs(t[210:] - paused[210:] - 2_000).max() <= 1_000
+
+
 def test_a_wandering_phase_falls_back_to_the_source_stamps_and_says_so():
     rng = np.random.default_rng(4)
     logs = []

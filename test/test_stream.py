@@ -427,23 +427,23 @@ def test_a_backlog_from_the_models_past_after_a_stall_is_a_translation_not_a_spi
     assert max(map(abs, F)) <= 1.5 * np.abs(ref['F_d']).max()
 
 
-@pytest.mark.parametrize('capture, gates', [
-    ('loaded_rig_rho835', False), ('loaded_rig_rho835_b', True), ('loaded_rig_rho835_c', False)])
-def test_a_captured_loaded_rig_is_never_answered_beyond_the_models_forces(capture, gates):
+@pytest.mark.parametrize('capture', [
+    'loaded_rig_rho835', 'loaded_rig_rho835_b', 'loaded_rig_rho835_c'])
+def test_a_captured_loaded_rig_meets_the_gates(capture):
     """
     Streams captured over DDS: the HIL benchmark's rig beside a busy core (rho 835, 1 kHz).
 
     Their sequence numbers, source stamps and receipts as a second reader took them, and
     the rig's own record of each sample's instant and value (``test/data``).  Loaded, the
     rig publishes late in runs that then catch up in bursts.  In the first an 11 ms late
-    run catches up at 20 kHz: the clock re-synchronises on it (a WARN each), and a line
-    through the burst took its spacing for the period and timed samples microseconds
-    apart (forces of hundreds of times the model's).  In the second, late runs of one to
-    three samples only: they must meet the HIL gates (three of them agreeing within half a
-    period re-synchronised the clock: 53 %).  In the third, late runs among the first 16
-    samples bent the young envelope, which was taken for a wandering phase: timed by their
-    source stamps, bunched by the catch-up (27 times the model's largest force).  Timer
-    mode, a tick every 1 ms, samples taken 0.3 ms after their receipt.
+    run catches up at 20 kHz and ends in three samples at one lateness; in the second, late
+    runs of one to three samples; in the third, late runs among the first 16 samples bend
+    the young envelope as a wandering phase does.  By their stamps the runs of one lateness
+    agree on a new phase, and the young stamps on no clock: re-synchronised or timed by
+    their stamps, the bursts' samples were microseconds apart (47 % errors, forces of 27
+    times the model's).  Their values keep to the clock's line, which places them: every
+    force meets the HIL gates and nothing re-synchronises.  Timer mode, a tick every 1 ms,
+    samples taken 0.3 ms after their receipt.
     """
     d = np.load(os.path.join(os.path.dirname(__file__), 'data', f'{capture}.npz'))
     params = ModelParams.from_mapping({'rho': 835.0})
@@ -463,10 +463,8 @@ def test_a_captured_loaded_rig_is_never_answered_beyond_the_models_forces(captur
     ref = run_samples(params, (d['true_ns'] - d['true_ns'][0]) * 1e-9, d['true_u'])
     scale = np.abs(ref['F_d']).max()
     assert len(F) >= 0.99 * (receipt.max() - receipt.min()) / MS
-    if not gates:
-        assert st.counters.resyncs >= 1 and any(level == WARN for level, _ in logs)
-        assert max(abs(f) for _, f in F) <= 1.05 * scale
-        return
+    assert st.counters.resyncs == 0 and st.times.state().state == 'locked', logs
+    assert max(abs(f) for _, f in F) <= 1.05 * scale
     t = (np.array([t for t, _ in F]) - d['true_ns'][0]) * 1e-9
     inside = (t >= 0) & (t <= ref['t'][-1])
     err = force_error(ref['t'], ref['F_d'], t[inside], np.array([f for _, f in F])[inside],

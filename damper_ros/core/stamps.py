@@ -153,7 +153,8 @@ TILT_EVERY_NS = 5_000_000
 #: spread their lateness by more, a new phase keeps the writer's own jitter).  One wild
 #: stamp or two is a writer's fault or chance (5 % of a rig's samples late make three
 #: agreeing late ones a 1e-5 event); three agreeing ones are a step of the clock, a new
-#: phase or a new rate.
+#: phase or a new rate (held samples at one lateness: unless their values keep to the old
+#: line, :meth:`ClockTiming._run_on_line`).
 REMAP_AGREEING = 3
 #: Held samples whose lateness falls at each sample, by more than this share of a period
 #: over the run, are a publisher catching up (a loaded rig sends its late run faster than
@@ -754,6 +755,7 @@ class ClockTiming(_StateMachine):
         self.held: list[_Held] = []
         # the last release: (k, time, source stamp, receipt)
         self._last: Optional[tuple[int, int, Optional[int], int]] = None
+        self._recent: list = []  # (k, payload) of the last two releases
         self._seen: Optional[tuple] = None  # the last sample taken: (k, sent, receipt)
         self._by_source = False  # the writer's side from source stamps (else receipts)
         self._started: Optional[int] = None  # the sequence number of the last start
@@ -982,7 +984,9 @@ class ClockTiming(_StateMachine):
         # where they cover a quarter point, with most samples still on the line
         if (self._by_source and bent_r and self.bend_ns > BEND_SHARE * writer.period
                 and not self._mostly_on_line(writer, seq, sent)
-                and not self._smoother_on_line(writer, seq, sent, payload)):
+                and not self._smoother_on_line(
+                    writer, [(h.seq, h.sent, h.payload) for h in self.held]
+                    + [(seq, sent, payload)])):
             self._to_source(f'the first {writer.hull.points} samples bend '
                             f'{self.bend_ns * 1e-3:.0f} us from their line')
         else:
@@ -1001,19 +1005,23 @@ class ClockTiming(_StateMachine):
         near = sum(1 for k, y in points if y - line.value(k) <= tol)
         return 2 * near >= len(points)
 
-    def _smoother_on_line(self, writer: _Clock, seq: int, sent: int, payload: Any) -> bool:
+    @staticmethod
+    def _smoother_on_line(writer: _Clock, points: list) -> bool:
         """
-        Return True if the young values move more smoothly on the line than at their stamps.
+        Return True if the values of ``points`` move more smoothly on the line than at stamps.
 
-        A loaded rig that samples on its clock publishes a late run as a burst: stamps
-        microseconds apart on values a period apart, so timed by the stamps the velocity
-        jumps by orders of magnitude at each burst (the forces of a young clock taken for a
-        wandering phase: eight times the model's).  A publisher whose phase wanders took each
-        sample when it stamped it, so on the line its velocity jumps instead.  The velocity's
-        total variation under each timing tells them apart (a piston's acceleration is
-        bounded); payloads that are not displacements (m, or one per joint) tell nothing.
+        ``points``: (k, the writer-side stamp, payload) of consecutive samples.  A rig that
+        samples on its clock and publishes late keeps its values at the line's instants:
+        a loaded start's catch-up bursts put values a period apart on stamps microseconds
+        apart (the velocity at the stamps jumps by orders of magnitude: forces of eight
+        times the model's when a young clock took them for a wandering phase), a late run
+        at one lateness puts the gap before it a lateness longer (a one-tick dip when the
+        clock re-synchronised on it).  A publisher whose phase wanders, or that starts a new
+        phase, took each value when it stamped it, so on the line its velocity jumps
+        instead.  The velocity's total variation under each timing tells them apart (a
+        piston's acceleration is bounded); payloads that are no displacements (m, or one
+        per joint) tell nothing (False).
         """
-        points = [(h.seq, h.sent, h.payload) for h in self.held] + [(seq, sent, payload)]
         values = [_values(p) for _, _, p in points]
         if any(v is None for v in values):
             return False
@@ -1082,13 +1090,39 @@ class ClockTiming(_StateMachine):
         if spacings is None or _catches_up([h.late for h in run], period):
             return 0
         if max(h.late for h in run) - min(h.late for h in run) <= BEND_SHARE * period:
-            return REMAP_AGREEING  # one lateness: a new phase
+            # one lateness: a new phase, unless the values say the run was sent late
+            return 0 if self._run_on_line(REMAP_AGREEING) else REMAP_AGREEING
         # a slower rate (the lateness grows) must show itself over twice the samples: a
         # publisher catching up can space three late samples alike by chance
         longer = held[-2 * REMAP_AGREEING:]
         slower = (len(longer) == 2 * REMAP_AGREEING and min(spacings) > (1 + LATE_SHARE) * period
                   and regular(longer) is not None)
         return len(longer) if slower else 0
+
+    def _run_on_line(self, agreeing: int) -> bool:
+        """
+        Return True if the held samples' values keep to the clock's line, not to their run's.
+
+        Two timings of the two samples released last and every held one, both free of
+        publish jitter: the clock's line throughout, or the held ones on the line of the
+        ``agreeing`` run that ends them (from its first stamp at its own spacing, as a
+        re-synchronisation would start it).  A late run at one lateness is smooth on the
+        clock's line and jumps where it joins its own; a new phase is smooth on its own
+        line and jumps on the clock's.  The smoother one wins; a tie (a rod at rest) leaves
+        the stamps to decide.  (A slower rate is not judged so: its first samples are
+        released on the clock before they fall behind it, so no timing of them is clean.)
+        """
+        held, before = self.held, self._recent
+        values = [_values(p) for _, p in before] + [_values(h.payload) for h in held]
+        if len(before) < 2 or before[-1][0] >= held[0].seq or any(v is None for v in values):
+            return False
+        line, run = self._writer().line, held[-agreeing:]
+        first = run[0]
+        spacing = (run[-1].sent - first.sent) / (run[-1].seq - first.seq)
+        on_clock = [line.value(k) for k, _ in before]
+        own = on_clock + [first.sent + (h.seq - first.seq) * spacing for h in held]
+        on_clock += [line.value(h.seq) for h in held]
+        return _speed_variation(on_clock, values) < _speed_variation(own, values)
 
     def _release_held(self, releases: list) -> None:
         """
@@ -1139,6 +1173,7 @@ class ClockTiming(_StateMachine):
             t = self._place(line, h.seq, h.source, h.receipt)
             releases.append(Release(h.payload, t, 0))
             self._last = (h.seq, t, h.source, h.receipt)
+            self._recent = [*self._recent[-1:], (h.seq, h.payload)]
 
     def _release(self, payload: Any, seq: int, receipt: int, source: Optional[int],
                  releases: list, real_gap: bool = False) -> Timing:
@@ -1166,6 +1201,7 @@ class ClockTiming(_StateMachine):
             elif by_stamp and s0 is not None:
                 shift = min(self.stamps.time(s0), r0) - t0
         self._last = (seq, t, source, receipt)
+        self._recent = [*self._recent[-1:], (seq, payload)]
         releases.append(Release(payload, t, shift))
         return Timing('timed', releases)
 
@@ -1349,6 +1385,7 @@ class ClockTiming(_StateMachine):
         self._drifts, self._tilt_judged, self._placed = False, None, 'receipts'
         self.held = []
         self._last = self._seen = self._started = None
+        self._recent = []
         self.bend_ns = 0
         self._long = None
         self._enter('waiting', reason, WARN)
