@@ -20,6 +20,8 @@ piece is checked on its own: the lower hull and its line (the invariants the est
 rests on), the writers on an input, the stamp map, and the clock's transitions.
 """
 
+import math
+
 from damper_ros.core.cases import CASES
 from damper_ros.core.stamps import (
     ClockTiming,
@@ -344,6 +346,30 @@ def test_three_late_samples_at_one_lateness_keep_to_the_clock_by_their_values():
     assert np.abs(t[210:] - paused[210:] - 2_000).max() <= 1_000
 
 
+def test_a_pause_starts_the_wandering_evidence_again():
+    """
+    A 200 ms pause, then the rig's first samples late by less and less: two re-synchronisations.
+
+    The pause's re-synchronisation is a new phase for certain, so the long hulls (the
+    evidence that a phase wanders) start again with it, and the next start, onto an
+    earlier sample, is no second one within REGULAR_SAMPLES.  Over DDS the long hulls
+    spanning the pause took the rig for a wandering phase in 2 of 6 runs of the HIL pause
+    row, which then timed its late samples by their stamps: forces to 3.4 times the offline
+    maximum.
+    """
+    ks = np.arange(1, 1400)
+    true = T0 + ks * P + np.where(ks > 1000, 200 * P + 300_000, 0)
+    lates = {**{k: 900_000 for k in range(1001, 1004)}, **{k: 200_000 for k in range(1004, 1008)}}
+    sent = true + 2_000 + np.array([lates.get(int(k), 0) for k in ks])
+    clock = ClockTiming()
+    t, states = _timed_in_order(clock, ks, sent,
+                                [CASES[2].u_m((x - T0) * 1e-9) for x in true], 1e8)
+    assert clock.resyncs == 2 and 'source' not in states
+    long_sent = clock._long_sent  # private: the evidence the wandering check reads
+    assert long_sent.last[0] == 1399 and long_sent.points < 400  # from the pause on only
+    assert np.abs(t[1020:] - true[1020:] - 2_000).max() <= 1_000
+
+
 def test_a_wandering_phase_falls_back_to_the_source_stamps_and_says_so():
     rng = np.random.default_rng(4)
     logs = []
@@ -355,10 +381,11 @@ def test_a_wandering_phase_falls_back_to_the_source_stamps_and_says_so():
     assert any(level == 1 and 'fit no clock' in m for level, m in logs)
 
 
-def _timed_in_order(clock, ks, sent, payloads):
+def _timed_in_order(clock, ks, sent, payloads, stale_ns=math.inf):
     times, states = [], []
     for k, s, u in zip(ks, sent, payloads):
-        times += [rel.t_ns for rel in clock.take(int(k), int(s) + 40_000, int(s), u).releases]
+        times += [rel.t_ns for rel in
+                  clock.take(int(k), int(s) + 40_000, int(s), u, stale_ns).releases]
         states.append(clock.state)
     assert len(times) == len(ks)
     return np.array(times), states

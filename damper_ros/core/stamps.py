@@ -763,9 +763,10 @@ class ClockTiming(_StateMachine):
         self.bend_ns = 0
         self._near = [0, 0]  # in SOURCE: samples seen since the hull started, near its line
         self._releasing_young = False  # the young clock's samples are being placed
-        # never restarted by a re-synchronisation: the evidence that the phase wanders; the
-        # clocks' own hulls until the first re-synchronisation parts them (same points)
+        # restarted by no re-synchronisation but a pause's: the evidence that the phase
+        # wanders; the clocks' own hulls until the next re-synchronisation parts them
         self._long: Optional[tuple[LowerHull, LowerHull]] = None
+        self._after_pause = False  # the long hulls started again at a pause
         self._drifts = False  # the source stamps were seen to drift from the receipts
         self._tilt_judged: Optional[int] = None  # the map's newest stamp when judged
         self._placed = 'receipts'  # what placed the last sample (diagnostics)
@@ -856,11 +857,14 @@ class ClockTiming(_StateMachine):
         The long hulls see every sample the clock takes and are never restarted, so late
         runs (above them) leave them straight, and only sampling instants that leave any
         regular clock bend them: on the writer's side and on the receipts alike (stamps
-        the writer makes up bend its side alone).
+        the writer makes up bend its side alone).  Long hulls started again at a pause
+        tell only once they hold REGULAR_SAMPLES points: a rig's first samples after a
+        pause come late by less and less, and a hull of a few of them bends by that.
         """
         for hull in (self._long_sent, self._long_recv):
             line = hull.line()
-            if line is None or line.num <= 0 or hull.bend(line) <= BEND_SHARE * line.slope:
+            if (self._after_pause and hull.points < REGULAR_SAMPLES) or line is None \
+                    or line.num <= 0 or hull.bend(line) <= BEND_SHARE * line.slope:
                 return False
         return True
 
@@ -945,7 +949,7 @@ class ClockTiming(_StateMachine):
             self.held.append(_Held(seq, receipt, source, sent, late, payload))
             agreeing = self._new_phase(period)
             if agreeing:
-                self._resync_at_held(releases, agreeing)
+                self._resync_at_held(releases, agreeing, stale_ns)
             elif self.held[-1].receipt - self.held[0].receipt > stale_ns:
                 self._resync_after_wait(releases)
             return Timing('timed' if releases else 'held', releases)
@@ -1135,21 +1139,23 @@ class ClockTiming(_StateMachine):
         for h in held:
             self._release(h.payload, h.seq, h.receipt, h.source, releases)
 
-    def _resync_at_held(self, releases: list, agreeing: int) -> None:
+    def _resync_at_held(self, releases: list, agreeing: int, stale_ns: float) -> None:
         """
         Start the clock again at the ``agreeing`` held samples that end the run.
 
         The held samples before them were late on the old clock (a backlog before the new
-        phase) and go on it; the agreeing ones are the new hull's first points.
+        phase) and go on it; the agreeing ones are the new hull's first points.  A run
+        received after a silence beyond ``stale_ns`` follows a pause (:meth:`_resync`).
         """
         before, run = self.held[:-agreeing], self.held[-agreeing:]
         self.held = before
         self._release_held(releases)
         first = run[0]
+        pause = self._last is not None and first.receipt - self._last[3] > stale_ns
         spacing = (run[-1].sent - first.sent) / (run[-1].seq - first.seq)
         self._resync(f'{len(run)} samples {first.late * 1e-6:.3f} ms late at one spacing '
                      f'({spacing * 1e-6:.3f} ms): a pause, a new phase or a new rate',
-                     first.seq, first.receipt, first.sent)
+                     first.seq, first.receipt, first.sent, pause)
         for h in run[1:]:
             self._add(h.seq, h.receipt, h.sent)
         self._release(first.payload, first.seq, first.receipt, first.source, releases,
@@ -1319,15 +1325,30 @@ class ClockTiming(_StateMachine):
         self._enter('source', f'{reason}: the stamps fit no clock; timed by the source '
                               'stamps', WARN)
 
-    def _resync(self, reason: str, seq: int, receipt: int, sent: int) -> None:
+    def _resync(self, reason: str, seq: int, receipt: int, sent: int,
+                pause: bool = False) -> None:
+        """
+        Start the clock's hulls again at sample ``seq`` (the period stays as the prior).
+
+        The long hulls go on with every sample, so a second start within REGULAR_SAMPLES
+        over bent long hulls is a wandering phase (SOURCE).  After a ``pause`` (a silence
+        beyond the stale bound) the old phase is over for certain: the long hulls start
+        again with the new one, and this start is nobody's second (a rig's first samples
+        after a pause are often late, and the clock re-synchronises again onto the earlier
+        ones: no wandering).
+        """
         self.resyncs += 1
-        again = self._started is not None and seq - self._started < REGULAR_SAMPLES
+        again = (not pause and self._started is not None
+                 and seq - self._started < REGULAR_SAMPLES)
         self._started = seq
         if self._long is None:  # the long hulls go on with the points so far
             self._long = (self.recv.hull, self.sent.hull)
         self.recv.restart(seq, receipt)
         if self._by_source:
             self.sent.restart(seq, sent)
+        if pause:
+            self._long = None  # the clocks' new hulls are the long ones until the next start
+            self._after_pause = True
         self._add_long(seq, receipt, sent)
         self.bend_ns = 0
         self._near = [0, 0]
@@ -1387,7 +1408,7 @@ class ClockTiming(_StateMachine):
         self._last = self._seen = self._started = None
         self._recent = []
         self.bend_ns = 0
-        self._long = None
+        self._long, self._after_pause = None, False
         self._enter('waiting', reason, WARN)
 
     def offset_ns(self) -> float:
