@@ -46,6 +46,7 @@ included); a line's slope is a ratio of two integers.  No rclpy.
 from __future__ import annotations
 
 from bisect import bisect_right
+from collections import deque
 from dataclasses import dataclass
 import math
 from typing import Any, Callable, NamedTuple, Optional
@@ -755,7 +756,7 @@ class ClockTiming(_StateMachine):
         self.held: list[_Held] = []
         # the last release: (k, time, source stamp, receipt)
         self._last: Optional[tuple[int, int, Optional[int], int]] = None
-        self._recent: list = []  # (k, payload) of the last two releases
+        self._recent: deque = deque(maxlen=2)  # (k, payload) of the last two releases
         self._seen: Optional[tuple] = None  # the last sample taken: (k, sent, receipt)
         self._by_source = False  # the writer's side from source stamps (else receipts)
         self._started: Optional[int] = None  # the sequence number of the last start
@@ -863,8 +864,8 @@ class ClockTiming(_StateMachine):
         """
         for hull in (self._long_sent, self._long_recv):
             line = hull.line()
-            if (self._after_pause and hull.points < REGULAR_SAMPLES) or line is None \
-                    or line.num <= 0 or hull.bend(line) <= BEND_SHARE * line.slope:
+            if ((self._after_pause and hull.points < REGULAR_SAMPLES) or line is None
+                    or line.num <= 0 or hull.bend(line) <= BEND_SHARE * line.slope):
                 return False
         return True
 
@@ -1179,7 +1180,7 @@ class ClockTiming(_StateMachine):
             t = self._place(line, h.seq, h.source, h.receipt)
             releases.append(Release(h.payload, t, 0))
             self._last = (h.seq, t, h.source, h.receipt)
-            self._recent = [*self._recent[-1:], (h.seq, h.payload)]
+            self._recent.append((h.seq, h.payload))
 
     def _release(self, payload: Any, seq: int, receipt: int, source: Optional[int],
                  releases: list, real_gap: bool = False) -> Timing:
@@ -1207,7 +1208,7 @@ class ClockTiming(_StateMachine):
             elif by_stamp and s0 is not None:
                 shift = min(self.stamps.time(s0), r0) - t0
         self._last = (seq, t, source, receipt)
-        self._recent = [*self._recent[-1:], (seq, payload)]
+        self._recent.append((seq, payload))
         releases.append(Release(payload, t, shift))
         return Timing('timed', releases)
 
@@ -1406,7 +1407,7 @@ class ClockTiming(_StateMachine):
         self._drifts, self._tilt_judged, self._placed = False, None, 'receipts'
         self.held = []
         self._last = self._seen = self._started = None
-        self._recent = []
+        self._recent.clear()
         self.bend_ns = 0
         self._long, self._after_pause = None, False
         self._enter('waiting', reason, WARN)
