@@ -273,9 +273,7 @@ def bench_hil(quick: bool, env: dict, choice: Optional[HilChoice] = None) -> Tab
     burner = None
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            for load in HIL_LOADS:
-                if load not in loads:
-                    continue
+            for load in [x for x in HIL_LOADS if x in loads]:  # quiet first
                 if load == 'loaded':  # a background process keeps one of the cores busy
                     burner = subprocess.Popen([sys.executable, '-c', 'while True: pass'])
                 for label, node_args, rig_args, kind in rows:

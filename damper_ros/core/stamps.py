@@ -855,12 +855,13 @@ class ClockTiming(_StateMachine):
         """
         Return True if the phase wanders: both long hulls bend beyond ``BEND_SHARE``.
 
-        The long hulls see every sample the clock takes and are never restarted, so late
-        runs (above them) leave them straight, and only sampling instants that leave any
-        regular clock bend them: on the writer's side and on the receipts alike (stamps
-        the writer makes up bend its side alone).  Long hulls started again at a pause
-        tell only once they hold REGULAR_SAMPLES points: a rig's first samples after a
-        pause come late by less and less, and a hull of a few of them bends by that.
+        The long hulls see every sample the clock takes and no re-synchronisation but a
+        pause's restarts them, so late runs (above them) leave them straight, and only
+        sampling instants that leave any regular clock bend them: on the writer's side and
+        on the receipts alike (stamps the writer makes up bend its side alone).  Long
+        hulls started again at a pause tell only once they hold REGULAR_SAMPLES points: a
+        rig's first samples after a pause come late by less and less, and a hull of a few
+        of them bends by that.
         """
         for hull in (self._long_sent, self._long_recv):
             line = hull.line()
@@ -1027,12 +1028,9 @@ class ClockTiming(_StateMachine):
         piston's acceleration is bounded); payloads that are no displacements (m, or one
         per joint) tell nothing (False).
         """
-        values = [_values(p) for _, _, p in points]
-        if any(v is None for v in values):
-            return False
         line = writer.line
-        on_line = _speed_variation([line.value(k) for k, _, _ in points], values)
-        return on_line < _speed_variation([y for _, y, _ in points], values)
+        return _smoother([line.value(k) for k, _, _ in points], [y for _, y, _ in points],
+                         [p for _, _, p in points])
 
     def _follow_line(self) -> int:
         """
@@ -1118,8 +1116,7 @@ class ClockTiming(_StateMachine):
         released on the clock before they fall behind it, so no timing of them is clean.)
         """
         held, before = self.held, self._recent
-        values = [_values(p) for _, p in before] + [_values(h.payload) for h in held]
-        if len(before) < 2 or before[-1][0] >= held[0].seq or any(v is None for v in values):
+        if len(before) < 2 or before[-1][0] >= held[0].seq:
             return False
         line, run = self._writer().line, held[-agreeing:]
         first = run[0]
@@ -1127,7 +1124,7 @@ class ClockTiming(_StateMachine):
         on_clock = [line.value(k) for k, _ in before]
         own = on_clock + [first.sent + (h.seq - first.seq) * spacing for h in held]
         on_clock += [line.value(h.seq) for h in held]
-        return _speed_variation(on_clock, values) < _speed_variation(own, values)
+        return _smoother(on_clock, own, [p for _, p in before] + [h.payload for h in held])
 
     def _release_held(self, releases: list) -> None:
         """
@@ -1178,9 +1175,7 @@ class ClockTiming(_StateMachine):
         line = self._placing_line()
         for h in held:
             t = self._place(line, h.seq, h.source, h.receipt)
-            releases.append(Release(h.payload, t, 0))
-            self._last = (h.seq, t, h.source, h.receipt)
-            self._recent.append((h.seq, h.payload))
+            self._released(releases, Release(h.payload, t, 0), h.seq, h.source, h.receipt)
 
     def _release(self, payload: Any, seq: int, receipt: int, source: Optional[int],
                  releases: list, real_gap: bool = False) -> Timing:
@@ -1207,10 +1202,15 @@ class ClockTiming(_StateMachine):
                 shift = self._place(line, k0, s0, r0) - t0
             elif by_stamp and s0 is not None:
                 shift = min(self.stamps.time(s0), r0) - t0
-        self._last = (seq, t, source, receipt)
-        self._recent.append((seq, payload))
-        releases.append(Release(payload, t, shift))
+        self._released(releases, Release(payload, t, shift), seq, source, receipt)
         return Timing('timed', releases)
+
+    def _released(self, releases: list, rel: Release, seq: int, source: Optional[int],
+                  receipt: int) -> None:
+        """Hand out ``rel`` (sample ``seq``) and keep it as the last release."""
+        releases.append(rel)
+        self._last = (seq, rel.t_ns, source, receipt)
+        self._recent.append((seq, rel.payload))
 
     def lead(self) -> int:
         """
@@ -1428,6 +1428,19 @@ def _values(payload: Any) -> Optional[tuple]:
     if isinstance(payload, (tuple, list)) and all(isinstance(x, float) for x in payload):
         return tuple(payload)
     return None
+
+
+def _smoother(times: list, others: list, payloads: list) -> bool:
+    """
+    Return True if the displacements of ``payloads`` vary less at ``times`` than at ``others``.
+
+    The velocity's total variation under each timing (:func:`_speed_variation`); payloads
+    that are no displacements tell nothing (False).
+    """
+    values = [_values(p) for p in payloads]
+    if any(v is None for v in values):
+        return False
+    return _speed_variation(times, values) < _speed_variation(others, values)
 
 
 def _speed_variation(times: list, values: list) -> float:
