@@ -178,6 +178,27 @@ def test_one_header_stamp_an_hour_off_is_refused(odd):
         assert judge(run, owner).meets()
 
 
+@pytest.mark.parametrize('rate', [100.0, 1000.0], ids=['100 Hz', '1 kHz'])
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
+def test_a_header_writers_stall_backlog_is_stepped_at_its_stamps(step_on, rate):
+    """
+    The rig stalls 230 ms, then sends its backlog (100 us a sample): JointState header stamps.
+
+    Its first samples are older than the stale bound on arrival.  Refused, they left 13 of
+    301 samples at 100 Hz without a force (the DDS HIL row's miss).  A backlog continues the
+    stream and catches up, so each is taken at its stamp: in input mode every force is the
+    offline model's at its sample's time; in timer mode the stall itself is unknown input
+    (held u_m, WARN stale), and no force leaves the offline range.
+    """
+    pub = variant(BASE, rate=rate, duration=3.0, stall_every=2.0, stall=0.23, send_ns=100_000.0)
+    for seed, run, owner in runs(pub, step_on, input_stamp='header',
+                                 settings={'input_type': 'joint_state'}):
+        c = run.stepper.counters
+        j = judge(run, owner)
+        assert c.rejected == 0 and c.accepted == len(owner.seq), c
+        assert j.meets(0.001, 0.001) if step_on == 'input' else j.refused(), (seed, j)
+
+
 def test_a_wandering_phase_is_timed_by_its_stamps_and_reported():
     pub = variant(BASE, irregular=True)
     for seed, run, owner in runs(pub, 'input'):

@@ -173,6 +173,39 @@ def test_a_wild_stamp_is_refused_and_agreeing_ones_are_a_step():
     assert 0 <= T0 + 110 * P + 80_000 - rel.t_ns <= LINK_DELAY_NS
 
 
+def test_a_stalled_writers_backlog_is_timed_by_its_stamps_and_a_clock_step_back_is_not():
+    """
+    A 230 ms stall of a 1 kHz header writer, then its backlog at 20 us a sample: every stamp.
+
+    The backlog's first samples are older than the stale bound (0.1 s) on arrival, and
+    less late at each sample: taken at their stamps, one WARN line.  A clock stepped back
+    0.3 s after a 0.35 s silence continues the stream too, but keeps one lateness: its first
+    sample is taken at its stamp, the next ones are refused until REMAP_AGREEING agree.
+    """
+    logs = []
+    timing = StampTiming('header', log=lambda level, m: logs.append((level, m)))
+    for k in range(1000):
+        timing.take(T0 + k * P, T0 + k * P + 80_000, 1e8, k)
+    end = T0 + 1230 * P
+    for i, k in enumerate(range(1000, 1400)):
+        receipt = max(T0 + k * P, end + i * 20_000) + 80_000
+        tm = timing.take(T0 + k * P, receipt, 1e8, k)
+        assert tm.code == 'timed' and tm.releases[0].t_ns == T0 + k * P, k
+    assert [level for level, m in logs if 'backlog' in m] == [1]
+    assert timing.state == 'synced' and timing.resyncs == 0
+
+    timing = StampTiming('header')
+    for k in range(1000):
+        timing.take(T0 + k * P, T0 + k * P + 80_000, 1e8, k)
+    back = 300 * P
+    codes = [timing.take(T0 + k * P - back, T0 + k * P + 80_000, 1e8, k).code
+             for k in range(1350, 1350 + REMAP_AGREEING + 1)]
+    assert codes == ['timed'] + ['stamp'] * (REMAP_AGREEING - 1) + ['timed']
+    assert timing.resyncs == 1
+    rel = timing.take(T0 + 1360 * P - back, T0 + 1360 * P + 80_000, 1e8, 1360).releases[0]
+    assert 0 <= T0 + 1360 * P + 80_000 - rel.t_ns <= LINK_DELAY_NS
+
+
 def feed(clock, ks, receipts, sources):
     out = {}
     for k, r, s in zip(ks, receipts, sources):

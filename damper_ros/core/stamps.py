@@ -521,8 +521,9 @@ class StampTiming(_StateMachine):
     they are), ``mapped`` (another clock, or one ahead of or behind the node's: mapped by
     :class:`StampMap`).  A stamp that would put its sample after its receipt (by more than
     ``LINK_DELAY_NS``) or older than the stale bound on arrival is refused and kept out of
-    the map; ``REMAP_AGREEING`` such stamps in a row that agree with one another are a step
-    of the writer's clock: the map is made again from them (a re-synchronisation).
+    the map, unless it is a stalled writer's backlog (:meth:`_backlog`);
+    ``REMAP_AGREEING`` such stamps in a row that agree with one another are a step of the
+    writer's clock: the map is made again from them (a re-synchronisation).
     """
 
     def __init__(self, mode: str, log: LogFn = _quiet) -> None:
@@ -530,6 +531,7 @@ class StampTiming(_StateMachine):
         self.map = StampMap()
         self._odd: list[tuple[int, int]] = []  # refused (stamp, receipt) in a row
         self._last: Optional[tuple[int, int]] = None  # (stamp, time) of the last release
+        self._catching: Optional[int] = None  # in a backlog: the last one's lateness, ns
 
     def _timed(self, stamp: int, payload: Any, real_gap: bool = False) -> Timing:
         """
@@ -556,6 +558,8 @@ class StampTiming(_StateMachine):
             return self._timed(stamp, payload, real_gap=True)
         late = receipt - self.map.time(stamp)
         if not -LINK_DELAY_NS <= late <= stale_ns:
+            if self._backlog(stamp, late, stale_ns):
+                return self._timed(stamp, payload)
             self._odd.append((stamp, receipt))
             odd = self._odd[-REMAP_AGREEING:]
             offsets = [r - s for s, r in odd]
@@ -565,6 +569,7 @@ class StampTiming(_StateMachine):
                 return self._timed(stamp, payload, real_gap=True)
             return _REFUSED
         self._odd.clear()
+        self._catching = None
         if self.map.add(stamp, receipt):
             self._enter('mapped', self._why('a stamp after its receipt or a least delay over '
                                             f'{LINK_DELAY_NS * 1e-6:g} ms'), WARN)
@@ -572,6 +577,30 @@ class StampTiming(_StateMachine):
             self._enter('synced', self._why("a delivery at a link's delay (the first ones "
                                             'waited)'))
         return self._timed(stamp, payload)
+
+    def _backlog(self, stamp: int, late: int, stale_ns: float) -> bool:
+        """
+        Return True if a stamp older than the stale bound on arrival is a stalled writer's backlog.
+
+        It continues the stream (after the last sample taken, by at most the stale bound)
+        and is less late on arrival than the backlog sample before it: a writer that stalled
+        sends what it sampled meanwhile faster than it sampled it, so its lateness falls at
+        each sample.  Timed by its stamp, each gets the model's force at its own time
+        (late, but at a known time), where a refusal would lose the stretch.  A clock
+        stepped back keeps one lateness: from its second sample on it goes the way of the
+        refused stamps, and ``REMAP_AGREEING`` of them re-synchronise.  Backlog samples stay
+        out of the map (they lie far above its line and tell nothing of it).
+        """
+        last, before = self._last, self._catching
+        if (late <= stale_ns or last is None or not 0 < stamp - last[0] <= stale_ns
+                or (before is not None and late >= before)):
+            return False
+        if before is None:
+            self._log(WARN, f'{self._name}: a sample {late * 1e-6:.0f} ms old on arrival '
+                            'continues the stream: the backlog of a stalled writer, timed by '
+                            'its stamps')
+        self._catching = late
+        return True
 
     def _why(self, reason: str) -> str:
         if self.map.synced:
@@ -581,6 +610,7 @@ class StampTiming(_StateMachine):
 
     def _remap(self, points: list[tuple[int, int]], reason: str) -> None:
         self.resyncs += 1
+        self._catching = None
         self.map = StampMap()
         for s, r in points:
             self.map.add(s, r)
@@ -592,7 +622,7 @@ class StampTiming(_StateMachine):
         """Start again at a new owner: its first sample is the next one taken."""
         self.map = StampMap()
         self._odd.clear()
-        self._last = None
+        self._last = self._catching = None
         self._enter('waiting', reason, WARN)
 
     def offset_ns(self) -> float:
