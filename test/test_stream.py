@@ -472,6 +472,53 @@ def test_a_captured_loaded_rig_meets_the_gates(capture):
     assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, (err.max(), logs)
 
 
+@pytest.mark.parametrize('capture', ['loaded_pause', 'loaded_pause_b'])
+def test_a_captured_pause_beside_a_busy_core_stays_on_the_clock(capture):
+    """
+    Streams captured over DDS: the HIL pause row (200 ms at 1 s) beside a busy core, input mode.
+
+    Their sequence numbers, source stamps, receipts and the node's clock at each, as the
+    node took them, and the rig's own record of each sample's instant and value.  In the
+    first a sample held after the pause comes before the run that agrees on the new phase,
+    so the last release before that run was already after the pause: the pause was missed,
+    the long hulls spanned it, and their tilted line replaced the period (6.1 times the
+    offline max|F| 1.4 s later).  In the second the first samples after the pause come late
+    by less and less and were taken for a publisher catching up: held on, ten of them went
+    on the old clock, 200 ms before their instants (3.3 times).  The silence before the
+    first held sample is the pause, and after it a run at one spacing is the new phase:
+    every force stays in the offline range, the clock never falls back to the stamps, and
+    after the pause's first samples every force meets the HIL gates.  The node polls its
+    held samples every 10 ms, as the node does.
+    """
+    d = np.load(os.path.join(os.path.dirname(__file__), 'data', f'{capture}.npz'))
+    params = ModelParams()
+    logs = []
+    st = LiveStepper(params, NodeSettings(input_stamp='clock', step_on='input'),
+                     log=lambda level, msg: logs.append((level, msg)))
+    seq, F = d['seq'], []
+    u = d['true_u'][seq - 1]
+    poll = int(d['now_ns'][0])
+    for j in range(len(seq)):
+        now = int(d['now_ns'][j])
+        while poll + 10 * MS < now:
+            poll += 10 * MS
+            F += [(o.t_ns, o.F) for o in st.poll(poll)]
+        _, outs = st.on_message(float(u[j]), int(d['receipt_ns'][j]), int(d['source_ns'][j]),
+                                int(seq[j]), now_ns=now)
+        F += [(o.t_ns, o.F) for o in outs]
+    ref = run_samples(params, (d['true_ns'] - d['true_ns'][0]) * 1e-9, d['true_u'])
+    scale = np.abs(ref['F_d']).max()
+    assert max(abs(f) for _, f in F) <= 1.05 * scale
+    assert st.counters.accepted == len(seq) and st.counters.published == len(seq)
+    assert not any('source' in m for _, m in logs), logs
+    assert any(level == WARN and 'pause' in m for level, m in logs), logs
+    t = (np.array([t for t, _ in F]) - d['true_ns'][0]) * 1e-9
+    after = t > (d['true_ns'][1020] - d['true_ns'][0]) * 1e-9  # the pause's first samples
+    err = force_error(ref['t'], ref['F_d'], t[after], np.array([f for _, f in F])[after],
+                      params.dt) / scale
+    assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, err.max()
+
+
 def test_max_force_clamps_counts_and_reports_and_is_off_by_default():
     samples = case_samples(2, 400)  # peaks near 806 N
     free = Driver()

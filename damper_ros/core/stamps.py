@@ -979,7 +979,7 @@ class ClockTiming(_StateMachine):
                 self._judge_bend()
                 return self._release(payload, seq, receipt, source, releases)
             self.held.append(_Held(seq, receipt, source, sent, late, payload))
-            agreeing = self._new_phase(period)
+            agreeing = self._new_phase(period, stale_ns)
             if agreeing:
                 self._resync_at_held(releases, agreeing, stale_ns)
             elif self.held[-1].receipt - self.held[0].receipt > stale_ns:
@@ -1106,8 +1106,16 @@ class ClockTiming(_StateMachine):
         self._release_held(releases)  # no sample after them tells of a new phase: the clock
         return releases
 
-    def _new_phase(self, period: float) -> int:
-        """Return how many of the last held samples agree on a new phase or rate (0: none)."""
+    def _new_phase(self, period: float, stale_ns: float) -> int:
+        """
+        Return how many of the last held samples agree on a new phase or rate (0: none).
+
+        After a pause (:meth:`_paused`) a run at one spacing is the new phase even if its
+        lateness falls: a rig's first samples after a pause come late by less and less, and
+        a publisher catching up would need thousands of samples to make up a lateness beyond
+        the stale bound (held on, the samples went on the old clock, the pause's length
+        before their instants: a velocity spike).
+        """
         held = self.held
         if len(held) < REMAP_AGREEING:
             return False
@@ -1120,7 +1128,8 @@ class ClockTiming(_StateMachine):
 
         run = held[-REMAP_AGREEING:]
         spacings = regular(run)
-        if spacings is None or _catches_up([h.late for h in run], period):
+        if spacings is None or (_catches_up([h.late for h in run], period)
+                                and not self._paused(stale_ns)):
             return 0
         if max(h.late for h in run) - min(h.late for h in run) <= BEND_SHARE * period:
             # one lateness: a new phase, unless the values say the run was sent late
@@ -1172,14 +1181,14 @@ class ClockTiming(_StateMachine):
         Start the clock again at the ``agreeing`` held samples that end the run.
 
         The held samples before them were late on the old clock (a backlog before the new
-        phase) and go on it; the agreeing ones are the new hull's first points.  A run
-        received after a silence beyond ``stale_ns`` follows a pause (:meth:`_resync`).
+        phase) and go on it; the agreeing ones are the new hull's first points.  Held samples
+        received after a silence beyond ``stale_ns`` follow a pause (:meth:`_resync`).
         """
         before, run = self.held[:-agreeing], self.held[-agreeing:]
+        pause = self._paused(stale_ns)
         self.held = before
         self._release_held(releases)
         first = run[0]
-        pause = self._last is not None and first.receipt - self._last[3] > stale_ns
         spacing = (run[-1].sent - first.sent) / (run[-1].seq - first.seq)
         self._resync(f'{len(run)} samples {first.late * 1e-6:.3f} ms late at one spacing '
                      f'({spacing * 1e-6:.3f} ms): a pause, a new phase or a new rate',
@@ -1190,6 +1199,16 @@ class ClockTiming(_StateMachine):
                       real_gap=True)
         for h in run[1:]:
             self._release(h.payload, h.seq, h.receipt, h.source, releases)
+
+    def _paused(self, stale_ns: float) -> bool:
+        """
+        Return True if the held samples follow a silence beyond ``stale_ns``: a pause.
+
+        The silence is from the last release to the first held sample's receipt (held
+        samples before an agreeing run came after the silence too).
+        """
+        return (bool(self.held) and self._last is not None
+                and self.held[0].receipt - self._last[3] > stale_ns)
 
     def _resync_after_wait(self, releases: list) -> None:
         """
