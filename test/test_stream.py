@@ -472,8 +472,10 @@ def test_a_captured_loaded_rig_meets_the_gates(capture):
     assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, (err.max(), logs)
 
 
-@pytest.mark.parametrize('capture', ['loaded_pause', 'loaded_pause_b'])
-def test_a_captured_pause_beside_a_busy_core_stays_on_the_clock(capture):
+@pytest.mark.parametrize('poll_ms', [1, 10])
+@pytest.mark.parametrize('capture', [
+    'loaded_pause', 'loaded_pause_b', 'loaded_pause_c', 'loaded_pause_d'])
+def test_a_captured_pause_beside_a_busy_core_stays_on_the_clock(capture, poll_ms):
     """
     Streams captured over DDS: the HIL pause row (200 ms at 1 s) beside a busy core, input mode.
 
@@ -484,11 +486,15 @@ def test_a_captured_pause_beside_a_busy_core_stays_on_the_clock(capture):
     the long hulls spanned it, and their tilted line replaced the period (6.1 times the
     offline max|F| 1.4 s later).  In the second the first samples after the pause come late
     by less and less and were taken for a publisher catching up: held on, ten of them went
-    on the old clock, 200 ms before their instants (3.3 times).  The silence before the
-    first held sample is the pause, and after it a run at one spacing is the new phase:
-    every force stays in the offline range, the clock never falls back to the stamps, and
-    after the pause's first samples every force meets the HIL gates.  The node polls its
-    held samples every 10 ms, as the node does.
+    on the old clock, 200 ms before their instants (3.3 times).  In the third no three of
+    the first twelve agree, and a gap of two periods let the poll put them on the old clock
+    (3.3 times).  In the fourth a poll every 1 ms decided the first sample after the pause
+    alone: a hull of one point, and the next sample, 2 ms late, tilted its line (2.2 times).
+    The silence before the first held sample is the pause; after it a run at
+    one spacing is the new phase, and held samples are the new phase's, all of them: every
+    force stays in the offline range, the clock never falls back to the stamps, and after
+    the pause's first samples every force meets the HIL gates.  The held samples are polled
+    every 10 ms, as the node does, and every 1 ms.
     """
     d = np.load(os.path.join(os.path.dirname(__file__), 'data', f'{capture}.npz'))
     params = ModelParams()
@@ -500,12 +506,13 @@ def test_a_captured_pause_beside_a_busy_core_stays_on_the_clock(capture):
     poll = int(d['now_ns'][0])
     for j in range(len(seq)):
         now = int(d['now_ns'][j])
-        while poll + 10 * MS < now:
-            poll += 10 * MS
+        while poll + poll_ms * MS < now:
+            poll += poll_ms * MS
             F += [(o.t_ns, o.F) for o in st.poll(poll)]
         _, outs = st.on_message(float(u[j]), int(d['receipt_ns'][j]), int(d['source_ns'][j]),
                                 int(seq[j]), now_ns=now)
         F += [(o.t_ns, o.F) for o in outs]
+    F += [(o.t_ns, o.F) for o in st.poll(now + 50 * MS)]  # the last ones held, if any
     ref = run_samples(params, (d['true_ns'] - d['true_ns'][0]) * 1e-9, d['true_u'])
     scale = np.abs(ref['F_d']).max()
     assert max(abs(f) for _, f in F) <= 1.05 * scale

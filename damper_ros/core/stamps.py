@@ -1086,8 +1086,13 @@ class ClockTiming(_StateMachine):
         """
         Decide held samples after ``HOLD_PERIODS`` periods without a sample.
 
-        A young clock's period is not yet known: it waits for its line up to the stale
-        bound, then releases on the line of the samples so far.
+        They go on the clock (they were sent late), unless they follow a pause: then they
+        start the new phase (:meth:`_resync_at_held`) once there are ``REMAP_AGREEING`` of
+        them, or after the stale bound (the line of a hull of one or two points is tilted by
+        the next late sample: a rig's first samples after a pause come late by up to
+        milliseconds, and three points hold one late end).  A young clock's period is not yet
+        known: it waits for its line up to the stale bound, then releases on the line of the
+        samples so far.
         """
         if not self.held:
             return []
@@ -1103,6 +1108,11 @@ class ClockTiming(_StateMachine):
             return releases
         if now - self.held[-1].receipt < HOLD_PERIODS * (self.period or 0.0):
             return []
+        if self._paused(stale_ns):  # after a pause they are the new phase, not the old clock's
+            if (len(self.held) >= REMAP_AGREEING
+                    or now - self.held[-1].receipt >= stale_ns):
+                self._resync_at_held(releases, len(self.held), stale_ns)
+            return releases
         self._release_held(releases)  # no sample after them tells of a new phase: the clock
         return releases
 
@@ -1181,17 +1191,23 @@ class ClockTiming(_StateMachine):
         Start the clock again at the ``agreeing`` held samples that end the run.
 
         The held samples before them were late on the old clock (a backlog before the new
-        phase) and go on it; the agreeing ones are the new hull's first points.  Held samples
-        received after a silence beyond ``stale_ns`` follow a pause (:meth:`_resync`).
+        phase) and go on it; the agreeing ones are the new hull's first points.  After a
+        pause (:meth:`_paused`) every held sample is the new phase's: all are the new hull's
+        first points, so the lowest of them places the phase (a rig's first samples after
+        a pause come late, some by milliseconds; on the old clock they would be timed the
+        pause's length before their instants), and the re-synchronisation is a pause's
+        (:meth:`_resync`).
         """
-        before, run = self.held[:-agreeing], self.held[-agreeing:]
         pause = self._paused(stale_ns)
+        cut = 0 if pause else len(self.held) - agreeing
+        before, run = self.held[:cut], self.held[cut:]
         self.held = before
         self._release_held(releases)
-        first = run[0]
-        spacing = (run[-1].sent - first.sent) / (run[-1].seq - first.seq)
+        first, last = run[0], run[-1]
+        spacing = (last.sent - first.sent) / (last.seq - first.seq) if len(run) > 1 else 0
         self._resync(f'{len(run)} samples {first.late * 1e-6:.3f} ms late at one spacing '
-                     f'({spacing * 1e-6:.3f} ms): a pause, a new phase or a new rate',
+                     f'({spacing * 1e-6:.3f} ms): '
+                     + ('a pause' if pause else 'a pause, a new phase or a new rate'),
                      first.seq, first.receipt, first.sent, pause)
         for h in run[1:]:
             self._add(h.seq, h.receipt, h.sent)
