@@ -1204,11 +1204,14 @@ class ClockTiming(_StateMachine):
         self.held = before
         self._release_held(releases)
         first, last = run[0], run[-1]
-        spacing = (last.sent - first.sent) / (last.seq - first.seq) if len(run) > 1 else 0
-        self._resync(f'{len(run)} samples {first.late * 1e-6:.3f} ms late at one spacing '
-                     f'({spacing * 1e-6:.3f} ms): '
-                     + ('a pause' if pause else 'a pause, a new phase or a new rate'),
-                     first.seq, first.receipt, first.sent, pause)
+        if pause:
+            reason = (f'{len(run)} samples after a silence of '
+                      f'{(first.receipt - self._last[3]) * 1e-6:.0f} ms: a pause')
+        else:
+            spacing = (last.sent - first.sent) / (last.seq - first.seq)
+            reason = (f'{len(run)} samples {first.late * 1e-6:.3f} ms late at one spacing '
+                      f'({spacing * 1e-6:.3f} ms): a pause, a new phase or a new rate')
+        self._resync(reason, first.seq, first.receipt, first.sent, pause)
         for h in run[1:]:
             self._add(h.seq, h.receipt, h.sent)
         self._release(first.payload, first.seq, first.receipt, first.source, releases,
