@@ -825,7 +825,7 @@ class ClockTiming(_StateMachine):
         catching_up = False
         if self.recv.prior is not None or self.sent.prior is not None:
             self._correct_priors()
-            catching_up = self._catching_up(seq, sent)
+            catching_up = self._above_long_line(seq, sent)
         self.recv.add(seq, receipt, catching_up)
         if self._by_source:
             self.sent.add(seq, sent, catching_up)
@@ -849,7 +849,7 @@ class ClockTiming(_StateMachine):
             if line is not None and line.num > 0 and clock.contradicts(line, hull.span):
                 clock.prior = (line.num, line.den)
 
-    def _catching_up(self, seq: int, sent: int) -> bool:
+    def _above_long_line(self, seq: int, sent: int) -> bool:
         """
         Return True if sample ``seq`` is no earlier than the writer's long line allows.
 
@@ -1439,7 +1439,7 @@ class ClockTiming(_StateMachine):
         The times before it are relabelled to the new line (no jump in the spacing).
         """
         if (self.state == 'locked' and self._started is not None and seq - self._started <= 1
-                and not self._catching_up(seq, sent)):
+                and not self._above_long_line(seq, sent)):
             # early again at the next sample, and earlier than the long line: the period is
             # wrong, not only the phase (a run above the long line is catching up: a line
             # through its bunched samples would take their spacing for the period)
