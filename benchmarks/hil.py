@@ -89,6 +89,16 @@ _HIL_ROWS = (
      'gates'),
     ('header (JointState), input, 100 Hz', ('input_type:=joint_state', 'step_on:=input'),
      ('--type', 'joint_state', '--rate', '100'), 'gates'),
+    # the rig stalls beyond the stale bound and sends its backlog: every sample a force at
+    # its stamp in input mode; in timer mode the stall itself is input nobody knows
+    ('header (JointState), input, 100 Hz, the rig stalls 230 ms a second',
+     ('input_type:=joint_state', 'step_on:=input'),
+     ('--type', 'joint_state', '--rate', '100', '--stall-every', '1.0', '--stall', '0.23'),
+     'gates'),
+    ('header (JointState), timer, 100 Hz, the rig stalls 230 ms a second',
+     ('input_type:=joint_state', 'step_on:=timer'),
+     ('--type', 'joint_state', '--rate', '100', '--stall-every', '1.0', '--stall', '0.23'),
+     'reported'),
     ("the rig's oscillator 1 % fast, clock, input", ('input_stamp:=clock', 'step_on:=input'),
      ('--rate-error', '0.01'), 'gates'),
     ('rho 835 (real oil), clock, timer', ('input_stamp:=clock', 'step_on:=timer', 'rho:=835.0'),
