@@ -76,6 +76,9 @@ class _HilListener:
 #: time to the gates must be reported (WARN or ERROR) with no force beyond 1.05x the offline
 #: maximum; ``source``: the clock must fall back to the source stamps; ``compare``: a
 #: comparison row (what timing by the source stamps or the arrival alone gives), not judged.
+#: A 100 Hz JointState rig that stalls 230 ms every second, then sends its backlog.
+_STALLING_JOINT_STATE_RIG = ('--type', 'joint_state', '--rate', '100', '--stall-every', '1.0',
+                             '--stall', '0.23')
 _HIL_ROWS = (
     ('clock, timer, 1 kHz', ('input_stamp:=clock', 'step_on:=timer'), (), 'gates'),
     ('clock, input, 1 kHz', ('input_stamp:=clock', 'step_on:=input'), (), 'gates'),
@@ -92,13 +95,9 @@ _HIL_ROWS = (
     # the rig stalls beyond the stale bound and sends its backlog: every sample a force at
     # its stamp in input mode; in timer mode the stall itself is input nobody knows
     ('header (JointState), input, 100 Hz, the rig stalls 230 ms a second',
-     ('input_type:=joint_state', 'step_on:=input'),
-     ('--type', 'joint_state', '--rate', '100', '--stall-every', '1.0', '--stall', '0.23'),
-     'gates'),
+     ('input_type:=joint_state', 'step_on:=input'), _STALLING_JOINT_STATE_RIG, 'gates'),
     ('header (JointState), timer, 100 Hz, the rig stalls 230 ms a second',
-     ('input_type:=joint_state', 'step_on:=timer'),
-     ('--type', 'joint_state', '--rate', '100', '--stall-every', '1.0', '--stall', '0.23'),
-     'reported'),
+     ('input_type:=joint_state', 'step_on:=timer'), _STALLING_JOINT_STATE_RIG, 'reported'),
     ("the rig's oscillator 1 % fast, clock, input", ('input_stamp:=clock', 'step_on:=input'),
      ('--rate-error', '0.01'), 'gates'),
     ('rho 835 (real oil), clock, timer', ('input_stamp:=clock', 'step_on:=timer', 'rho:=835.0'),
