@@ -403,6 +403,55 @@ def test_a_pause_starts_the_wandering_evidence_again():
     assert np.abs(t[1020:] - true[1020:] - 2_000).max() <= 1_000
 
 
+@pytest.mark.parametrize('poll_ms', [None, 10, 1])
+def test_a_jittery_rig_after_a_pause_is_one_new_phase(poll_ms):
+    """
+    A 200 ms pause, then every other sample 0.4 ms late: no three agree, yet one new phase.
+
+    The held samples keep the period on average (a stalled writer's backlog is bunched
+    instead), so after the pause ``REMAP_AGREEING`` of them re-synchronise as a pause, with
+    the poll (every 10 ms as the node, or every 1 ms) or without it.  Taken for late samples
+    that disagree, they were held for the stale bound (no force for 100 ms), went through a
+    re-synchronisation that is no pause's, and 24 more followed.
+    """
+    ks = np.arange(1, 1400)
+    true = T0 + ks * P + np.where(ks > 1000, 200 * P + 300_000, 0)
+    sent = true + 2_000 + np.where((ks > 1000) & (ks % 2 == 1), 400_000, 0)
+    logs = []
+    clock = ClockTiming(log=lambda level, m: logs.append(m))
+    u = [CASES[2].u_m((x - T0) * 1e-9) for x in true]
+    t, states, waited = _timed_polled(clock, ks, sent, u, 1e8, poll_ms)
+    assert clock.resyncs == 1 and 'source' not in states, logs
+    assert any('a pause' in m for m in logs), logs
+    assert waited[1000:].max() <= 6 * P  # the new phase is told by samples, not by the bound
+    assert clock._long_sent.points < 400  # private: the long hulls start at the pause
+    assert np.abs(t[1005:] - true[1005:] - 2_000).max() <= 1_000
+
+
+def test_a_backlog_after_a_silence_stays_on_the_old_clock():
+    """
+    A writer stalls 300 ms, then sends its backlog at 10 kHz: the old clock's samples, bunched.
+
+    The backlog follows a silence beyond the stale bound, as a pause's samples do, but it
+    does not keep the period (:meth:`ClockTiming._keeps_rate`): it is released on the old
+    clock once the stream catches up, every sample at its instant, and nothing
+    re-synchronises, with the poll or without it.
+    """
+    ks = np.arange(1, 1400)
+    true = T0 + ks * P
+    sent = true + 2_000
+    stalled = (ks > 700) & (ks <= 1000)
+    sent[stalled] = true[700] + 300 * P + (ks[stalled] - 700) * (P // 10)
+    sent = np.maximum(sent, true + 2_000)
+    for poll_ms in (None, 10):
+        clock = ClockTiming()
+        t, states, _ = _timed_polled(clock, ks, sent,
+                                     [CASES[2].u_m((x - T0) * 1e-9) for x in true], 1e8,
+                                     poll_ms)
+        assert clock.resyncs == 0 and 'source' not in states, poll_ms
+        assert np.abs(t[20:] - true[20:] - 2_000).max() <= 1_000, poll_ms
+
+
 def test_a_wandering_phase_falls_back_to_the_source_stamps_and_says_so():
     rng = np.random.default_rng(4)
     logs = []
@@ -422,6 +471,46 @@ def _timed_in_order(clock, ks, sent, payloads, stale_ns=math.inf):
         states.append(clock.state)
     assert len(times) == len(ks)
     return np.array(times), states
+
+
+class _Sample(float):
+    """A displacement (the clock's values test reads it) that knows its place in the run."""
+
+    def __new__(cls, u, index):
+        self = super().__new__(cls, u)
+        self.index = index
+        return self
+
+
+def _timed_polled(clock, ks, sent, payloads, stale_ns, poll_ms, end_ms=0):
+    """
+    Time in order, polled every ``poll_ms`` (None: never) up to ``end_ms`` after the last.
+
+    Return the times, the states and each sample's wait from its receipt to its release,
+    ns.
+    """
+    times, states, waited = {}, [], {}
+    receipts = [int(s) + 40_000 for s in sent]
+    tick = receipts[0]
+
+    def take(rels, now):
+        for rel in rels:
+            k = rel.payload.index
+            times[k], waited[k] = rel.t_ns, now - receipts[k]
+
+    for i, (k, s, u) in enumerate(zip(ks, sent, payloads)):
+        while poll_ms is not None and tick + poll_ms * 1_000_000 <= receipts[i]:
+            tick += poll_ms * 1_000_000
+            take(clock.poll(tick, stale_ns), tick)
+        take(clock.take(int(k), receipts[i], int(s), _Sample(u, i), stale_ns).releases,
+             receipts[i])
+        states.append(clock.state)
+    while poll_ms is not None and tick + poll_ms * 1_000_000 <= receipts[-1] + end_ms * 1_000_000:
+        tick += poll_ms * 1_000_000
+        take(clock.poll(tick, stale_ns), tick)
+    assert len(times) == len(ks)
+    return (np.array([times[i] for i in range(len(ks))]), states,
+            np.array([waited[i] for i in range(len(ks))]))
 
 
 def test_a_loaded_start_is_told_from_a_wandering_phase_by_its_values():

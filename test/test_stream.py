@@ -496,34 +496,47 @@ def test_a_captured_pause_beside_a_busy_core_stays_on_the_clock(capture, poll_ms
     the pause's first samples every force meets the HIL gates.  The held samples are polled
     every 10 ms, as the node does, and every 1 ms.
     """
+    d, st, logs, t, F, err = _replay_input_capture(capture, poll_ms)
+    assert np.abs(F).max() <= 1.05
+    assert st.counters.accepted == len(d['seq']) and st.counters.published == len(d['seq'])
+    assert not any('source' in m for _, m in logs), logs
+    assert any(level == WARN and 'pause' in m for level, m in logs), logs
+    after = t > d['true_ns'][1020]  # the pause's first samples
+    assert err[after].max() <= 0.05 and np.percentile(err[after], 99.9) <= 0.02, err.max()
+
+
+def _replay_input_capture(capture, poll_ms):
+    """
+    Replay a stream captured over DDS through an input-mode stepper, polled every poll_ms.
+
+    The capture holds each message's sequence number, source stamp, receipt and the node's
+    clock when it was taken, and the rig's own record of each sample's instant and value.
+    Return the capture, the stepper, its log, each force's model time and its share of the
+    offline max|F|, and its error (:func:`force_error`) in that share.
+    """
     d = np.load(os.path.join(os.path.dirname(__file__), 'data', f'{capture}.npz'))
     params = ModelParams()
     logs = []
     st = LiveStepper(params, NodeSettings(input_stamp='clock', step_on='input'),
                      log=lambda level, msg: logs.append((level, msg)))
-    seq, F = d['seq'], []
+    seq, out = d['seq'], []
     u = d['true_u'][seq - 1]
     poll = int(d['now_ns'][0])
     for j in range(len(seq)):
         now = int(d['now_ns'][j])
         while poll + poll_ms * MS < now:
             poll += poll_ms * MS
-            F += [(o.t_ns, o.F) for o in st.poll(poll)]
-        _, outs = st.on_message(float(u[j]), int(d['receipt_ns'][j]), int(d['source_ns'][j]),
-                                int(seq[j]), now_ns=now)
-        F += [(o.t_ns, o.F) for o in outs]
-    F += [(o.t_ns, o.F) for o in st.poll(now + 50 * MS)]  # the last ones held, if any
+            out += st.poll(poll)
+        out += st.on_message(float(u[j]), int(d['receipt_ns'][j]), int(d['source_ns'][j]),
+                             int(seq[j]), now_ns=now)[1]
+    out += st.poll(now + 50 * MS)  # the last ones held, if any
     ref = run_samples(params, (d['true_ns'] - d['true_ns'][0]) * 1e-9, d['true_u'])
     scale = np.abs(ref['F_d']).max()
-    assert max(abs(f) for _, f in F) <= 1.05 * scale
-    assert st.counters.accepted == len(seq) and st.counters.published == len(seq)
-    assert not any('source' in m for _, m in logs), logs
-    assert any(level == WARN and 'pause' in m for level, m in logs), logs
-    t = (np.array([t for t, _ in F]) - d['true_ns'][0]) * 1e-9
-    after = t > (d['true_ns'][1020] - d['true_ns'][0]) * 1e-9  # the pause's first samples
-    err = force_error(ref['t'], ref['F_d'], t[after], np.array([f for _, f in F])[after],
+    t = np.array([o.t_ns for o in out])
+    F = np.array([o.F for o in out]) / scale
+    err = force_error(ref['t'], ref['F_d'], (t - d['true_ns'][0]) * 1e-9, F * scale,
                       params.dt) / scale
-    assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, err.max()
+    return d, st, logs, t, F, err
 
 
 def test_max_force_clamps_counts_and_reports_and_is_off_by_default():

@@ -979,11 +979,7 @@ class ClockTiming(_StateMachine):
                 self._judge_bend()
                 return self._release(payload, seq, receipt, source, releases)
             self.held.append(_Held(seq, receipt, source, sent, late, payload))
-            agreeing = self._new_phase(period, stale_ns)
-            if agreeing:
-                self._resync_at_held(releases, agreeing, stale_ns)
-            elif self.held[-1].receipt - self.held[0].receipt > stale_ns:
-                self._resync_after_wait(releases)
+            self._decide_held(releases, period, stale_ns)
             return Timing('timed' if releases else 'held', releases)
         if self.state == 'locked' and not on_time and seen is not None and (
                 sent - seen[1] > (seq - seen[0] + LATE_SHARE) * period
@@ -1087,12 +1083,12 @@ class ClockTiming(_StateMachine):
         Decide held samples after ``HOLD_PERIODS`` periods without a sample.
 
         They go on the clock (they were sent late), unless they follow a pause: then they
-        start the new phase (:meth:`_resync_at_held`) once there are ``REMAP_AGREEING`` of
-        them, or after the stale bound (the line of a hull of one or two points is tilted by
-        the next late sample: a rig's first samples after a pause come late by up to
-        milliseconds, and three points hold one late end).  A young clock's period is not yet
-        known: it waits for its line up to the stale bound, then releases on the line of the
-        samples so far.
+        start the new phase (:meth:`_resync_at_held`) once they tell it as a sample would
+        (:meth:`_new_phase`; a bunched backlog waits for the samples after it), or after
+        the stale bound (the line of a hull of one or two points is tilted by the next late
+        sample: a rig's first samples after a pause come late by up to milliseconds).  A
+        young clock's period is not yet known: it waits for its line up to the stale bound,
+        then releases on the line of the samples so far.
         """
         if not self.held:
             return []
@@ -1109,22 +1105,44 @@ class ClockTiming(_StateMachine):
         if now - self.held[-1].receipt < HOLD_PERIODS * (self.period or 0.0):
             return []
         if self._paused(stale_ns):  # after a pause they are the new phase, not the old clock's
-            if (len(self.held) >= REMAP_AGREEING
+            period = self._writer().period
+            if ((period is not None and self._new_phase(period, stale_ns))
                     or now - self.held[-1].receipt >= stale_ns):
                 self._resync_at_held(releases, len(self.held), stale_ns)
             return releases
         self._release_held(releases)  # no sample after them tells of a new phase: the clock
         return releases
 
+    def _decide_held(self, releases: list, period: float, stale_ns: float) -> None:
+        """
+        After a late sample joined the held ones: a new phase, a wait, or the stale bound.
+
+        Held samples that agree on a new phase start it (:meth:`_new_phase`); held past the
+        stale bound, they start the new phase if they follow a pause (as the poll would take
+        them), else the clock starts again at the newest (:meth:`_resync_after_wait`).
+        """
+        agreeing = self._new_phase(period, stale_ns)
+        if agreeing:
+            self._resync_at_held(releases, agreeing, stale_ns)
+        elif self.held[-1].receipt - self.held[0].receipt > stale_ns:
+            if self._paused(stale_ns):
+                self._resync_at_held(releases, len(self.held), stale_ns)
+            else:
+                self._resync_after_wait(releases)
+
     def _new_phase(self, period: float, stale_ns: float) -> int:
         """
         Return how many of the last held samples agree on a new phase or rate (0: none).
 
         After a pause (:meth:`_paused`) a run at one spacing is the new phase even if its
-        lateness falls: a rig's first samples after a pause come late by less and less, and
-        a publisher catching up would need thousands of samples to make up a lateness beyond
-        the stale bound (held on, the samples went on the old clock, the pause's length
-        before their instants: a velocity spike).
+        lateness falls (a rig's first samples after a pause come late by less and less),
+        and so are ``2 * REMAP_AGREEING`` held samples at the clock's rate
+        (:meth:`_keeps_rate`) whose jitter no three share: a publisher catching up would
+        need thousands of samples to make up a lateness beyond the stale bound.  Held on,
+        the samples went on the old clock, the pause's length before their instants (a
+        velocity spike), or waited for the stale bound with long hulls across the pause.
+        A hull of three of them can have two late ends, whose tilted line gives up the
+        prior period.
         """
         held = self.held
         if len(held) < REMAP_AGREEING:
@@ -1138,8 +1156,13 @@ class ClockTiming(_StateMachine):
 
         run = held[-REMAP_AGREEING:]
         spacings = regular(run)
-        if spacings is None or (_catches_up([h.late for h in run], period)
-                                and not self._paused(stale_ns)):
+        if spacings is None:
+            # after a pause, held samples at the clock's rate whose jitter no three share: a
+            # hull of twice REMAP_AGREEING of them lies on its lowest, not on a late end
+            paused_run = (len(held) >= 2 * REMAP_AGREEING and self._paused(stale_ns)
+                          and self._keeps_rate(period))
+            return len(held) if paused_run else 0
+        if _catches_up([h.late for h in run], period) and not self._paused(stale_ns):
             return 0
         if max(h.late for h in run) - min(h.late for h in run) <= BEND_SHARE * period:
             # one lateness: a new phase, unless the values say the run was sent late
@@ -1218,6 +1241,21 @@ class ClockTiming(_StateMachine):
                       real_gap=True)
         for h in run[1:]:
             self._release(h.payload, h.seq, h.receipt, h.source, releases)
+
+    def _keeps_rate(self, period: float) -> bool:
+        """
+        Return True if the held samples came at the clock's rate on average, not bunched.
+
+        Their mean spacing (first to newest held) is at least ``1 - LATE_SHARE`` periods.  A
+        stalled writer's backlog after a silence goes out faster than the period (bunched:
+        it is the old clock's samples); a rig's samples after a pause keep its period
+        between their jitters.
+        """
+        held = self.held
+        if len(held) < 2:
+            return False
+        first, last = held[0], held[-1]
+        return last.sent - first.sent >= (1 - LATE_SHARE) * period * (last.seq - first.seq)
 
     def _paused(self, stale_ns: float) -> bool:
         """
