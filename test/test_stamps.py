@@ -428,6 +428,27 @@ def test_a_jittery_rig_after_a_pause_is_one_new_phase(poll_ms):
     assert np.abs(t[1005:] - true[1005:] - 2_000).max() <= 1_000
 
 
+@pytest.mark.parametrize('burst_only', [False, True], ids=['40 kHz', 'a burst, then silence'])
+def test_stamps_closer_than_any_clocks_period_are_held_at_most_the_stale_bound(burst_only):
+    """
+    A publisher at 40 kHz, or 30 samples 10 us apart and then nothing: no clock's period.
+
+    Their lines' periods are under ``MIN_PERIOD_NS``, so the young clock gets no period and
+    holds them; after the stale bound (of their own span, or of silence: the poll) it times
+    them by their stamps (SOURCE, one WARN), and each is answered, none held longer.
+    """
+    spacing, n = (10_000, 30) if burst_only else (25_000, 8000)
+    ks = np.arange(1, n + 1)
+    sent = T0 + ks * spacing
+    logs = []
+    clock = ClockTiming(log=lambda level, m: logs.append((level, m)))
+    t, states, waited = _timed_polled(clock, ks, sent, [0.0] * n, 1e8, 10, end_ms=300)
+    assert clock.state == 'source' and not clock.held
+    assert [m for level, m in logs if level == 1 and 'give no period' in m], logs
+    assert waited.max() <= 1e8 + 10 * P
+    assert np.abs(t - sent).max() <= 40_000  # at the stamp (the receipt is 40 us after it)
+
+
 def test_a_backlog_after_a_silence_stays_on_the_old_clock():
     """
     A writer stalls 300 ms, then sends its backlog at 10 kHz: the old clock's samples, bunched.

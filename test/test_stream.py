@@ -505,6 +505,33 @@ def test_a_captured_pause_beside_a_busy_core_stays_on_the_clock(capture, poll_ms
     assert err[after].max() <= 0.05 and np.percentile(err[after], 99.9) <= 0.02, err.max()
 
 
+@pytest.mark.parametrize('poll_ms', [1, 10])
+def test_a_captured_catch_up_burst_at_the_start_gives_the_clock_no_period(poll_ms):
+    """
+    A stream captured over DDS (the HIL pause row beside a busy core): a burst at the start.
+
+    The rig's first sample is on time; the next fifty come as it catches up, 15 us apart
+    and up to 49 ms late, and the node, slow too, receives them 5 us apart.  The clock
+    locked on the first sixteen, and its line was soon too high: two re-synchronisations in
+    a row gave up the period and started a young hull inside the burst, whose line had a
+    period of 15 us.  Samples taken 1 ms apart went 15 us apart: 179 kN against 853 N (220
+    times, live and replayed alike).  No clock's period is under ``MIN_PERIOD_NS``: the
+    young clock holds its samples until the burst is behind it (103 samples), and every
+    force is within the offline range and within the HIL gates but two kinds: the first
+    sample's, answered at once at its receipt 51 ms after its stamp (the stamps' clock is
+    not known yet: F = 0, the model at rest, against 97 % of the offline max|F| at that
+    time), and the pause's first samples (5.3 %, as in the other pause captures).
+    """
+    d, st, logs, t, F, err = _replay_input_capture('loaded_start_burst', poll_ms)
+    assert np.abs(F).max() <= 1.05
+    assert st.counters.accepted == len(d['seq']) and st.counters.published == len(d['seq'])
+    assert not any('source' in m for _, m in logs), logs
+    assert any('103 samples make a line' in m for _, m in logs), logs
+    timed = (t < d['true_ns'][1000]) | (t > d['true_ns'][1020])
+    timed[0] = False  # the first force: at the first sample's receipt
+    assert err[timed].max() <= 0.05 and np.percentile(err[timed], 99.9) <= 0.02, err.max()
+
+
 def _replay_input_capture(capture, poll_ms):
     """
     Replay a stream captured over DDS through an input-mode stepper, polled every poll_ms.

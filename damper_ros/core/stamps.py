@@ -106,6 +106,14 @@ REGULAR_SAMPLES = 64
 #: entry's span (a hysteresis; over 64 samples a wandering phase can keep half of them near
 #: a line by chance, over 256 it rarely does).
 RETURN_SAMPLES = 4 * REGULAR_SAMPLES
+#: No sample clock has a period shorter than this (ns): twice the fastest rate the node is
+#: built for (10 kHz).  A line of stamps closer together is a burst, not a clock: a loaded
+#: rig's catch-up after a stall at its start sends tens of samples microseconds apart, and
+#: a young hull that starts inside it (after a re-synchronisation) has only their line, whose
+#: period of 15 us put samples taken 1 ms apart 15 us apart (forces of 220 times the
+#: model's over DDS).  Such a line gives the clock no period: it waits for samples beyond
+#: the burst, as before its second sample.
+MIN_PERIOD_NS = 50_000
 #: Straight: the hull's lower envelope within this share of a period of its line over the
 #: middle half of its span (a rig's envelope is its least delays, straight to microseconds;
 #: a wandering phase is a random walk that leaves it within a few dozen samples).
@@ -663,7 +671,7 @@ class _Clock:
         self._prior: Optional[tuple[int, int]] = None
         self._prior_span = 0
         #: the clock's line, or None before two points unless the slope is known; and b, ns
-        #: per sample (None while unknown or not positive).  Read many times per sample:
+        #: per sample (None while unknown or under MIN_PERIOD_NS).  Read many times per sample:
         #: made again at each change of the points or the prior, not at each read.
         self.line: Optional[Line] = None
         self.period: Optional[float] = None
@@ -685,7 +693,8 @@ class _Clock:
         else:
             line = h.support(*slope) if slope is not None else h.line()
         self.line = line
-        self.period = line.slope if line is not None and line.num > 0 else None
+        self.period = (line.slope if line is not None and line.num >= MIN_PERIOD_NS * line.den
+                       else None)
 
     def add(self, k: int, y: int, catching_up: bool = False) -> None:
         """
@@ -955,7 +964,7 @@ class ClockTiming(_StateMachine):
         if self.state == 'first' or writer.period is None or self.recv.period is None:
             if self.state != 'first':
                 self._enter('first', 'the clock lost its slope')
-            return self._young(seq, receipt, source, sent, payload, releases)
+            return self._young(seq, receipt, source, sent, payload, releases, stale_ns)
         # each side's lateness against its own line, in its own share of a period: a
         # sample sent late is received late, so a true lateness shows on both sides (a
         # transport delay on the receipts alone, a stamp the writer makes up on its alone)
@@ -991,7 +1000,7 @@ class ClockTiming(_StateMachine):
         return self._release(payload, seq, receipt, source, releases)
 
     def _young(self, seq: int, receipt: int, source: Optional[int], sent: int, payload: Any,
-               releases: list) -> Timing:
+               releases: list, stale_ns: float) -> Timing:
         """
         Hold the young clock's samples for its line (the first one is already out).
 
@@ -999,13 +1008,18 @@ class ClockTiming(_StateMachine):
         sample with the second bunched behind it gives a period of a fraction of the true
         one); the lower hull of ``FIRST_LEAST`` skips one late end point, and by
         ``FIRST_SAMPLES`` the least delay is found to microseconds.  Meanwhile the first
-        sample is relabelled by the young line (``Timing.shift_ns``).
+        sample is relabelled by the young line (``Timing.shift_ns``).  Samples that give no
+        period (:data:`MIN_PERIOD_NS`) for the stale bound are no clock's (SOURCE).
         """
         self._add(seq, receipt, sent)
         young = (self.recv.hull.points < FIRST_SAMPLES
                  and receipt - self._first_receipt < FIRST_NS)
-        if (self.recv.hull.points < FIRST_LEAST or self.recv.period is None
-                or self._writer().period is None or young):
+        periodless = self.recv.period is None or self._writer().period is None
+        if self.recv.hull.points < FIRST_LEAST or periodless or young:
+            if periodless and self.held and receipt - self.held[0].receipt > stale_ns:
+                self.held.append(_Held(seq, receipt, source, sent, 0, payload))
+                self._release_periodless(releases)
+                return Timing('timed', releases)
             self.held.append(_Held(seq, receipt, source, sent, 0, payload))
             return Timing('held', releases, self._follow_line())
         writer = self._writer()
@@ -1073,6 +1087,14 @@ class ClockTiming(_StateMachine):
         self._last = (k0, t0 + shift, s0, r0)
         return shift
 
+    def _release_periodless(self, releases: list) -> None:
+        """Time the young clock's held samples by their stamps: they give it no period."""
+        held = self.held
+        self._to_source(f'{len(held)} samples in '
+                        f'{(held[-1].receipt - held[0].receipt) * 1e-6:.0f} ms give no period '
+                        f'of {MIN_PERIOD_NS * 1e-3:.0f} us or more')
+        self._release_young(releases)
+
     def _release_young(self, releases: list) -> None:
         held, self.held = self.held, []
         for h in held:
@@ -1088,19 +1110,24 @@ class ClockTiming(_StateMachine):
         the stale bound (the line of a hull of one or two points is tilted by the next late
         sample: a rig's first samples after a pause come late by up to milliseconds).  A
         young clock's period is not yet known: it waits for its line up to the stale bound,
-        then releases on the line of the samples so far.
+        then releases on the line of the samples so far, or by their stamps (SOURCE) if they
+        give it no period.
         """
         if not self.held:
             return []
         releases: list = []
         if self.state == 'first':
-            if now - self.held[-1].receipt >= stale_ns and self.recv.period is not None:
-                self._lock('the samples so far make a line (no more came)')
-                self._releasing_young = True
-                try:
-                    self._release_young(releases)
-                finally:
-                    self._releasing_young = False
+            if now - self.held[-1].receipt < stale_ns:
+                return releases
+            if self.recv.period is None:
+                self._release_periodless(releases)
+                return releases
+            self._lock('the samples so far make a line (no more came)')
+            self._releasing_young = True
+            try:
+                self._release_young(releases)
+            finally:
+                self._releasing_young = False
             return releases
         if now - self.held[-1].receipt < HOLD_PERIODS * (self.period or 0.0):
             return []
