@@ -1014,13 +1014,11 @@ class ClockTiming(_StateMachine):
         self._add(seq, receipt, sent)
         young = (self.recv.hull.points < FIRST_SAMPLES
                  and receipt - self._first_receipt < FIRST_NS)
-        periodless = self.recv.period is None or self._writer().period is None
-        if self.recv.hull.points < FIRST_LEAST or periodless or young:
-            if periodless and self.held and receipt - self.held[0].receipt > stale_ns:
-                self.held.append(_Held(seq, receipt, source, sent, 0, payload))
+        if self.recv.hull.points < FIRST_LEAST or self._periodless() or young:
+            self.held.append(_Held(seq, receipt, source, sent, 0, payload))
+            if self._periodless() and receipt - self.held[0].receipt > stale_ns:
                 self._release_periodless(releases)
                 return Timing('timed', releases)
-            self.held.append(_Held(seq, receipt, source, sent, 0, payload))
             return Timing('held', releases, self._follow_line())
         writer = self._writer()
         self.bend_ns = writer.hull.bend(writer.line)
@@ -1087,6 +1085,10 @@ class ClockTiming(_StateMachine):
         self._last = (k0, t0 + shift, s0, r0)
         return shift
 
+    def _periodless(self) -> bool:
+        """Return True while the receipts' or the writer's line gives no period."""
+        return self.recv.period is None or self._writer().period is None
+
     def _release_periodless(self, releases: list) -> None:
         """Time the young clock's held samples by their stamps: they give it no period."""
         held = self.held
@@ -1119,7 +1121,7 @@ class ClockTiming(_StateMachine):
         if self.state == 'first':
             if now - self.held[-1].receipt < stale_ns:
                 return releases
-            if self.recv.period is None:
+            if self._periodless():
                 self._release_periodless(releases)
                 return releases
             self._lock('the samples so far make a line (no more came)')
