@@ -56,8 +56,9 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
         # alike; "above the bare plumbing" is the median of the paired differences
         for executor in ('events', 'single_threaded'):
             for rep in range(reps):
-                for kind in ('damper', 'damper_e10', 'nomodel', 'bare3', 'bare1'):
-                    if kind in ('damper_e10', 'nomodel', 'bare1') and (
+                for kind in ('damper', 'damper_e10', 'damper_receipt', 'nomodel', 'bare3',
+                             'bare1'):
+                    if kind in ('damper_e10', 'damper_receipt', 'nomodel', 'bare1') and (
                         executor != 'events' or rep >= reps_aux
                     ):
                         continue
@@ -92,6 +93,9 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
     names = {
         'damper': 'damper_node',
         'damper_e10': 'damper_node, energy_every:=10 (energies at 100 Hz)',
+        'damper_receipt': (
+            'damper_node, input_stamp:=receipt (peer: the node without its sample clock)'
+        ),
         'nomodel': (
             "damper_node with the model's stepping a no-op (peer: the node minus its model)"
         ),
@@ -137,6 +141,11 @@ def bench_node_cpu(quick: bool, env: dict) -> Table:
             " the other rows, interleaved with the first of them); 'above the bare plumbing' is"
             ' the median (min..max) of the paired differences, damper_node minus the bare'
             ' plumbing run next to it.'
+        ),
+        (
+            "the input_stamp:=receipt row times each sample by its receipt: damper_node's figure"
+            ' less it is the cost of the default sample clock (`input_stamp: clock`,'
+            ' core/stamps.py).'
         ),
         (
             "the no-model peer (`python -m benchmarks.peers no-model`) splits damper_node's figure"

@@ -106,19 +106,18 @@ class Probe:
         self.rclpy.try_shutdown()
 
 
+#: damper_node's rows in the CPU tables: the parameters each sets beside the executor.
+DAMPER_VARIANTS = {
+    'damper': (),
+    'damper_e10': ('-p', 'energy_every:=10'),
+    'damper_receipt': ('-p', 'input_stamp:=receipt'),
+}
+
+
 def target_command(kind: str, executor: str, extra: tuple[str, ...] = ()) -> list[str]:
-    if kind == 'damper':
-        return ['damper_ros.ros.entry', '--ros-args', '-p', f'executor:={executor}', *extra]
-    if kind == 'damper_e10':
-        return [
-            'damper_ros.ros.entry',
-            '--ros-args',
-            '-p',
-            f'executor:={executor}',
-            '-p',
-            'energy_every:=10',
-            *extra,
-        ]
+    if kind in DAMPER_VARIANTS:
+        return ['damper_ros.ros.entry', '--ros-args', '-p', f'executor:={executor}',
+                *DAMPER_VARIANTS[kind], *extra]
     if kind == 'nomodel':
         return [
             'benchmarks.peers',
