@@ -21,6 +21,7 @@ rests on), the writers on an input, the stamp map, and the clock's transitions.
 """
 
 import math
+import os
 
 from damper_ros.core.cases import CASES
 from damper_ros.core.stamps import (
@@ -471,6 +472,30 @@ def test_a_backlog_after_a_silence_stays_on_the_old_clock():
                                      poll_ms)
         assert clock.resyncs == 0 and 'source' not in states, poll_ms
         assert np.abs(t[20:] - true[20:] - 2_000).max() <= 1_000, poll_ms
+
+
+def test_receipts_delayed_for_a_stretch_are_no_drifting_clock():
+    """
+    A stream captured over DDS (the HIL 1 kHz timer row beside a busy core): no drift.
+
+    The receipts' least delay is 50 us for the first 20 samples, then about 450 us for the
+    next 20 (the loaded reader).  The stamps' map over 38 samples tilts by 21000 ppm: its
+    newest point is a vertex by its place.  Taken for another clock for good, the receipts
+    placed the samples for the rest of the run (p99.9 error 2.5 %).  A drift climbs
+    throughout its span; this envelope is flat before the step, so the writer's line goes
+    on placing every sample, and its times stay within 0.1 ms of the rig's instants.
+    """
+    d = np.load(os.path.join(os.path.dirname(__file__), 'data', 'loaded_receipts_delayed.npz'))
+    logs, times = [], {}
+    clock = ClockTiming(log=lambda level, m: logs.append(m))
+    for k, s, r in zip(d['seq'], d['source_ns'], d['receipt_ns']):
+        for rel in clock.take(int(k), int(r), int(s), int(k)).releases:
+            times[rel.payload] = rel.t_ns
+        assert clock.state != 'locked' or clock.placed_by() == 'source stamps', logs[-1]
+    assert not any('drift' in m for m in logs), logs
+    ks = np.array(sorted(times))
+    late = np.array([times[k] for k in ks]) - d['true_ns'][ks - 1]
+    assert np.abs(late[20:]).max() <= 100_000, np.abs(late[20:]).max()
 
 
 def test_a_wandering_phase_falls_back_to_the_source_stamps_and_says_so():

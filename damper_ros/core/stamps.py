@@ -226,6 +226,11 @@ class LowerHull:
         return len(self._x)
 
     @property
+    def first(self) -> tuple[int, int]:
+        """Return the oldest kept vertex."""
+        return self._x[0], self._y[0]
+
+    @property
     def last(self) -> tuple[int, int]:
         """Return the newest point."""
         return self._x[-1], self._y[-1]
@@ -1396,7 +1401,8 @@ class ClockTiming(_StateMachine):
         if tilt is not None and _off_rate(tilt):
             return True  # bunched receipts: no rate, so no drift (the writer's line places)
         self._tilt_judged = newest
-        if tilt is not None and abs(tilt.slope - 1.0) * h.span - h.bend(tilt) > SAME_CLOCK_NS:
+        if (tilt is not None and abs(tilt.slope - 1.0) * h.span - h.bend(tilt) > SAME_CLOCK_NS
+                and _tilts_throughout(h, tilt)):
             self._drifts = True
             self._log(WARN, f'{self._name}: the source stamps drift from the receipts '
                             f'({(tilt.slope - 1.0) * 1e6:+.0f} ppm): another clock; the '
@@ -1588,6 +1594,24 @@ def _speed_variation(times: list, values: list) -> float:
             total += sum(abs(x - y) for x, y in zip(speed, before))
         before = speed
     return total
+
+
+def _tilts_throughout(h: LowerHull, tilt: Line) -> bool:
+    """
+    Return True if the map's envelope climbs with ``tilt`` over both quarters of its middle.
+
+    A drifting clock moves the least delay at its rate over the whole span, so the envelope
+    climbs (or falls) by a quarter of the tilt over each quarter of it, within a quarter of
+    ``SAME_CLOCK_NS`` each.  Receipts delayed for a stretch by a loaded reader (a least delay
+    of 50 us for 20 ms, then of 450 us for the next 20) climb in one step at the end: the
+    newest point is a vertex by its place, and the edge to it tilts the line by 21000 ppm
+    after 38 samples, where the envelope before it is flat.  Such a map is judged again.
+    """
+    x0, q = h.first[0], h.span // 4
+    sign = 1 if tilt.slope > 1.0 else -1
+    rises = [sign * (h.envelope(b) - h.envelope(a) - (b - a))
+             for a, b in ((x0 + q, x0 + 2 * q), (x0 + 2 * q, x0 + 3 * q))]
+    return min(rises) > SAME_CLOCK_NS / 4
 
 
 def _off_rate(line: Line) -> bool:
