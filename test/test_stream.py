@@ -517,10 +517,11 @@ def test_a_captured_catch_up_burst_at_the_start_gives_the_clock_no_period(poll_m
     period of 15 us.  Samples taken 1 ms apart went 15 us apart: 179 kN against 853 N (220
     times, live and replayed alike).  No clock's period is under ``MIN_PERIOD_NS``: the
     young clock holds its samples until the burst is behind it (103 samples), and every
-    force is within the offline range and within the HIL gates but two kinds: the first
-    sample's, answered at once at its receipt 51 ms after its stamp (the stamps' clock is
-    not known yet: F = 0, the model at rest, against 97 % of the offline max|F| at that
-    time), and the pause's first samples (5.3 %, as in the other pause captures).
+    force is within the offline range and within the HIL gates but the pause's first
+    samples' (5.3 %, as in the other pause captures).  The first sample is received 51 ms
+    after its stamp: answered at once at that receipt, its F = 0 (the model at rest) was
+    labelled where the offline force is 97 % of its max; at its stamp, within the stale
+    bound before the receipt, it is the model's start.
     """
     d, st, logs, t, F, err = _replay_input_capture('loaded_start_burst', poll_ms)
     assert np.abs(F).max() <= 1.05
@@ -528,7 +529,6 @@ def test_a_captured_catch_up_burst_at_the_start_gives_the_clock_no_period(poll_m
     assert not any('source' in m for _, m in logs), logs
     assert any('103 samples make a line' in m for _, m in logs), logs
     timed = (t < d['true_ns'][1000]) | (t > d['true_ns'][1020])
-    timed[0] = False  # the first force: at the first sample's receipt
     assert err[timed].max() <= 0.05 and np.percentile(err[timed], 99.9) <= 0.02, err.max()
 
 

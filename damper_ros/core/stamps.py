@@ -950,8 +950,12 @@ class ClockTiming(_StateMachine):
             self._by_source = source is not None
             self._first(seq, receipt, source)
             # one sample, no line: its source stamp, if the stamps are the node's clock (it
-            # carries the publish delay only), else its receipt; the young line relabels it
-            first = source if source is not None and self.stamps.synced else receipt
+            # carries the publish delay only) or the stamp is within the stale bound before
+            # the receipt (a first delivery that waited: the model starts at rest, so a time
+            # too early costs nothing, one too late labels F = 0 where the rod has moved),
+            # else its receipt; the young line relabels it
+            first = (source if source is not None and (
+                self.stamps.synced or 0 <= receipt - source <= stale_ns) else receipt)
             return self._release(payload, seq, first, source, releases, real_gap=True)
         sent = source if self._by_source and source is not None else receipt
         seen, self._seen = self._seen, (seq, sent, receipt)
