@@ -429,16 +429,16 @@ def test_a_jittery_rig_after_a_pause_is_one_new_phase(poll_ms):
     assert np.abs(t[1005:] - true[1005:] - 2_000).max() <= 1_000
 
 
-@pytest.mark.parametrize('burst_only', [False, True], ids=['40 kHz', 'a burst, then silence'])
+@pytest.mark.parametrize('burst_only', [False, True], ids=['100 kHz', 'a burst, then silence'])
 def test_stamps_closer_than_any_clocks_period_are_held_at_most_the_stale_bound(burst_only):
     """
-    A publisher at 40 kHz, or 30 samples 10 us apart and then nothing: no clock's period.
+    A publisher at 100 kHz, or 30 samples 10 us apart and then nothing: no clock's period.
 
     Their lines' periods are under ``MIN_PERIOD_NS``, so the young clock gets no period and
     holds them; after the stale bound (of their own span, or of silence: the poll) it times
     them by their stamps (SOURCE, one WARN), and each is answered, none held longer.
     """
-    spacing, n = (10_000, 30) if burst_only else (25_000, 8000)
+    spacing, n = (10_000, 30) if burst_only else (10_000, 15_000)
     ks = np.arange(1, n + 1)
     sent = T0 + ks * spacing
     logs = []

@@ -106,14 +106,15 @@ REGULAR_SAMPLES = 64
 #: entry's span (a hysteresis; over 64 samples a wandering phase can keep half of them near
 #: a line by chance, over 256 it rarely does).
 RETURN_SAMPLES = 4 * REGULAR_SAMPLES
-#: No sample clock has a period shorter than this (ns): twice the fastest rate the node is
-#: built for (10 kHz).  A line of stamps closer together is a burst, not a clock: a loaded
-#: rig's catch-up after a stall at its start sends tens of samples microseconds apart, and
-#: a young hull that starts inside it (after a re-synchronisation) has only their line, whose
-#: period of 15 us put samples taken 1 ms apart 15 us apart (forces of 220 times the
-#: model's over DDS).  Such a line gives the clock no period: it waits for samples beyond
-#: the burst, as before its second sample.
-MIN_PERIOD_NS = 50_000
+#: No sample clock has a period shorter than this (ns): a rate five times the fastest the
+#: node is built for (10 kHz), and 2.5 times the 20 kHz its fault tests stream, whose stamps
+#: come closer than 50 us for runs beside a busy core.  A line of stamps closer together is
+#: a burst, not a clock: a loaded rig's catch-up after a stall at its start sends tens of
+#: samples 15 us apart, and a young hull that starts inside it (after a re-synchronisation)
+#: has only their line, which put samples taken 1 ms apart 15 us apart (forces of 220 times
+#: the model's over DDS).  Such a line gives the clock no period: it waits for samples
+#: beyond the burst, as before its second sample.
+MIN_PERIOD_NS = 20_000
 #: Straight: the hull's lower envelope within this share of a period of its line over the
 #: middle half of its span (a rig's envelope is its least delays, straight to microseconds;
 #: a wandering phase is a random walk that leaves it within a few dozen samples).
