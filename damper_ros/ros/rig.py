@@ -46,7 +46,9 @@ the sampling instants (ns, system clock) and values (m) it published, as CSV (a 
 per joint), for comparisons.
 
 It paces itself with a sleep loop (spinning the last 0.3 ms, so that a sample goes out
-within microseconds of its instant, as a hardware-clocked controller's does) instead of an
+within microseconds of its instant, as a hardware-clocked controller's does; each value and
+message is made before its instant, so that the instant is followed by the publish call
+alone) instead of an
 executor timer: a publisher needs no executor, and a 1 kHz rclpy timer costs a large share
 of a core.
 """
@@ -199,24 +201,18 @@ class RigNode(Node):
         for t, t_pub in self.schedule.times():
             if t > self.duration or not self.running():
                 break
+            stamp_ns = wall0 + round(t * 1e9)
+            if not self.schedule.irregular:  # sampled on the clock: the message is ready
+                us = self._fill(msg, t * self.schedule.time_scale, stamp_ns - wall0, wall0)
             due = mono0 + t_pub
             delay = due - time.monotonic()
             if delay > SPIN_S:
                 time.sleep(delay - SPIN_S)
             while time.monotonic() < due:  # the last stretch spun: sleep overshoots by 50-100 us
                 pass
-            t_case = t * self.schedule.time_scale  # the programme on its own time
-            stamp_ns = wall0 + round(t * 1e9)
             if self.schedule.irregular:  # sampled as it is published
                 stamp_ns = time.time_ns()
-                t_case = (stamp_ns - wall0) * 1e-9
-            us = [k * c.u_m(t_case) for c, k in zip(self.cases, self.scale)]
-            if self.joint_state:
-                header_ns = self.header.stamp(stamp_ns - wall0) + wall0
-                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(header_ns, 1_000_000_000)
-                msg.position = us
-            else:
-                msg.data = us[0]
+                us = self._fill(msg, (stamp_ns - wall0) * 1e-9, stamp_ns - wall0, wall0)
             try:
                 self.pub.publish(msg)
             except RCLError:
@@ -225,6 +221,17 @@ class RigNode(Node):
                 break  # a signal shut the context down: a clean stop
             self.record.append((stamp_ns, *us))
             self.sent += 1
+
+    def _fill(self, msg, t_case: float, since_ns: int, wall0: int) -> list[float]:
+        """Write sample ``t_case`` (s, the programme's time) into ``msg``; return its values."""
+        us = [k * c.u_m(t_case) for c, k in zip(self.cases, self.scale)]
+        if self.joint_state:
+            header_ns = self.header.stamp(since_ns) + wall0
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(header_ns, 1_000_000_000)
+            msg.position = us
+        else:
+            msg.data = us[0]
+        return us
 
 
 def _cases(text: str) -> list[int]:
