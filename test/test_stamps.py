@@ -74,6 +74,19 @@ def test_the_hull_line_is_the_lp_line_and_lies_under_every_point(delays):
     assert line.value(mid) - T0 == pytest.approx(best[1] + best[2] * mid, abs=1.0)
 
 
+def test_a_mean_on_a_vertex_takes_the_mean_slope_of_its_edges():
+    """Five points, the middle one a vertex: any slope between its edges is optimal; the mean."""
+    delays = [89_000, 65_000, 45_000, 108_000, 820_000]  # a young 100 Hz clock, the last late
+    h = LowerHull()
+    for k, d in enumerate(delays):
+        h.add(k, T0 + k * P + d)
+    line = h.line()
+    assert line.value(2) == T0 + 2 * P + 45_000  # through the vertex at the mean
+    left, right = (45_000 - 65_000), (108_000 - 45_000)  # its edges: -20 and +63 us a period
+    assert line.value(4) - (T0 + 4 * P) == 45_000 + (left + right)  # twice the mean slope
+    assert all(T0 + k * P + d >= line.value(k) for k, d in enumerate(delays))
+
+
 @given(st.lists(st.integers(0, 30_000), min_size=8, max_size=60),
        st.integers(P, 50 * P))
 def test_a_point_above_the_line_leaves_the_line_left_of_it(delays, lateness):

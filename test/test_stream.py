@@ -532,6 +532,27 @@ def test_a_captured_catch_up_burst_at_the_start_gives_the_clock_no_period(poll_m
     assert err[timed].max() <= 0.05 and np.percentile(err[timed], 99.9) <= 0.02, err.max()
 
 
+@pytest.mark.parametrize('poll_ms', [1, 10])
+def test_a_captured_late_sample_at_100_hz_is_placed_on_the_young_line(poll_ms):
+    """
+    A stream captured over DDS (the HIL 100 Hz input row, quiet): the fifth sample is late.
+
+    The young clock locks on four samples whose stamps lie 45-108 us after their instants;
+    the fifth is published 0.8 ms late.  With five points the mean abscissa is the middle
+    vertex, where every slope between its two edges is a linear-programming line; the edge
+    on the right (+63 us a period, from one sample's jitter) put the fifth sample 168 us
+    after its instant, beyond a model step, where the offline force jumps by a fifth of its
+    maximum at every 100 Hz sample: 14.9 %.  The mean of the two edges places it 26 us
+    after; every force is within the HIL gates.
+    """
+    d, st, logs, t, F, err = _replay_input_capture('quiet_100hz_late_fifth', poll_ms)
+    assert st.counters.accepted == len(d['seq']) and st.counters.published == len(d['seq'])
+    assert any('4 samples make a line' in m for _, m in logs), logs
+    late = t[:10] - d['true_ns'][:10]
+    assert late.max() < 100_000, late  # within a model step of every instant
+    assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, err.max()
+
+
 def _replay_input_capture(capture, poll_ms):
     """
     Replay a stream captured over DDS through an input-mode stepper, polled every poll_ms.

@@ -279,7 +279,9 @@ class LowerHull:
 
         The line under every point that minimises the summed heights of the points above it
         passes through the hull's edge over their mean abscissa (Moon et al. 1999); the
-        points are taken as spread evenly from the first kept one to the newest.  A point
+        points are taken as spread evenly from the first kept one to the newest; where the
+        mean is a vertex, every slope between its two edges is optimal, and the line takes
+        their mean (one jittered point of a young hull tilts a one-period edge).  A point
         above this line changes no vertex left of it (a vertex goes only if the new point is
         below the segment from its left neighbour), so late points cannot move the line
         while the edge under the mean lies left of them.
@@ -289,7 +291,14 @@ class LowerHull:
             mid2 = self._first_x + xs[-1]  # twice the mean abscissa
             j = bisect_right(xs, mid2 // 2)
             j = min(max(j, 1), len(xs) - 1)
-            self._line = Line(xs[j - 1], ys[j - 1], ys[j] - ys[j - 1], xs[j] - xs[j - 1])
+            if mid2 % 2 == 0 and xs[j - 1] == mid2 // 2 and j >= 2:
+                # the mean is a vertex: every slope between its two edges is optimal; the
+                # mean of the two (a late newest point tilts one edge of a few points)
+                a, b = ys[j - 1] - ys[j - 2], xs[j - 1] - xs[j - 2]
+                c, d = ys[j] - ys[j - 1], xs[j] - xs[j - 1]
+                self._line = Line(xs[j - 1], ys[j - 1], a * d + c * b, 2 * b * d)
+            else:
+                self._line = Line(xs[j - 1], ys[j - 1], ys[j] - ys[j - 1], xs[j] - xs[j - 1])
         return self._line
 
     def support(self, num: int, den: int) -> Line:
