@@ -227,11 +227,6 @@ class LowerHull:
         return len(self._x)
 
     @property
-    def first(self) -> tuple[int, int]:
-        """Return the oldest kept vertex."""
-        return self._x[0], self._y[0]
-
-    @property
     def last(self) -> tuple[int, int]:
         """Return the newest point."""
         return self._x[-1], self._y[-1]
@@ -328,12 +323,17 @@ class LowerHull:
         and the newest point are vertices by their place, not by being low (either may be a
         late sample).
         """
-        xs = self._x
-        if len(xs) < 3:
+        if len(self._x) < 3:
             return 0
-        q = (xs[-1] - xs[0]) // 4
-        return max(self.envelope(xs[0] + q) - line.value(xs[0] + q),
-                   self.envelope(xs[-1] - q) - line.value(xs[-1] - q))
+        first, _, last = self.quarters()
+        return max(self.envelope(first) - line.value(first),
+                   self.envelope(last) - line.value(last))
+
+    def quarters(self) -> tuple[int, int, int]:
+        """Return the quarter points of the kept span: its middle half's ends and its middle."""
+        x0, x1 = self._x[0], self._x[-1]
+        q = (x1 - x0) // 4
+        return x0 + q, (x0 + x1) // 2, x1 - q
 
 
 # -- writers on one input ----------------------------------------------------------------------
@@ -1621,10 +1621,10 @@ def _tilts_throughout(h: LowerHull, tilt: Line) -> bool:
     newest point is a vertex by its place, and the edge to it tilts the line by 21000 ppm
     after 38 samples, where the envelope before it is flat.  Such a map is judged again.
     """
-    x0, q = h.first[0], h.span // 4
+    first, middle, last = h.quarters()
     sign = 1 if tilt.slope > 1.0 else -1
     rises = [sign * (h.envelope(b) - h.envelope(a) - (b - a))
-             for a, b in ((x0 + q, x0 + 2 * q), (x0 + 2 * q, x0 + 3 * q))]
+             for a, b in ((first, middle), (middle, last))]
     return min(rises) > SAME_CLOCK_NS / 4
 
 
