@@ -32,6 +32,11 @@ from .processes import Probe, start_process, stop_process, target_command
 from .report import Table
 
 
+#: A status this long after the last sample's instant still reports on the stream (ns): the
+#: input goes stale (WARN) only after the node's input_timeout, 0.1 s, of silence.
+_REPORT_AFTER_NS = 50_000_000
+
+
 class _HilListener:
     """A separate process's view of the node: every WrenchStamped force, with its model time."""
 
@@ -46,7 +51,8 @@ class _HilListener:
         self.node = rclpy.create_node('damper_bench_listener')
         self.forces: list[tuple[int, float, int]] = []  # (model time ns, F_d N, receipt ns)
         self.diag: dict[str, str] = {}
-        self.levels: list[int] = []  # the level of every status
+        # (stamp ns, level, state) of every status: what the node said, and when
+        self.levels: list[tuple[int, int, str]] = []
         self.sub = self.node.create_subscription(
             WrenchStamped, 'force_stamped', self._on_force, 10000
         )
@@ -61,10 +67,22 @@ class _HilListener:
         )
 
     def _on_diag(self, msg) -> None:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         for st in msg.status:
             if st.hardware_id == 'damper_ros':
                 self.diag = {kv.key: kv.value for kv in st.values}
-                self.levels.append(ord(st.level))
+                self.levels.append((stamp, ord(st.level), self.diag.get('state', '')))
+
+    def reported(self, first_ns: int, last_ns: int) -> bool:
+        """
+        Return True if a status from the first to the last sample's instant was WARN or ERROR.
+
+        The statuses before the first sample (WARN: waiting for it) and after the stream (WARN:
+        input stale once the rig has stopped) say nothing about the stream; a status within
+        ``_REPORT_AFTER_NS`` of the last sample still counts what happened before it.
+        """
+        return any(level >= 1 for stamp, level, state in self.levels
+                   if first_ns <= stamp <= last_ns + _REPORT_AFTER_NS and state != 'waiting')
 
     spin_until = Probe.wait_for
     close = Probe.close
@@ -222,7 +240,7 @@ def _hil_run(listener: _HilListener, env: dict, node_args: tuple, rig_args: tupl
         'least_us': d.get('sample_clock_least_delay_us', '-'),
         'late_med_us': float(np.median(late_us)) if late_us.size else math.nan,
         'late_max_us': float(np.max(np.abs(late_us))) if late_us.size else math.nan,
-        'reported': max(listener.levels, default=0) >= 1,
+        'reported': listener.reported(int(t_true[0]), int(t_true[-1])),
     }
 
 
@@ -291,8 +309,13 @@ def bench_hil(quick: bool, env: dict, choice: Optional[HilChoice] = None) -> Tab
                                         11 + rep) for rep in range(reps[kind])]
                     verdicts = [_hil_verdict(kind, r, timer)[0] for r in results]
                     worst = max(results, key=lambda r: (r['max'], r['p999']))
+                    missed = [r for r, ok in zip(results, verdicts) if not ok]
+                    met_text = f'{sum(verdicts)} of {len(verdicts)}'
+                    if missed and kind == 'gates':
+                        met_text += (f" ({sum(r['reported'] for r in missed)} of the "
+                                     f'{len(missed)} others reported)')
                     table.rows.append([
-                        label, load, f'{sum(verdicts)} of {len(verdicts)}',
+                        label, load, met_text,
                         f"{worst['max'] * 100:.2f} %", f"{worst['p999'] * 100:.2f} %",
                         f"{worst['strict_max'] * 100:.2f} %",
                         f"{max(r['ratio'] for r in results):.2f}",
@@ -331,8 +354,11 @@ def bench_hil(quick: bool, env: dict, choice: Optional[HilChoice] = None) -> Tab
          "transport delay taken off the receipts, from the node's diagnostics."),
         ('runs met: repetitions that meet the row: gates = max <= 5 %, p99.9 <= 2 %, the first '
          'force within one period + 20 ms of the first sample, >= 99 % of the ticks (timer) or '
-         'one force per accepted sample (input); reported = WARN/ERROR diagnostics and no force '
-         'beyond 1.05x the offline maximum.  The columns give the worst repetition.'),
+         'one force per accepted sample (input); reported = WARN/ERROR diagnostics during the '
+         'stream (from its first sample to 50 ms after its last: not the WARN of waiting for '
+         'the first sample, nor the input going stale after the rig stops) and no force '
+         'beyond 1.05x the offline maximum; in brackets, how many of the runs that miss the '
+         'gates were so reported.  The columns give the worst repetition.'),
         ("the oscillator row: the rig samples 1 % faster than it believes (its programme's time "
          'runs fast too); the header rows: its JointState header clock steps 1 s forward at 1 s, '
          'or runs 1 % fast.  A Float64 writer clock that steps or skews cannot be made with '
