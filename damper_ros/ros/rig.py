@@ -79,6 +79,9 @@ __all__ = ['RigNode', 'Schedule', 'main']
 
 #: The last stretch before a publication instant is spun, not slept (s).
 SPIN_S = 0.0003
+#: The first sampling instant lies this far after the start (s): the first sample, as every
+#: later one, is made before its instant and published at it, by the spin.
+START_S = 0.001
 
 
 class Schedule:
@@ -197,7 +200,7 @@ class RigNode(Node):
         what = ', '.join(dict.fromkeys(f'Case {c.number}' if hasattr(c, 'number') else c.title
                                        for c in self.cases))
         self.get_logger().info(f'publishing {what} at {self.rate:g} Hz for {self.duration:g} s')
-        mono0, wall0 = time.monotonic(), time.time_ns()
+        mono0, wall0 = time.monotonic() + START_S, time.time_ns() + round(START_S * 1e9)
         for t, t_pub in self.schedule.times():
             if t > self.duration or not self.running():
                 break
@@ -212,7 +215,7 @@ class RigNode(Node):
                 pass
             if self.schedule.irregular:  # sampled as it is published
                 stamp_ns = time.time_ns()
-                us = self._fill(msg, (stamp_ns - wall0) * 1e-9, stamp_ns - wall0, wall0)
+                us = self._fill(msg, max(0.0, (stamp_ns - wall0) * 1e-9), stamp_ns - wall0, wall0)
             try:
                 self.pub.publish(msg)
             except RCLError:
