@@ -48,9 +48,8 @@ per joint), for comparisons.
 It paces itself with a sleep loop (spinning the last 0.3 ms, so that a sample goes out
 within microseconds of its instant, as a hardware-clocked controller's does; each value and
 message is made before its instant, so that the instant is followed by the publish call
-alone) instead of an
-executor timer: a publisher needs no executor, and a 1 kHz rclpy timer costs a large share
-of a core.
+alone) instead of an executor timer: a publisher needs no executor, and a 1 kHz rclpy timer
+costs a large share of a core.
 """
 
 from __future__ import annotations
