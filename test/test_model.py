@@ -554,3 +554,31 @@ def test_force_follows_the_sign_of_the_last_step_while_held(step_s):
         if k != 7:
             assert np.max(F[on_step] * sign) > 1000.0  # the step's segment
         assert np.all(F[held] * sign > 1.0), (k, np.min(F[held] * sign))
+
+
+def test_a_restored_snapshot_steps_on_as_if_nothing_had_come_since():
+    """Damper and DamperBank: snapshot, step elsewhere, restore: the same doubles as before."""
+    from damper_ros.core.bank import DamperBank  # noqa: PLC0415
+
+    u = np.array([CASES[2].u_m(k * 1e-4) for k in range(2001)])
+    half, end = (u[:-1] + u[1:]) / 2, u[1:]
+    d = Damper(ModelParams())
+    bank = DamperBank([ModelParams(), ModelParams(rho=835.0)])
+    d.advance(half[:1000], end[:1000])
+    rows = lambda a: np.repeat(a[:, None], 2, axis=1)  # noqa: E731
+    bank.advance(rows(half[:1000]), rows(end[:1000]), np.zeros(2))
+    saved, saved_bank = d.snapshot(), bank.snapshot()
+    d.advance(half[1000:], end[1000:])
+    bank.advance(rows(half[1000:]), rows(end[1000:]), np.ones(2))
+    first = (d.force(0.3), d.ledger_u.residual, d.ledger_l.E, d.n, dict(d.proj_counts))
+    first_bank = (bank.force(np.full(2, 0.3)).copy(), bank.energies(), bank.batch.n)
+    d.advance(-half[:500], -end[:500])  # somewhere else altogether
+    bank.advance(-rows(half[:500]), -rows(end[:500]), np.zeros(2))
+    d.restore(saved)
+    bank.restore(saved_bank)
+    d.advance(half[1000:], end[1000:])
+    bank.advance(rows(half[1000:]), rows(end[1000:]), np.ones(2))
+    assert (d.force(0.3), d.ledger_u.residual, d.ledger_l.E, d.n, dict(d.proj_counts)) == first
+    np.testing.assert_array_equal(bank.force(np.full(2, 0.3)), first_bank[0])
+    np.testing.assert_array_equal(bank.energies(), first_bank[1])
+    assert bank.batch.n == first_bank[2] and first[0] != 0.0

@@ -115,8 +115,10 @@ def test_the_bank_equals_one_single_damper_stepper_per_joint(step_on, stamp):
         np.testing.assert_allclose([o.E_u[j] for o in outs[0]], [o.E_u for o in single],
                                    rtol=1e-12, atol=1e-12)
     c, cs = bank.counters, singles[0].counters
-    assert (c.reanchors, c.clock_jumps, c.dropped_steps) == (cs.reanchors, cs.clock_jumps,
-                                                             cs.dropped_steps)
+    assert (c.reanchors, c.rewinds, c.clock_jumps, c.dropped_steps) == (
+        cs.reanchors, cs.rewinds, cs.clock_jumps, cs.dropped_steps)
+    # timer mode on the samples' own times: the stalled writer's backlog is stepped
+    assert c.rewinds == (step_on == 'timer' and stamp == 'header')
     assert c.forces_clamped == sum(s.counters.forces_clamped for s in singles) > 0
     clamped = bank.joint_counts[JOINT_COUNTS.index('clamped')].tolist()
     assert clamped == [s.counters.forces_clamped for s in singles]

@@ -187,8 +187,10 @@ def test_a_header_writers_stall_backlog_is_stepped_at_its_stamps(step_on, rate):
     Its first samples are older than the stale bound on arrival.  Refused, they left 13 of
     301 samples at 100 Hz without a force (the DDS HIL row's miss).  A backlog continues the
     stream and catches up, so each is taken at its stamp: in input mode every force is the
-    offline model's at its sample's time; in timer mode the stall itself is unknown input
-    (held u_m, WARN stale), and no force leaves the offline range.
+    offline model's at its sample's time.  In timer mode the stall itself is unknown input
+    (held u_m, WARN stale) and no force leaves the offline range; the backlog is stepped from
+    the model before the stall, so every force on the samples (at most the latest sample's
+    time that had come), the stall's held ones aside, is the offline model's too.
     """
     pub = variant(BASE, rate=rate, duration=3.0, stall_every=2.0, stall=0.23, send_ns=100_000.0)
     for seed, run, owner in runs(pub, step_on, input_stamp='header',
@@ -197,6 +199,16 @@ def test_a_header_writers_stall_backlog_is_stepped_at_its_stamps(step_on, rate):
         j = judge(run, owner)
         assert c.rejected == 0 and c.accepted == len(owner.seq), c
         assert j.meets(0.001, 0.001) if step_on == 'input' else j.refused(), (seed, j)
+        if step_on == 'timer':
+            assert c.rewinds == 1, c
+            order = np.argsort(owner.receipt_ns, kind='stable')
+            came = np.maximum.accumulate(owner.true_ns[order])  # the latest sample by then
+            held = [o for o in run.outputs if o[0] > came[max(0, np.searchsorted(
+                owner.receipt_ns[order], o[2], side='right') - 1)]]
+            on = [o for o in run.outputs if o not in held]
+            part = pubs.NodeRun(on, run.stepper, run.health, run.first_receipt)
+            assert any(o[2] < owner.receipt_ns.max() for o in held)  # the stall's
+            assert judge(part, owner).meets(0.001, 0.001), (seed, judge(part, owner))
 
 
 def test_a_wandering_phase_is_timed_by_its_stamps_and_reported():

@@ -384,26 +384,26 @@ def test_sample_knots_hold_when_stale_and_resume_without_impulse():
     assert abs(out.F - F_rest) < 1.0  # a translation, not a 20 mm step in 1 ms
 
 
-def test_a_backlog_from_the_models_past_after_a_stall_is_a_translation_not_a_spike():
+@pytest.mark.parametrize('per_tick', [10, 400], ids=['ten a tick', 'all at once'])
+def test_a_stalled_writers_backlog_is_stepped_from_the_model_before_the_stall(per_tick):
     """
-    A rig stalls beyond the stale bound, then sends its backlog ten samples a tick.
+    A rig stalls 300 ms (beyond the stale bound), then sends its backlog.
 
-    Its first samples are older than the stale bound when they come: the input stays stale
-    while they change the held value, and the backlog passes the model's time later.  Each
-    change is a translation (counted with the re-anchors); joined by a segment, one is the
-    motion of the stall within a tick (forces of hundreds of times the model's).  The model
-    never moves faster than the signal; it resumes from the held state at the signal's
-    velocity, a start transient of its own (above the uninterrupted run's largest force,
-    within half of it again).
+    Its first samples are older than the stale bound when they come, so the input stays
+    stale (u_m held, WARN) until one is fresh.  Then the model returns to its state when
+    the input went stale and steps through the backlog at the samples' times: every force
+    after that is the uninterrupted run's at its model time (a translation of the held
+    model went on with the held stretch's relaxed sub-pistons: forces 20-45 % of the
+    offline max|F| off for tens of ms).  The model never moves faster than the signal.
     """
     st = LiveStepper(ModelParams(), NodeSettings(input_timeout=0.05), knots='sample')
     n, stall = 700, 300
     u = case_samples(2, n)
     ref = run_samples(ModelParams(), np.arange(n) * 1e-3, np.array(u))
-    F, v = [], []
+    outs, v = [], []
 
     def tick(now):
-        F.extend(o.F for o in st.on_tick(now))
+        outs.extend((o.t_ns, o.F, st.counters.rewinds) for o in st.on_tick(now))
         v.append(abs(st.v_m))
 
     for k in range(100):
@@ -415,16 +415,36 @@ def test_a_backlog_from_the_models_past_after_a_stall_is_a_translation_not_a_spi
         tick(now)
     assert st.stale
     k = 100
-    while k < n:  # its backlog, ten samples a tick, until it has caught up
-        for _ in range(10):
+    while k < n:  # its backlog, per_tick samples a tick, until it has caught up
+        for _ in range(per_tick):
             if k < n and T0 + k * MS <= now:
                 st.on_sample(T0 + k * MS, u[k])
                 k += 1
         now += MS
         tick(now)
-    assert not st.stale and st.counters.reanchors >= 2
+    assert not st.stale and st.counters.rewinds == 1
     assert max(v) <= 1.01 * np.abs(np.diff(u)).max() / 1e-3
-    assert max(map(abs, F)) <= 1.5 * np.abs(ref['F_d']).max()
+    t, F = np.array([(o[0], o[1]) for o in outs if o[2]]).T
+    err = force_error(ref['t'], ref['F_d'], (t - T0) * 1e-9, F, 1e-4)
+    assert len(t) > 200 and err.max() <= 1e-9 * np.abs(ref['F_d']).max()
+
+
+def test_a_backlog_with_a_gap_beyond_the_stale_bound_is_bridged_by_a_translation():
+    """The writer paused (a gap in its samples' own times): nothing knows that motion."""
+    st = LiveStepper(ModelParams(), NodeSettings(input_timeout=0.05), knots='sample')
+    u = case_samples(2, 700)
+    for k in range(100):
+        st.on_sample(T0 + k * MS, u[k])
+        st.on_tick(T0 + k * MS + 200_000)
+    now = T0 + 99 * MS + 200_000
+    for _ in range(300):
+        now += MS
+        st.on_tick(now)
+    for k in range(200, 400):  # the samples from 100 to 199 never come: a 100 ms gap
+        st.on_sample(T0 + k * MS, u[k])
+    out, = st.on_tick(now + MS)
+    assert st.counters.rewinds == 0 and st.counters.reanchors >= 1 and not st.stale
+    assert math.isfinite(out.F)
 
 
 @pytest.mark.parametrize('capture', [

@@ -192,6 +192,20 @@ class DamperBank:
         self._rebase()
         self._forced = None
 
+    def snapshot(self) -> tuple:
+        """Return every damper's whole state (rows, counts, steps, E0) for :meth:`restore`."""
+        b = self.batch
+        return b._state.copy(), b._counts.copy(), b.n, b.E0_u.copy(), b.E0_l.copy()
+
+    def restore(self, state: tuple) -> None:
+        """Return to a :meth:`snapshot` (the rows are copied in place: the views stay)."""
+        b = self.batch
+        rows, counts, b.n, E0_u, E0_l = state
+        b._state[:] = rows
+        b._counts[:] = counts
+        b.E0_u, b.E0_l = E0_u.copy(), E0_l.copy()
+        self._forced = None
+
     def _rebase(self, j: Optional[int] = None) -> None:
         """Set the ledgers' E0 to the energy now (after a translation or a reset), J."""
         E_u, E_l = self.energies()

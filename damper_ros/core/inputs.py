@@ -17,6 +17,7 @@
 
 from __future__ import annotations
 
+import copy
 from typing import Optional
 
 from .backend import Backend, get_backend
@@ -57,6 +58,12 @@ class PiecewiseLinearInput:
         if len(self._t) > self._keep:
             del self._t[0]
             del self._u[0]
+
+    def copy(self) -> 'PiecewiseLinearInput':
+        """Return an independent line with the same knots (and the same kernel)."""
+        other = copy.copy(self)
+        other._t, other._u = list(self._t), list(self._u)
+        return other
 
     def trim(self, t_ns: int) -> None:
         """Forget the samples that no query at a time ``> t_ns`` needs (keeps at least two)."""

@@ -35,6 +35,7 @@ of the velocities, as (2.9) is printed (a resistance: positive while extending).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 import math
 from typing import NamedTuple, Optional, Sequence
@@ -398,6 +399,20 @@ class Damper:
         self.U_u += delta
         self.U_l += delta
         self._rebase_ledgers()
+        self._update_main()
+
+    def snapshot(self) -> tuple:
+        """Return to a :meth:`snapshot`: the model steps on as if nothing had come since."""
+        return (self.n, self.u_m, self.U_u, self.V_u, self.U_l, self.V_l,
+                dataclasses.replace(self.ledger_u), dataclasses.replace(self.ledger_l),
+                dict(self.proj_counts), self.lock_steps)
+
+    def restore(self, state: tuple) -> None:
+        """Return to a :meth:`snapshot`: the model then steps on as if nothing had come since."""
+        (self.n, self.u_m, self.U_u, self.V_u, self.U_l, self.V_l, lu, ll, pc,
+         self.lock_steps) = state
+        self.ledger_u, self.ledger_l = dataclasses.replace(lu), dataclasses.replace(ll)
+        self.proj_counts = dict(pc)
         self._update_main()
 
     def _rebase_ledgers(self) -> None:

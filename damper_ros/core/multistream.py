@@ -230,6 +230,7 @@ class MultiStepper(LiveStepper):
                 f'when the rod is still and the force within {RESET_FORCE_STEP_N:g} N of the '
                 "reset state's")
         self.damper.reset_one(j, u)
+        self._checkpoint = None  # a state from before the reset
         p = self.params[j]
         message = (f"reset '{joint}': sub-pistons to their initial values (u_u0 = {p.u_u0!r} m, "
                    f'v_u0 = {p.v_u0!r} m/s, u_l0 = {p.u_l0!r} m, v_l0 = {p.v_l0!r} m/s) relative '

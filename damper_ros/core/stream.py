@@ -91,6 +91,13 @@ TICK_CATCHUP = 10
 RESET_FORCE_STEP_N = 1.0
 #: How often a continuing stale input is logged again, ns.
 STALE_LOG_NS = 5_000_000_000
+#: Timer mode: the longest stall whose backlog is stepped from the model as it was when the
+#: input went stale (:meth:`LiveStepper._rewind`), ns.  Its steps are taken in one tick:
+#: 2 s at dt = 0.1 ms is 20,000 steps, about 7 ms of the compiled kernel (0.32 us a step);
+#: a longer stall is bridged by a translation, as a gap without a backlog is.
+REWIND_SPAN_NS = 2_000_000_000
+#: ... and the most samples that backlog keeps (2 s at 10 kHz): the memory bound.
+REWIND_SAMPLES = 20_000
 #: Diagnostic levels, as diagnostic_msgs/DiagnosticStatus numbers them.
 OK, WARN, ERROR = 0, 1, 2
 
@@ -154,6 +161,7 @@ class StreamCounters:
     steps: int = 0
     dropped_steps: int = 0
     reanchors: int = 0
+    rewinds: int = 0
     clock_jumps: int = 0
     model_faults: int = 0
     forces_clamped: int = 0
@@ -198,6 +206,51 @@ def advance_along(
     """
     rep = d.advance(*track.half_end(model_ns, dt_ns, n))
     return rep, track.slope(model_ns + n * dt_ns)
+
+
+class _Checkpoint:
+    """
+    Timer mode: the model as the input went stale, and the samples timed after it since.
+
+    A stalled writer's backlog (its samples sent late, each timed at its own instant) is
+    the input of the stale stretch: :meth:`LiveStepper._rewind` steps the model through it
+    from this state.  ``full`` once the backlog outgrows ``REWIND_SPAN_NS`` or
+    ``REWIND_SAMPLES`` (it is then dropped: the translation bridges the stall).
+    """
+
+    __slots__ = ('model_ns', 'v_m', 'state', 'track', 'samples', 'full')
+
+    def __init__(self, model_ns: int, v_m, state: tuple, track: PiecewiseLinearInput) -> None:
+        self.model_ns, self.v_m, self.state, self.track = model_ns, v_m, state, track
+        self.samples: list[tuple[int, object]] = []
+        self.full = False
+
+    def add(self, t_ns: int, u) -> None:
+        """Keep a sample of the backlog (from the state's time on), within the bounds."""
+        if self.full or t_ns <= self.track.last[0]:
+            return
+        if (t_ns - self.model_ns > REWIND_SPAN_NS
+                or len(self.samples) >= REWIND_SAMPLES):
+            self.full, self.samples = True, []
+            return
+        self.samples.append((t_ns, u))
+
+    def shift(self, shift_ns: int) -> None:
+        """Relabel every time it holds by ``shift_ns``, as :meth:`LiveStepper.shift_time`."""
+        self.model_ns += shift_ns
+        self.track.shift(shift_ns)
+        self.samples = [(t + shift_ns, u) for t, u in self.samples]
+
+    def continuous(self, max_gap_ns: float) -> bool:
+        """Return True if the backlog holds the stretch: no gap above ``max_gap_ns``."""
+        if self.full or not self.samples:
+            return False
+        prev = self.track.last[0]
+        for t, _ in self.samples:
+            if t - prev > max_gap_ns:
+                return False
+            prev = t
+        return True
 
 
 class _Rules(NamedTuple):
@@ -261,6 +314,8 @@ class LiveStepper:
         # timer mode: the latest sample timed in the model's past (a backlog after a stale
         # gap), which the line's end joins (see _accept)
         self._behind: Optional[tuple[int, float]] = None
+        # timer mode, samples' own times: the model when the input went stale (see _rewind)
+        self._checkpoint: Optional[_Checkpoint] = None
         self.substeps_last = 0
         self._accepted_at_tick = 0
         self._stale_logged_ns: Optional[int] = None
@@ -362,6 +417,7 @@ class LiveStepper:
 
     def _apply_pending(self) -> None:
         if self._pending is not None:
+            self._checkpoint = None  # a state of the old parameters
             self.damper.set_params(self._pending)
             self.params, self._pending = self._pending, None
 
@@ -465,6 +521,8 @@ class LiveStepper:
             return
         self.model_ns += shift_ns
         self._track.shift(shift_ns)
+        if self._checkpoint is not None:
+            self._checkpoint.shift(shift_ns)
         if self.latest is not None:
             self.latest = (self.latest[0] + shift_ns, self.latest[1])
         self.counters.time_shifts += 1
@@ -579,6 +637,8 @@ class LiveStepper:
             return Verdict.ACCEPTED, self._step_on_input(t_ns, u, previous)
         if self.sample_knots and not self.anchored:
             self._anchor(t_ns, u)  # at the first sample: the samples after it are knots
+        elif self.sample_knots and self.stale and self._checkpoint is not None:
+            self._checkpoint.add(t_ns, u)  # a stalled writer's backlog (see _rewind)
         elif self.sample_knots and not self.stale and not self._reset_requested:
             if t_ns > self._track.last[0]:
                 if self._behind is not None:
@@ -663,8 +723,11 @@ class LiveStepper:
             self._anchor_published = True
         stale = now_ns - self._fresh_ns(t_sample) > self.stale_ns
         if stale:
+            if not self.stale and self.anchored and self.sample_knots:
+                self._checkpoint = _Checkpoint(self.model_ns, self.v_m, self.damper.snapshot(),
+                                               self._track.copy())
             self._log_stale(now_ns, t_sample, u)
-        elif self.stale and self.anchored:
+        elif self.stale and self.anchored and not self._rewind():
             # the model stepped on with u_m held; the line restarts where the model is
             self._reanchor(u, at_ns=max(self.model_ns, t_sample) if self.sample_knots else None)
         self.stale = stale
@@ -746,6 +809,35 @@ class LiveStepper:
         self.stale = False
         return self._output()
 
+    def _rewind(self) -> bool:
+        """
+        Step a stalled writer's backlog from the model as it was when the input went stale.
+
+        The held stretch's forces are out (WARN, stale); the samples that come after it,
+        each timed at its own instant, are the input of that stretch.  So the model returns
+        to its state when the input went stale and steps through them to the latest (one
+        call, at most ``REWIND_SPAN_NS`` of steps): from here on each force is the model's
+        on the true samples, where a translation of the held model would carry the held
+        stretch's state on (sub-pistons relaxed while the rod moved: forces off the model's
+        for tens of ms).  The next output's model time is the latest sample's, which can lie
+        before the last held output's.  Return False (nothing done) without such a backlog:
+        none came, it outgrew its bounds, or it has a gap beyond the stale bound (the writer
+        paused, and nothing knows the pause's motion).
+        """
+        cp, self._checkpoint = self._checkpoint, None
+        if cp is None or not cp.continuous(self.stale_ns):
+            return False
+        self.damper.restore(cp.state)
+        self.model_ns, self.v_m, self._track, self._behind = cp.model_ns, cp.v_m, cp.track, None
+        for t_ns, u in cp.samples:
+            self._track.push(t_ns, u)
+        span_ns = cp.samples[-1][0] - cp.model_ns
+        self._step(span_ns // self._dt_ns)
+        self.counters.rewinds += 1
+        self._log(OK, f'input resumed: the {len(cp.samples)} samples a stalled writer sent '
+                      f'after {span_ns * 1e-9:.3g} s stepped from the model before the stall')
+        return True
+
     def _log_stale(self, now_ns: int, t_sample: int, u: float) -> None:
         if (
             self.stale
@@ -765,7 +857,7 @@ class LiveStepper:
         self.damper.reset(u)
         self._track = self._new_track()
         self._track.push(now_ns, u)
-        self._behind = None
+        self._behind = self._checkpoint = None
         self.model_ns = now_ns
         self.v_m = 0.0
         self.anchored = True
@@ -841,20 +933,24 @@ class LiveStepper:
                 c.dropped_steps += skip
                 behind = cap
         n = int(max(0, min(behind, cap)))  # 0 when the target is less than one dt ahead
-        if n:
-            if self._trace is None:
-                self.v_m = self._advance(n)
-                self.model_ns += n * dt_ns
-            else:
-                for _ in range(n):
-                    rep, self.v_m = advance_along(
-                        self.damper, self._track, self.model_ns, 1, dt_ns
-                    )
-                    self.model_ns += dt_ns
-                    self._trace(self.model_ns, self.v_m, rep)
-            self._track.trim(self.model_ns)
+        self._step(n)
         self.substeps_last = n
-        c.steps += n
+
+    def _step(self, n: int) -> None:
+        """Step ``n`` times along the line from the model's time (``trace`` after each)."""
+        if n <= 0:
+            return
+        dt_ns = self._dt_ns
+        if self._trace is None:
+            self.v_m = self._advance(n)
+            self.model_ns += n * dt_ns
+        else:
+            for _ in range(n):
+                rep, self.v_m = advance_along(self.damper, self._track, self.model_ns, 1, dt_ns)
+                self.model_ns += dt_ns
+                self._trace(self.model_ns, self.v_m, rep)
+        self._track.trim(self.model_ns)
+        self.counters.steps += n
 
     def _output(self) -> Optional[Output]:
         F, E_u, E_l = self._evaluate()

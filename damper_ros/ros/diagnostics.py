@@ -101,6 +101,7 @@ def build_status(
         'ticks_without_sample': str(s.ticks_without_sample),
         'ticks_with_several_samples': str(s.ticks_with_several),
         'reanchors': str(s.reanchors),
+        'rewinds': str(s.rewinds),
         'clock_jumps': str(s.clock_jumps),
         'model_faults': str(s.model_faults),
         'forces_clamped': str(s.forces_clamped),
