@@ -402,7 +402,7 @@ class Damper:
         self._update_main()
 
     def snapshot(self) -> tuple:
-        """Return to a :meth:`snapshot`: the model steps on as if nothing had come since."""
+        """Return the state for :meth:`restore`: sub-pistons, u_m, steps, ledgers, counts."""
         return (self.n, self.u_m, self.U_u, self.V_u, self.U_l, self.V_l,
                 dataclasses.replace(self.ledger_u), dataclasses.replace(self.ledger_l),
                 dict(self.proj_counts), self.lock_steps)
