@@ -55,6 +55,7 @@ class Publisher:
     late_max_ns: float = 2_000_000.0
     stall_every: float = 0.0  # it stalls for ``stall`` every this often, then sends the backlog
     stall: float = 0.0
+    start_stall: float = 0.0  # it stalls this long after its first sample, then catches up
     load: tuple = ()  # (start, length, lag_ns): a loaded stretch, its samples up to lag_ns late
     hiccups: tuple = ()  # (per second, longest s): the rig is descheduled, then sends its backlog
     loss: float = 0.0  # share of the samples lost in transport
@@ -132,6 +133,9 @@ def publish(pub: Publisher, seed: int = 0, writer: int = 0) -> Messages:
             end = a + rng.uniform(0, longest)
             inside = (rel >= a) & (rel < end)
             sent[inside] = np.maximum(sent[inside], (pub.start + end) * 1e9)
+    if pub.start_stall:
+        inside = (rel > 0) & (rel <= pub.start_stall)
+        sent[inside] = np.maximum(sent[inside], (pub.start + pub.start_stall) * 1e9)
     if pub.load:
         a, length, lag = pub.load
         inside = (rel >= a) & (rel < a + length)

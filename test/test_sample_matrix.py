@@ -68,6 +68,10 @@ GATES = {
     '10 Hz': variant(BASE, rate=10.0, duration=5.0),
     'the first 8 samples received at once': variant(BASE, burst=(0.0, 8)),
     '20 samples received at once after a stall of the reader': variant(BASE, burst=(0.7, 20)),
+    # as captured over DDS: its first sample too comes after the stall, then the run 15 us a
+    # sample (the young line from the first sample to the run put them 5.7 ms apart)
+    'the rig stalls 85 ms after its first sample, then catches up': variant(
+        BASE, start_stall=0.085, send_ns=15_000.0, burst=(0.0, 2)),
 }
 
 REPORTED = {

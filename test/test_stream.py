@@ -573,6 +573,28 @@ def test_a_captured_late_sample_at_100_hz_is_placed_on_the_young_line(poll_ms):
     assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, err.max()
 
 
+@pytest.mark.parametrize('poll_ms', [1, 10])
+def test_a_captured_rig_stalled_after_its_first_sample_is_timed_at_its_instants(poll_ms):
+    """
+    A stream captured over DDS (the HIL oscillator row, 1 kHz, quiet): the rig stalls at once.
+
+    Its first sample is stamped at its instant and received 85 ms later; the rig then sends
+    the samples of the stall, 11-70 us apart, and catches up.  The young clock's line from
+    the first sample to the 16th had a period of 5.7 ms; the 17th, before it, re-started
+    the clock inside the run, whose line put samples taken 1 ms apart microseconds apart:
+    forces of 45 times the offline max|F|.  The young clock waits while its newest samples
+    come faster than a tenth of its line's period, and locks where the rig has caught up:
+    every sample within a model step of its instant, every force within the HIL gates.
+    """
+    d, st, logs, t, F, err = _replay_input_capture('quiet_stall_after_first', poll_ms)
+    assert st.counters.accepted == len(d['seq']) and st.counters.published == len(d['seq'])
+    assert d['receipt_ns'][0] - d['source_ns'][0] > 80 * MS  # the capture is what it says
+    assert not any('re-synchronised' in m for _, m in logs), logs
+    # each model time within a step of its sample's placement, which is within a step of it
+    assert np.abs(t - d['true_ns']).max() < 2 * ModelParams().dt_ns
+    assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, err.max()
+
+
 def _replay_input_capture(capture, poll_ms):
     """
     Replay a stream captured over DDS through an input-mode stepper, polled every poll_ms.

@@ -88,6 +88,16 @@ LATE_SHARE = 0.5
 #: percentile), which a line through fewer puts tens of microseconds late.
 FIRST_SAMPLES = 16
 FIRST_NS = 20_000_000
+#: ... and while its newest samples come closer than this share of its line's period (the
+#: median of their last three spacings), up to the stale bound: they are a catch-up run.  A
+#: rig stalled after its first sample sends the samples of the stall tens of microseconds
+#: apart (a fortieth of a period at 1 kHz); the line from the first sample to the run's
+#: newest has a period several times the true one (measured over DDS: 5.7 ms at 1 kHz, the
+#: run's samples placed up to 84 ms from their instants), and the run's end, where the rig
+#: has caught up, is where the true period shows.  A regular writer's spacing is its period
+#: within its jitter, one late sample moves two spacings, one each way (the median of three
+#: keeps the period), and a wandering phase's spacings stay above a third of its period.
+CATCH_UP_SPACING = 0.1
 #: ... but never with fewer than this: the hull's edge under the mean of four points joins
 #: the two inner ones, so one late sample at either end cannot tilt the line (of three,
 #: a late newest one does).
@@ -1031,8 +1041,10 @@ class ClockTiming(_StateMachine):
         period (:data:`MIN_PERIOD_NS`) for the stale bound are no clock's (SOURCE).
         """
         self._add(seq, receipt, sent)
-        young = (self.recv.hull.points < FIRST_SAMPLES
-                 and receipt - self._first_receipt < FIRST_NS)
+        young = ((self.recv.hull.points < FIRST_SAMPLES
+                  and receipt - self._first_receipt < FIRST_NS)
+                 or (receipt - self._first_receipt <= stale_ns
+                     and not self._periodless() and self._catching_up(seq, sent)))
         if self.recv.hull.points < FIRST_LEAST or self._periodless() or young:
             self.held.append(_Held(seq, receipt, source, sent, 0, payload))
             if self._periodless() and receipt - self.held[0].receipt > stale_ns:
@@ -1060,6 +1072,14 @@ class ClockTiming(_StateMachine):
             return self._release(payload, seq, receipt, source, releases)
         finally:
             self._releasing_young = False
+
+    def _catching_up(self, seq: int, sent: int) -> bool:
+        """Return True if the newest young samples come faster than the line (CATCH_UP_SPACING)."""
+        points = [(h.seq, h.sent) for h in self.held[-3:]] + [(seq, sent)]
+        if len(points) < 4:
+            return False
+        spacings = sorted((b[1] - a[1]) / (b[0] - a[0]) for a, b in zip(points, points[1:]))
+        return spacings[1] < CATCH_UP_SPACING * self._writer().period
 
     def _mostly_on_line(self, writer: _Clock, seq: int, sent: int) -> bool:
         """Return True if half the young samples lie within BEND_SHARE of the writer's line."""
