@@ -43,9 +43,13 @@ _FLOAT64 = {CDR_LE: struct.Struct('<4xd'), CDR_BE: struct.Struct('>4xd')}
 FLOAT64_SIZE = 12
 
 
+#: A serialized little-endian std_msgs/Float64 in one pack: the header, then ``data``.
+_FLOAT64_LE = struct.Struct('<4sd')
+
+
 def float64_bytes(value: float) -> bytes:
     """Return std_msgs/Float64 ``data = value`` serialized, byte for byte as rclpy does."""
-    return ENCAPSULATION_LE + F64.pack(value)
+    return _FLOAT64_LE.pack(ENCAPSULATION_LE, value)
 
 
 def float64_value(raw: bytes) -> float:

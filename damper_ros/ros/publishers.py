@@ -20,7 +20,8 @@ One damper: ``force`` (F_d of (2.9), N), ``energy/upper`` and ``energy/lower`` (
 J, with every ``energy_every``-th force), and when set the WrenchStamped on ``wrench_topic``
 and the effort command on ``effort_topic`` (both -F_d, the force on the rod).  N dampers:
 the same three per joint under ``<joint>/``, ``<joint>/wrench`` when ``wrench_topic`` is set,
-and one effort command of N entries in ``joint_names`` order.  What each carries is
+and one effort command of N entries in ``joint_names`` order; each tick publishes every
+joint's force first, then the energies, then the wrenches and the effort.  What each carries is
 :func:`damper_ros.core.outputs.frame`'s rule.
 
 The Float64 topics (three per damper and tick) are published as their serialized bytes
@@ -131,6 +132,11 @@ class JointOutputs:
                        if settings.effort_topic else None)
         self._effort = Float64MultiArray(data=[0.0] * len(joints))
         self.energy_every = settings.energy_every
+        # every joint's force first, then the energies: the rig's inputs go out first
+        self._forces = tuple(j._raw[0] for j in self.joints)
+        self._upper = tuple(j._raw[1] for j in self.joints)
+        self._lower = tuple(j._raw[2] for j in self.joints)
+        self._wrenches = tuple(j.wrench for j in self.joints if j.wrench is not None)
 
     @property
     def publishers(self) -> list:
@@ -140,11 +146,20 @@ class JointOutputs:
 
     def publish(self, out: Output, published: int) -> None:
         """Publish output ``out`` (arrays in joint order), the ``published``-th (from 1)."""
-        energies = energies_due(published, self.energy_every)
-        sec, nanosec = stamp_of(out.t_ns)
+        for pub, F in zip(self._forces, out.F):
+            pub(float64_bytes(F))
+        if energies_due(published, self.energy_every):
+            for pub, E in zip(self._upper, out.E_u):
+                pub(float64_bytes(E))
+            for pub, E in zip(self._lower, out.E_l):
+                pub(float64_bytes(E))
+        if not (self._wrenches or self.effort is not None):
+            return
         rods = [-F for F in out.F]
-        for j, joint in enumerate(self.joints):
-            joint._send(out.F[j], out.E_u[j], out.E_l[j], energies, rods[j], sec, nanosec)
+        if self._wrenches:
+            sec, nanosec = stamp_of(out.t_ns)
+            for wrench, rod in zip(self._wrenches, rods):
+                wrench.publish(rod, sec, nanosec)
         if self.effort is not None:
             self._effort.data = rods
             self.effort.publish(self._effort)
