@@ -108,6 +108,12 @@ _HIL_ROWS = (
      'gates'),
     ('clock, input, 100 Hz', ('input_stamp:=clock', 'step_on:=input'), ('--rate', '100'),
      'gates'),
+    # the same rig under SCHED_FIFO, as a HIL controller runs: beside a busy core one at the
+    # normal policy wakes late, and its samples are stamped late (the young clock's line
+    # through its first four or five samples then places a sample more than a model step
+    # late, where Case 2's force jumps by a fifth of its maximum at every 100 Hz sample)
+    ('clock, timer, 100 Hz, the rig at real-time priority',
+     ('input_stamp:=clock', 'step_on:=timer'), ('--rate', '100', '--priority', '50'), 'gates'),
     ('header (JointState), input, 100 Hz', ('input_type:=joint_state', 'step_on:=input'),
      ('--type', 'joint_state', '--rate', '100'), 'gates'),
     # the rig stalls beyond the stale bound and sends its backlog: every sample a force at

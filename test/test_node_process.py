@@ -329,6 +329,19 @@ def test_the_rig_stops_on_sigint_without_a_rosout_error(domain_id):
     assert 'Failed to publish log message' not in err and 'stopped:' in err, err
 
 
+def test_the_rig_runs_real_time_or_says_in_one_line_why_not():
+    """``--priority``: SCHED_FIFO for the rig and the DDS threads it starts, or one line."""
+    code = ('import os; from damper_ros.ros.rig import real_time; r = real_time(10); '
+            'print(r or os.sched_getscheduler(0) == os.SCHED_FIFO)')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True, timeout=60).stdout.strip()
+    assert out == 'True' or ('going on at normal priority' in out and '\n' not in out), out
+    bad = subprocess.run([sys.executable, '-m', 'damper_ros.ros.rig', '--priority', '100'],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and 'expected a priority 0-99' in bad.stderr, bad.stderr
+    assert 'Traceback' not in bad.stderr
+
+
 def _lifecycle(peer, transition):
     """Call /damper_node/change_state over DDS (as ``ros2 lifecycle set`` does); its success."""
     from lifecycle_msgs.msg import Transition  # noqa: PLC0415

@@ -45,6 +45,11 @@ case times its own scale (one case or scale: the same for all).  ``--record FILE
 the sampling instants (ns, system clock) and values (m) it published, as CSV (a column
 per joint), for comparisons.
 
+``--priority 50`` runs it under the real-time policy SCHED_FIFO at that priority, as a HIL
+controller runs (root or CAP_SYS_NICE; refused, it says so in one line and goes on at normal
+priority): beside a busy core, a rig at normal priority wakes up to milliseconds late, and
+a sample published that late is stamped that late.
+
 It paces itself with a sleep loop (spinning the last 0.3 ms, so that a sample goes out
 within microseconds of its instant, as a hardware-clocked controller's does; each value and
 message is made before its instant, so that the instant is followed by the publish call
@@ -56,6 +61,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import random
 import sys
 import time
@@ -267,6 +273,32 @@ def _pair(text: str) -> tuple[float, float]:
     return a, b
 
 
+def _priority(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 99:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected a priority 0-99 (0: off)')
+    return value
+
+
+def real_time(priority: int) -> Optional[str]:
+    """
+    Run this thread, and the threads it starts, under SCHED_FIFO at ``priority`` (0: leave).
+
+    Return None, or the one-line reason it was refused.
+    """
+    if not priority:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return (f'--priority {priority}: {exc.strerror or exc} (needs root or CAP_SYS_NICE); '
+                'going on at normal priority')
+    return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the command line of ``damper_rig`` (its ``--help``)."""
     ap = argparse.ArgumentParser(prog='damper_rig', description=summary(__doc__),
@@ -311,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--header-skew', type=float, default=0.0, metavar='SHARE',
                     help='its header clock runs this much fast: 0.01 is 1 %% '
                     '(default %(default)s)')
+    ap.add_argument('--priority', type=_priority, default=0, metavar='N',
+                    help='run under SCHED_FIFO at this priority, 1-99 (default 0: the normal '
+                    'policy)')
     ap.add_argument('--record', default=None, metavar='FILE',
                     help='write the published (sampling instant ns, u_m m) as CSV '
                     '(default: none)')
@@ -340,6 +375,9 @@ def main(args: Optional[list[str]] = None) -> int:
     # our handler, not rclpy's: rclpy's shuts the context down at once, and a log line being
     # written at that moment fails to reach /rosout ("publisher's context is invalid")
     stop = StopRequest()
+    refused = real_time(opts.priority)  # before rclpy starts the DDS threads: they inherit it
+    if refused:
+        print(f'damper_rig: {refused}', file=sys.stderr)
     rclpy.init(args=['damper_rig', *argv], signal_handler_options=SignalHandlerOptions.NO)
     node = None
     done = False
