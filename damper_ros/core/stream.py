@@ -241,17 +241,6 @@ class _Checkpoint:
         self.track.shift(shift_ns)
         self.samples = [(t + shift_ns, u) for t, u in self.samples]
 
-    def continuous(self, max_gap_ns: float) -> bool:
-        """Return True if the backlog holds the stretch: no gap above ``max_gap_ns``."""
-        if self.full or not self.samples:
-            return False
-        prev = self.track.last[0]
-        for t, _ in self.samples:
-            if t - prev > max_gap_ns:
-                return False
-            prev = t
-        return True
-
 
 class _Rules(NamedTuple):
     """The settings as the hot path uses them, derived once per change."""
@@ -825,13 +814,16 @@ class LiveStepper:
         paused, and nothing knows the pause's motion).
         """
         cp, self._checkpoint = self._checkpoint, None
-        if cp is None or not cp.continuous(self.stale_ns):
+        if cp is None or cp.full or not cp.samples:
+            return False
+        line, t_end = cp.track, cp.samples[-1][0]
+        for t_ns, u in cp.samples:
+            line.push(t_ns, u)
+        if not line.covers(cp.model_ns, t_end, self.stale_ns):
             return False
         self.damper.restore(cp.state)
-        self.model_ns, self.v_m, self._track, self._behind = cp.model_ns, cp.v_m, cp.track, None
-        for t_ns, u in cp.samples:
-            self._track.push(t_ns, u)
-        span_ns = cp.samples[-1][0] - cp.model_ns
+        self.model_ns, self.v_m, self._track, self._behind = cp.model_ns, cp.v_m, line, None
+        span_ns = t_end - cp.model_ns
         self._step(span_ns // self._dt_ns)
         self.counters.rewinds += 1
         self._log(OK, f'input resumed: the {len(cp.samples)} samples a stalled writer sent '
