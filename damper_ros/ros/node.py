@@ -253,10 +253,11 @@ class DamperNode(Node):
         now = self.now_ns()
         for out in self.stepper.poll(now):
             self._publish(out)
-        if self.schedule.due(now):
-            self._publish_diagnostics()
         for out in self.stepper.on_tick(now):
             self._publish(out)
+        # after the tick's forces: the status (about a millisecond to build) never delays one
+        if self.schedule.due(now):
+            self._publish_diagnostics()
 
     def _publish(self, out: Output) -> None:
         self.outputs.publish(out, self.stepper.counters.published)
