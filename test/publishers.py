@@ -180,21 +180,27 @@ def publish(pub: Publisher, seed: int = 0, writer: int = 0) -> Messages:
 #: of each late sample among the first 16, ns (the rest go out 2 us after their instant).
 LOADED_START_NS = {2: 1_601_928, 3: 1_075_461, 7: 845_868, 12: 432_384, 13: 1_524_455,
                    15: 1_582_182, 16: 903_526}
+#: ... and one whose late runs go on to the 24th sample: from the 12th on every sample is
+#: late (a late run, then the catch-up burst behind it), so the young clock's last half is.
+LOADED_START_LONG_NS = {**LOADED_START_NS, 17: 1_683_459, 18: 1_425_113, 20: 969_246,
+                        21: 539_039, 22: 713_757, 23: 640_151, 24: 1_457_975}
 
 
-def loaded_start(n: int = 400) -> Messages:
+def loaded_start(n: int = 400, late_ns: Optional[dict] = None) -> Messages:
     """
-    Return a 1 kHz rig on its clock whose first 16 samples go out in late runs and bursts.
+    Return a 1 kHz rig on its clock whose first samples go out in late runs and bursts.
 
-    Each sample is published at its instant plus 2 us, the late ones (``LOADED_START_NS``)
-    later still, and never within 20 us of the one before: the samples behind a late one go
-    out in a catch-up burst.  Received 40 us after each publish; Case 2's displacements.
+    Each sample is published at its instant plus 2 us, the late ones (``late_ns``, default
+    ``LOADED_START_NS``) later still, and never within 20 us of the one before: the samples
+    behind a late one go out in a catch-up burst.  Received 40 us after each publish; Case
+    2's displacements.
     """
+    late_ns = LOADED_START_NS if late_ns is None else late_ns
     ks = np.arange(1, n + 1)
     true = T0 + (ks - 1) * 1_000_000
     sent, prev = np.empty(n, dtype=np.int64), 0
     for i, k in enumerate(ks):
-        prev = max(int(true[i]) + 2_000 + LOADED_START_NS.get(int(k), 0), prev + 20_000)
+        prev = max(int(true[i]) + 2_000 + late_ns.get(int(k), 0), prev + 20_000)
         sent[i] = prev
     u = np.array([CASES[2].u_m(i * 1e-3) for i in range(n)])
     return Messages(true, u, ks, sent, sent + 40_000, kept=np.ones(n, dtype=bool), header_ns=true)

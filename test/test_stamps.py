@@ -26,6 +26,7 @@ import os
 from damper_ros.core.cases import CASES
 from damper_ros.core.stamps import (
     ClockTiming,
+    FIRST_SAMPLES,
     LINK_DELAY_NS,
     LowerHull,
     REMAP_AGREEING,
@@ -322,17 +323,17 @@ def test_a_backlog_goes_on_the_clock_and_a_lone_late_sample_is_held_then_release
 
 def test_a_young_line_tilted_by_a_loaded_start_does_not_outlive_its_prior():
     """
-    The first 16 samples published ever later (0 to 0.6 ms), then on time: the young line.
+    The young clock's samples published ever later (40 us more each), then on time.
 
-    Its period is 4 % long, the first on-time sample re-synchronises with that period as
-    the prior, and the long line (all the samples) soon contradicts it: the period is the
+    The young line's period is 4 % long, the first on-time sample re-synchronises with that
+    period as the prior, and the long line (all the samples) soon contradicts it: the period is the
     clock's again and the samples are placed at their instants.  A prior kept on would
     stretch the time axis by 4 %: every velocity, so every force, 4 % low.
     """
     clock = ClockTiming()
     ks = np.arange(1, 400)
     true = T0 + ks * P
-    sent = true + 2_000 + np.where(ks <= 16, (ks - 1) * 40_000, 0)
+    sent = true + 2_000 + np.where(ks <= FIRST_SAMPLES, (ks - 1) * 40_000, 0)
     out = feed(clock, ks, sent + 40_000, sent)
     assert clock.resyncs == 1 and clock.state == 'locked'
     assert clock.sent.prior is None and clock.recv.prior is None
@@ -577,17 +578,26 @@ def test_a_loaded_start_is_told_from_a_wandering_phase_by_its_values():
     Late runs and catch-up bursts at the start bend the young stamps as a wandering phase does.
 
     Timed by those stamps, the bursts' samples are 20 us apart on values 1 ms apart: the
-    velocity jumps fiftyfold (forces of eight times the model's over DDS).  With the
-    displacements as payloads the values are smoother on the line: the clock locks and
-    places every sample at its instant.  Without them (payloads that are no displacement)
-    the stamps alone cannot tell, and it is SOURCE, reported.  A true wandering phase with
-    its displacements stays SOURCE: on the line its velocity jumps instead.
+    velocity jumps fiftyfold (forces of eight times the model's over DDS).  Late runs over
+    the first 16 samples leave the young clock's last third on time: its line is the
+    clock's, whatever the payloads.  Late runs over all its samples bend both envelopes;
+    with payloads that are no displacement the stamps alone cannot tell, and it is SOURCE,
+    reported.  With the displacements as payloads the values are smoother on the line: the
+    clock locks.  A true wandering phase with its displacements stays SOURCE: on the line
+    its velocity jumps instead.
     """
     m = pubs.loaded_start()
     ks, true, sent = m.seq, m.true_ns, m.source_ns
-    t, states = _timed_in_order(ClockTiming(), ks, sent, [float(x) for x in m.u])
+    assert max(pubs.LOADED_START_NS) < FIRST_SAMPLES
+    for payloads in ([float(x) for x in m.u], [int(k) for k in ks]):
+        t, states = _timed_in_order(ClockTiming(), ks, sent, payloads)
+        assert 'source' not in states
+        assert np.abs(t - true - 2_000).max() <= 1_000
+    m = pubs.loaded_start(late_ns=pubs.LOADED_START_LONG_NS)
+    ks, sent = m.seq, m.source_ns
+    assert max(pubs.LOADED_START_LONG_NS) == FIRST_SAMPLES
+    _, states = _timed_in_order(ClockTiming(), ks, sent, [float(x) for x in m.u])
     assert 'source' not in states
-    assert np.abs(t - true - 2_000).max() <= 1_000
     _, states = _timed_in_order(ClockTiming(), ks, sent, [int(k) for k in ks])
     assert 'source' in states
     rng = np.random.default_rng(4)

@@ -24,6 +24,7 @@ produces them: sample k at ``start + k period``, then the tick at
 import math
 import os
 
+from damper_ros.core import stamps
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams, NodeSettings
 from damper_ros.core.simulate import force_error, run_samples
@@ -553,21 +554,28 @@ def test_a_captured_catch_up_burst_at_the_start_gives_the_clock_no_period(poll_m
 
 
 @pytest.mark.parametrize('poll_ms', [1, 10])
-def test_a_captured_late_sample_at_100_hz_is_placed_on_the_young_line(poll_ms):
+@pytest.mark.parametrize('young', ['FIRST_NS', 'four samples'])
+def test_a_captured_late_sample_at_100_hz_is_placed_on_the_young_line(
+        poll_ms, young, monkeypatch):
     """
     A stream captured over DDS (the HIL 100 Hz input row, quiet): the fifth sample is late.
 
-    The young clock locks on four samples whose stamps lie 45-108 us after their instants;
-    the fifth is published 0.8 ms late.  With five points the mean abscissa is the middle
-    vertex, where every slope between its two edges is a linear-programming line; the edge
-    on the right (+63 us a period, from one sample's jitter) put the fifth sample 168 us
-    after its instant, beyond a model step, where the offline force jumps by a fifth of its
-    maximum at every 100 Hz sample: 14.9 %.  The mean of the two edges places it 26 us
-    after; every force is within the HIL gates.
+    Its first four stamps lie 45-108 us after their instants; the fifth is published 0.8 ms
+    late.  A young clock that locks on four samples (a shorter FIRST_NS) has five points
+    when the fifth comes, and their mean abscissa is the middle vertex, where every slope
+    between its two edges is a linear-programming line; the edge on the right (+63 us a
+    period, from one sample's jitter) put the fifth sample 168 us after its instant, beyond
+    a model step, where the offline force jumps by a fifth of its maximum at every 100 Hz
+    sample: 14.9 %.  The mean of the two edges places it 26 us after.  The young clock as
+    built holds the samples of FIRST_NS (ten here) and places the fifth on their line.
+    Either way every force is within the HIL gates.
     """
+    if young == 'four samples':
+        monkeypatch.setattr(stamps, 'FIRST_NS', 30 * MS)
     d, st, logs, t, F, err = _replay_input_capture('quiet_100hz_late_fifth', poll_ms)
     assert st.counters.accepted == len(d['seq']) and st.counters.published == len(d['seq'])
-    assert any('4 samples make a line' in m for _, m in logs), logs
+    locked = '4 samples make a line' if young == 'four samples' else '10 samples make a line'
+    assert any(locked in m for _, m in logs), logs
     late = t[:10] - d['true_ns'][:10]
     assert late.max() < 100_000, late  # within a model step of every instant
     assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, err.max()

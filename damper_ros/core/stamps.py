@@ -83,11 +83,20 @@ MAX_VERTICES = 512
 #: without a silence before it is a loaded publisher falling behind: on the clock at once.
 LATE_SHARE = 0.5
 #: The young clock holds its samples (the first is answered at once) until it has this
-#: many, or FIRST_NS of them: by then the least of their delays is within microseconds of
-#: the least one a longer run finds (one host, measured: 7 us least, 22 us at the 1st
-#: percentile), which a line through fewer puts tens of microseconds late.
-FIRST_SAMPLES = 16
-FIRST_NS = 20_000_000
+#: many, or FIRST_NS of them.  A rig beside a busy core is descheduled for milliseconds at a
+#: time, so its stamps are late in clusters: 13 of a 1 kHz rig's first 16 stamps came
+#: 0.3-1.8 ms late, and the line through those 16 had its period 6 % long (5.5 % of the
+#: offline max|F| at the 16th sample, over DDS).  By 24 samples such a start has on-time
+#: samples at both ends of its line: replayed, 10 of 10 captured loaded 1 kHz timer runs
+#: meet the gates against 8 of 10, and no captured run gets worse by more than 0.2 % of
+#: max|F|.  On a quiet rig the least delay is within microseconds of a long run's by then.
+FIRST_SAMPLES = 24
+#: ... or this span: the same clusters over fewer, slower samples.  At 100 Hz, 3 of a
+#: loaded rig's first 5 stamps came 0.3-1.8 ms late; a line through the 9 samples of 80 ms
+#: put 2 of 3 such captured runs within the gates (16.4 % and 21.6 % of max|F| before, with
+#: 4 samples), none worse.  Shorter than the default input_timeout (0.1 s), which the held
+#: samples keep fresh meanwhile (LiveStepper._fresh_ns).
+FIRST_NS = 80_000_000
 #: ... and while its newest samples come closer than this share of its line's period (the
 #: median of their last three spacings), up to the stale bound: they are a catch-up run.  A
 #: rig stalled after its first sample sends the samples of the stall tens of microseconds
