@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 
+from damper_ros.core.cases import CASES
 from damper_ros.ros.entry import HANDLERS_LINE
 from processes import stderr_until, tool_command
 import pytest
@@ -327,6 +328,42 @@ def test_the_rig_stops_on_sigint_without_a_rosout_error(domain_id):
     _, err = proc.communicate(timeout=20)
     assert proc.returncode == 0 and 'Traceback' not in err, err
     assert 'Failed to publish log message' not in err and 'stopped:' in err, err
+
+
+def test_the_rig_warms_its_publish_path_on_its_hidden_topic_only(context):
+    """
+    At 100 Hz every instant follows an idle stretch: one warm-up message before each sample.
+
+    The warm-ups go to ``/damper_rig/_warmup`` (hidden: a name token starts with ``_``);
+    ``displacement`` carries the samples and nothing else, one message per sample in order.
+    """
+    probe = Node('probe', context=context)
+    samples, warm = [], []
+    probe.create_subscription(Float64, 'displacement', lambda m: samples.append(m.data), 1000)
+    probe.create_subscription(Float64, '/damper_rig/_warmup', lambda m: warm.append(m.data),
+                              1000)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(probe)
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'damper_ros.ros.rig', '--rate', '100', '--duration', '0.5',
+         '--wait-for', 'probe', '--settle', '1.0'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while proc.poll() is None and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.01)
+        for _ in range(100):  # what is still on the way
+            ex.spin_once(timeout_sec=0.01)
+        _, err = proc.communicate(timeout=20)
+        assert proc.returncode == 0, err
+        assert 'done: 51 samples published' in err, err
+        assert samples == pytest.approx([CASES[2].u_m(k / 100.0) for k in range(51)])
+        assert 0 < len(warm) <= 51  # one before each sample, once discovery matched it
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        ex.shutdown(timeout_sec=1.0)
+        probe.destroy_node()
 
 
 def test_the_rig_runs_real_time_or_says_in_one_line_why_not():

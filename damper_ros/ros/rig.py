@@ -53,8 +53,9 @@ a sample published that late is stamped that late.
 It paces itself with a sleep loop (spinning the last 0.3 ms, so that a sample goes out
 within microseconds of its instant, as a hardware-clocked controller's does; each value and
 message is made before its instant, so that the instant is followed by the publish call
-alone) instead of an executor timer: a publisher needs no executor, and a 1 kHz rclpy timer
-costs a large share of a core.
+alone, and after an idle stretch, as at 100 Hz, one message on its hidden ``~/_warmup``
+topic warms the publish path 0.5 ms before the instant) instead of an executor timer: a
+publisher needs no executor, and a 1 kHz rclpy timer costs a large share of a core.
 """
 
 from __future__ import annotations
@@ -85,8 +86,16 @@ __all__ = ['RigNode', 'Schedule', 'main']
 #: The last stretch before a publication instant is spun, not slept (s).
 SPIN_S = 0.0003
 #: The first sampling instant lies this far after the start (s): the first sample, as every
-#: later one, is made before its instant and published at it, by the spin.
-START_S = 0.001
+#: later one, is made before its instant and published at it, by the spin, after the warm-up.
+START_S = 0.002
+#: Before an instant that follows an idle stretch of more than twice this (s), the publish
+#: path is warmed this long before the instant by one message on the rig's own hidden topic
+#: ``~/_warmup``.  After a 10 ms sleep the cache is cold: a publish call takes 110-320 us
+#: (median 184), 55-160 us (median 99) with the warm-up, and the sample's DDS source stamp
+#: falls inside the call.  In 20 quiet HIL 100 Hz runs each, the first sample was stamped
+#: 41-151 us after its instant without it and 5-44 us with it (a model step is 100 us).  A
+#: rig at 1 kHz has no such stretch and publishes nothing more.
+WARM_S = 0.0005
 
 
 class Schedule:
@@ -179,6 +188,8 @@ class RigNode(Node):
             if self.joint_state
             else self.create_publisher(Float64, 'displacement', 10000)
         )
+        self.warm = self.create_publisher(JointState if self.joint_state else Float64,
+                                          '~/_warmup', 1)
         self.sent = 0
         self.record: list[tuple] = []  # (sampling instant ns, u_m m of each joint)
         self.stop: Optional[StopRequest] = None
@@ -214,6 +225,10 @@ class RigNode(Node):
                 us = self._fill(msg, t * self.schedule.time_scale, stamp_ns - wall0, wall0)
             due = mono0 + t_pub
             delay = due - time.monotonic()
+            if delay > 2 * WARM_S:  # an idle stretch: warm the publish path just before
+                time.sleep(delay - WARM_S)
+                self.warm.publish(msg)
+                delay = due - time.monotonic()
             if delay > SPIN_S:
                 time.sleep(delay - SPIN_S)
             while time.monotonic() < due:  # the last stretch spun: sleep overshoots by 50-100 us
