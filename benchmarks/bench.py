@@ -99,7 +99,7 @@ def run(quick: bool, only: Optional[list[str]], out: Optional[str],
             tables += sections[section](quick, env)
     finally:
         release_domain(lock)
-    cmd = 'bash scripts/bench.sh ' + shlex.join(sys.argv[1:])
+    cmd = shlex.join(['bash', 'scripts/bench.sh', *sys.argv[1:]])
     head = [
         '# Benchmarks',
         '',
@@ -193,7 +193,7 @@ def main(args: Optional[list[str]] = None) -> int:
             table, ok = bench_soak(opts.soak, env)
         finally:
             release_domain(lock)
-        cmd = 'bash scripts/bench.sh ' + shlex.join(sys.argv[1:] if args is None else args)
+        cmd = shlex.join(['bash', 'scripts/bench.sh', *(sys.argv[1:] if args is None else args)])
         text = (
             f"Written by `{cmd}` on {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')}.\n\n"
             + '\n'.join(f'- {line}' for line in machine_info())
