@@ -255,7 +255,7 @@ class DamperNode(Node):
             self._publish(out)
         for out in self.stepper.on_tick(now):
             self._publish(out)
-        # after the tick's forces: the status (about a millisecond to build) never delays one
+        # after the tick's forces: the status (0.2-0.4 ms to build and publish) never delays one
         if self.schedule.due(now):
             self._publish_diagnostics()
 

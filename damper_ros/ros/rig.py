@@ -93,8 +93,8 @@ START_S = 0.002
 #: ``~/_warmup``.  After a 10 ms sleep the cache is cold: a publish call takes 110-320 us
 #: (median 184), 55-160 us (median 99) with the warm-up, and the sample's DDS source stamp
 #: falls inside the call.  In 20 quiet HIL 100 Hz runs each, the first sample was stamped
-#: 41-151 us after its instant without it and 5-44 us with it (a model step is 100 us).  A
-#: rig at 1 kHz has no such stretch and publishes nothing more.
+#: 41-151 us after its instant without it and 5-44 us with it (a model step is 100 us).  At
+#: 1 kHz such a stretch comes only before the first sample and after a pause.
 WARM_S = 0.0005
 
 
