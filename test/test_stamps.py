@@ -580,11 +580,11 @@ def test_a_loaded_start_is_told_from_a_wandering_phase_by_its_values():
     Timed by those stamps, the bursts' samples are 20 us apart on values 1 ms apart: the
     velocity jumps fiftyfold (forces of eight times the model's over DDS).  Late runs over
     the first 16 samples leave the young clock's last third on time: its line is the
-    clock's, whatever the payloads.  Late runs over all its samples bend both envelopes;
-    with payloads that are no displacement the stamps alone cannot tell, and it is SOURCE,
-    reported.  With the displacements as payloads the values are smoother on the line: the
-    clock locks.  A true wandering phase with its displacements stays SOURCE: on the line
-    its velocity jumps instead.
+    clock's, whatever the payloads.  Late runs up to its last sample (every one from the
+    12th on) bend both envelopes; with payloads that are no displacement the stamps alone
+    cannot tell, and it is SOURCE, reported.  With the displacements as payloads the values
+    are smoother on the line: the clock locks.  A true wandering phase with its
+    displacements stays SOURCE: on the line its velocity jumps instead.
     """
     m = pubs.loaded_start()
     ks, true, sent = m.seq, m.true_ns, m.source_ns
