@@ -164,6 +164,10 @@ def setup(context):
                 stop_node(p)
 
 
+#: ``max_force`` of the burst test, N: above the model's force of its 0.2 m/s ramps (6 kN).
+MAX_FORCE_N = 20_000.0
+
+
 def ramp(n, start=0.0, speed=0.05, rate=1000.0):
     return [start + speed * k / rate for k in range(n)]
 
@@ -206,7 +210,11 @@ def test_non_finite_huge_and_jumping_samples(setup):
 
 @pytest.mark.long
 def test_duplicates_bursts_and_20k_per_second(setup):
-    proc, w = setup()
+    # the rig's safety limit: beside a busy core this publisher cannot keep 20 kHz (twice the
+    # rate the node is built for) and catches up in bursts, its source stamps microseconds
+    # apart for samples 50 us of its ramp apart; the stamps fit no clock and time the samples
+    # (SOURCE, WARN), and the model's force at the velocities they imply reached 34-56 kN
+    proc, w = setup('-p', f'max_force:={MAX_FORCE_N}')
     w.stream([0.0] * 100)
     burst = ramp(1000, speed=0.2, rate=100_000.0)  # 1000 samples spanning 10 ms of a 0.2 m/s ramp
     for u in burst:  # as fast as the publisher goes
@@ -254,7 +262,10 @@ def test_duplicates_bursts_and_20k_per_second(setup):
     assert c['samples_foreign'] == 0
     kv = w.diags[-1][2]
     assert int(kv['duplicate_samples']) >= 99
-    assert w.all_finite() and max(abs(F) for F in w.outputs['force']) < 2e4
+    assert w.all_finite() and max(abs(F) for F in w.outputs['force']) <= MAX_FORCE_N
+    # a force at the limit is a clamped one, counted (and an ERROR in the status)
+    at_limit = sum(1 for F in w.outputs['force'] if abs(F) == MAX_FORCE_N)
+    assert int(kv['forces_clamped']) >= at_limit
 
 
 @pytest.mark.long
