@@ -225,7 +225,7 @@ def run_node(streams: list, step_on: str = 'timer', settings: Optional[dict] = N
 
     Timer mode takes every message received by a tick at that tick (1 kHz), then polls and
     ticks; input mode takes each at its receipt plus an exponential ``take_delay_ns`` and
-    polls every 10 ms.  ``stall_every_ns``/``stall_ns``: the node itself is descheduled
+    polls every 5 ms.  ``stall_every_ns``/``stall_ns``: the node itself is descheduled
     that long that often (everything it would do meanwhile waits for the end).
     ``input_stamp: header`` hands each message's header stamp as a JointState does.
     """
@@ -291,9 +291,9 @@ def _run_node(streams, step_on, settings, params, seed, take_delay_ns, stall_eve
             take = max(take, int(when(r + rng.exponential(take_delay_ns))))
             events.append((take, 0, j, r, s, q, u, h))
         t = msgs[0][0]
-        while t <= end:
+        while t <= end:  # damper_node's steady poll (WAKE_POLL_S)
             events.append((int(when(t)), 1, 0, 0, 0, 0, 0.0, 0))
-            t += 10 * MS
+            t += 5 * MS
         events.sort(key=lambda e: e[:3])
         clock = 0
         for take, kind, _, r, s, q, u, h in events:

@@ -34,7 +34,9 @@ import math
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_samples
 from damper_ros.core.stamps import REGULAR_SAMPLES, SampleTimes
-from damper_ros.core.stream import ERROR, LiveStepper, NodeSettings, Verdict, WARN
+from damper_ros.core.stream import (
+    ERROR, FIRST_WAIT_NS, LiveStepper, NodeSettings, Verdict, WARN,
+)
 from hypothesis import example, given, settings, strategies as st
 import numpy as np
 import publishers as pubs
@@ -248,12 +250,12 @@ def test_a_loaded_start_is_no_wandering_phase(step_on):
     (5.0, Verdict.DISPLACEMENT),
 ])
 def test_a_single_sample_is_answered_or_counted_at_once(value, verdict):
-    """`ros2 topic pub --once`: one message, sequence number 1."""
+    """`ros2 topic pub --once`: one message, sequence number 1 (answered after the wait)."""
     for step_on in ('timer', 'input'):
         st = LiveStepper(ModelParams(), NodeSettings(step_on=step_on))
         got, outs = st.on_message(value, pubs.T0 + 40_000, pubs.T0, 1)
-        if step_on == 'timer':
-            outs = st.on_tick(pubs.T0 + 500_000)
+        after = pubs.T0 + 40_000 + FIRST_WAIT_NS + pubs.MS
+        outs += st.on_tick(after) if step_on == 'timer' else st.poll(after)
         assert got is verdict
         assert len(outs) == (1 if verdict is Verdict.ACCEPTED else 0)
         assert st.counters.rejected == (0 if verdict is Verdict.ACCEPTED else 1)

@@ -28,7 +28,7 @@ from damper_ros.core import stamps
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams, NodeSettings
 from damper_ros.core.simulate import force_error, run_samples
-from damper_ros.core.stream import ERROR, LiveStepper, OK, Verdict, WARN
+from damper_ros.core.stream import ERROR, FIRST_WAIT_NS, LiveStepper, OK, Verdict, WARN
 import numpy as np
 import pytest
 
@@ -765,7 +765,7 @@ def test_sequence_gaps_are_counted_for_the_owner_and_reported():
     assert h.level == WARN and any('3 samples lost' in m for m in h.messages)
 
 
-def test_clock_input_answers_the_first_sample_at_once_and_times_all_on_the_clock():
+def test_clock_input_answers_the_first_sample_with_the_fourth_and_times_all_on_the_clock():
     """input_stamp clock: 5 % of the samples published up to 2 ms late; no knot is lost."""
     rng = np.random.default_rng(9)
     n = 400
@@ -777,11 +777,11 @@ def test_clock_input_answers_the_first_sample_at_once_and_times_all_on_the_clock
     st = LiveStepper(ModelParams(), NodeSettings(step_on='input'))
     u = case_samples(2, n)
     outs = []
-    first = st.on_message(u[0], int(src[0]) + 30_000, int(src[0]), 1)[1]
-    assert len(first) == 1  # answered at once
-    outs += first
-    for k in range(1, n):
-        outs += st.on_message(u[k], int(src[k]) + 30_000, int(src[k]), k + 1)[1]
+    for k in range(n):
+        got = st.on_message(u[k], int(src[k]) + 30_000, int(src[k]), k + 1)[1]
+        # the first sample's force waits for the young clock's FIRST_LEAST samples (3 ms)
+        assert len(got) == (1 if k == stamps.FIRST_LEAST - 1 else 0) or k >= stamps.FIRST_LEAST
+        outs += got
     c = st.counters
     assert c.samples_held > 0 and c.accepted == n == len(outs)
     assert st.times.state().state == 'locked'
@@ -792,6 +792,64 @@ def test_clock_input_answers_the_first_sample_at_once_and_times_all_on_the_clock
     dt = ModelParams().dt_ns
     assert np.all(np.abs(t[1:] - true[1:]) <= 20_000 + dt)
     assert np.max(src - true) > MS  # what the stamps alone would have given
+
+
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
+@pytest.mark.parametrize('rate, late_us, first_error', [(1000.0, 600, 0.005), (100.0, 900, 0.02)],
+                         ids=['1 kHz, 0.6 ms', '100 Hz, 0.9 ms'])
+def test_a_late_first_stamp_gets_the_models_force_just_after_the_first_sample(
+        step_on, rate, late_us, first_error):
+    """
+    The first stamp published late (a cold first publish call, a loaded rig), the rest on time.
+
+    The model starts at rest at the first sample, and the offline force jumps to the main
+    piston's at the first segment's velocity right after it: a force at rest labelled at the
+    late stamp was 13.8 % of the offline max|F| off over DDS at 100 Hz.  The first force waits
+    for the samples after it (``FIRST_WAIT_NS``) and is the model's just after the first
+    sample: every force within the HIL gates, the first one too, within one period + 20 ms.
+    At rest it would be 13.8 % off at 100 Hz and 1.5 % at 1 kHz; at 100 Hz the velocity
+    comes from the first two stamps, 0.9 ms short of the period: 1.4 %.
+    """
+    period, n = int(1e9 / rate), int(rate)  # one second
+    true = T0 + np.arange(n) * period
+    src = true + 15_000
+    src[0] += late_us * 1000
+    u = case_samples(2, n, 1.0 / rate)
+    st = LiveStepper(ModelParams(), NodeSettings(step_on=step_on))
+    outs = []  # (model time, F, when)
+    k, now = 0, T0
+    while now < true[-1] + 50 * MS:  # 1 kHz ticks (timer), polls (input), the samples between
+        while k < n and src[k] + 40_000 <= now:
+            got = st.on_message(u[k], int(src[k]) + 40_000, int(src[k]), k + 1, now_ns=now)[1]
+            outs += [(o.t_ns, o.F, now) for o in got]
+            k += 1
+        if step_on == 'timer':
+            outs += [(o.t_ns, o.F, now) for o in st.on_tick(now)]
+        else:
+            outs += [(o.t_ns, o.F, now) for o in st.poll(now)]
+        now += MS
+    t, F, when = (np.array(x) for x in zip(*outs))
+    ref = run_samples(ModelParams(), (true - T0) * 1e-9, u)
+    scale = np.abs(ref['F_d']).max()
+    keep = t <= true[-1]
+    err = force_error(ref['t'], ref['F_d'], (t[keep] - T0) * 1e-9, F[keep], 1e-4) / scale
+    assert err.max() <= 0.05 and np.percentile(err, 99.9) <= 0.02, err.max()
+    assert err[0] <= first_error, err[0]
+    assert F[0] != 0.0  # the main piston moves
+    assert when[0] - src[0] <= period + 20 * MS
+
+
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
+def test_a_single_sample_is_answered_at_rest_after_the_wait(step_on):
+    """`ros2 topic pub --once`: no second sample comes; the force at rest after FIRST_WAIT_NS."""
+    st = LiveStepper(ModelParams(), NodeSettings(step_on=step_on))
+    assert st.on_message(0.01, T0 + 40_000, T0, 1)[1] == []
+    answer = st.on_tick if step_on == 'timer' else st.poll
+    assert answer(T0 + 40_000 + FIRST_WAIT_NS) == []  # it still waits
+    outs = answer(T0 + 40_000 + FIRST_WAIT_NS + MS)
+    assert [(o.t_ns, o.F) for o in outs] == [(T0, 0.0)]  # its own stamp, the model at rest
+    later = answer(T0 + 40_000 + FIRST_WAIT_NS + 2 * MS)
+    assert later == [] and st.counters.published == 1
 
 
 def test_a_late_tick_publishes_the_periods_it_missed_and_a_stall_restarts_the_grid():

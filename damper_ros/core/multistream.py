@@ -125,6 +125,11 @@ class MultiStepper(LiveStepper):
             return True
         return False
 
+    def _first_velocity(self, u0: tuple, u1: tuple, span_s: float) -> tuple:
+        v = tuple([(b - a) / span_s for a, b in zip(u0, u1)])
+        max_v = self._rules.max_v
+        return (0.0,) * len(v) if max_v and max(map(abs, v)) > max_v else v
+
     def _shift_of(self, u: tuple, held: tuple) -> tuple:
         return tuple([a - b for a, b in zip(u, held)])
 

@@ -82,7 +82,7 @@ MAX_VERTICES = 512
 #: told, and a wrong guess puts a velocity error of that size into the model.  A sample late
 #: without a silence before it is a loaded publisher falling behind: on the clock at once.
 LATE_SHARE = 0.5
-#: The young clock holds its samples (the first is answered at once) until it has this
+#: The young clock holds its samples (the first is timed at once) until it has this
 #: many, or FIRST_NS of them.  A rig beside a busy core is descheduled for milliseconds at a
 #: time, so its stamps are late in clusters: 13 of a 1 kHz rig's first 16 stamps came
 #: 0.3-1.8 ms late, and the line through those 16 had its period 6 % long (5.5 % of the
@@ -793,8 +793,9 @@ class ClockTiming(_StateMachine):
 
     States and transitions (one method each, each logged once and kept for diagnostics):
 
-    * ``waiting`` -> ``first`` (:meth:`_first`): the first sample, answered at once at its
-      own stamp (the model starts at rest there).
+    * ``waiting`` -> ``first`` (:meth:`_first`): the first sample, timed at once at its
+      own stamp (the model starts at rest there; its force waits for the samples after it:
+      ``stream.FIRST_WAIT_NS``).
     * ``first`` -> ``locked`` (:meth:`_lock`): the young clock holds its samples until it
       has ``FIRST_SAMPLES`` of them or ``FIRST_NS`` (at least ``FIRST_LEAST``), relabelling
       the first one as its line forms; then they are released on the line.  While locked,

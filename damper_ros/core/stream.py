@@ -46,6 +46,9 @@ The rules (each one is a method of its own below):
   unless samples hold the whole stretch (a stall of the node, not of the
   input): timer mode then steps through it, ``input_timeout + max_substeps dt``
   a call, and drops nothing.
+* Timed by stamps made after sampling (``input_stamp`` clock or source), the
+  first sample's force waits for the samples after it (``FIRST_WAIT_NS``), and is
+  the model's just after it, at the first segment's velocity.
 * The clock going backwards, or a reset, re-anchors the model at rest at the
   latest sample.
 * A non-finite output (never expected) is suppressed and re-anchors the model.
@@ -63,7 +66,7 @@ from typing import Callable, NamedTuple, Optional
 from .inputs import PiecewiseLinearInput
 from .model import Damper, PROJ_CLOSED, PROJ_OPEN, StepReport
 from .params import ModelParams, NodeSettings
-from .stamps import SampleTimes
+from .stamps import FIRST_LEAST, SampleTimes
 
 __all__ = [
     'Health',
@@ -98,6 +101,18 @@ STALE_LOG_NS = 5_000_000_000
 REWIND_SPAN_NS = 2_000_000_000
 #: ... and the most samples that backlog keeps (2 s at 10 kHz): the memory bound.
 REWIND_SAMPLES = 20_000
+#: Timed by a stamp made after sampling (``input_stamp`` clock or source), the first sample's
+#: force waits for the samples after it, at most this long, ns (:class:`_FirstWait`).  The
+#: model starts at rest at the first sample, and the offline force jumps to the main
+#: piston's at the first segment's velocity right after it, so a force of the model at rest
+#: is right only within a model step of the instant; a first stamp published later than
+#: that (a rig's first publish call with a cold cache, or beside a busy core: 0.2-0.9 ms,
+#: captured over DDS) made it 13.8 % of Case 2's offline max|F| wrong.  A 100 Hz rig's second
+#: sample comes 10 ms after the first, this one 5 ms late too; a single sample (``ros2 topic
+#: pub --once``), a slower rate or a rig stalled after its first sample gets the force at
+#: rest after the wait, within the 20 ms beyond one period that a first force may take (with
+#: the input-mode poll of 5 ms).
+FIRST_WAIT_NS = 15_000_000
 #: Diagnostic levels, as diagnostic_msgs/DiagnosticStatus numbers them.
 OK, WARN, ERROR = 0, 1, 2
 
@@ -242,6 +257,36 @@ class _Checkpoint:
         self.samples = [(t + shift_ns, u) for t, u in self.samples]
 
 
+class _FirstWait:
+    """
+    The first sample while its force waits (``FIRST_WAIT_NS``), and what came after it.
+
+    Answered with the velocity of the first segment, ``(u_2 - u_1) / T``, ``T`` the longer of
+    the span of the first two samples' stamps (:meth:`span_ns`) and the young clock's period
+    once it holds ``FIRST_LEAST`` samples.  A first stamp late by 0.6 ms at 1 kHz shortens
+    the span by as much (its line skips one late end: the period does not), and the samples
+    of a catch-up burst after a stall give a period of microseconds (their stamps span the
+    stall): a span too short gives the rod a velocity it never had, one too long a force
+    between the model's at rest and the true one.  At 100 Hz the span is off by the first
+    stamp's delay, a few per cent of it.  The force just after the first sample is then the
+    model's whatever that stamp's delay: the sub-pistons at rest, the main piston at that
+    velocity.
+    """
+
+    __slots__ = ('t_ns', 'u', 'stamps', 'second', 'taken')
+
+    def __init__(self, t_ns: int, u, stamps: tuple[int, Optional[int]]) -> None:
+        self.t_ns, self.u = t_ns, u
+        self.stamps = stamps  # its (receipt, source stamp), ns
+        self.second: Optional[tuple[tuple[int, Optional[int]], object]] = None  # and u_m
+        self.taken = 1  # samples taken by the clock since the first, the first included
+
+    def span_ns(self) -> int:
+        """Return the span of the first two samples: of their source stamps, else receipts."""
+        (r1, s1), ((r2, s2), _) = self.stamps, self.second
+        return s2 - s1 if s1 is not None and s2 is not None else r2 - r1
+
+
 class _Rules(NamedTuple):
     """The settings as the hot path uses them, derived once per change."""
 
@@ -313,7 +358,10 @@ class LiveStepper:
         self._layout_seen = 0  # the reader's number of the layout the place was found in
         self._place = None  # where the joint (the joints of a bank) stand in that layout
         self._taken_ns = 0  # the receipt of the owner's latest sample, held ones included
+        self._taken: tuple[int, Optional[int]] = (0, None)  # ... its (receipt, source stamp)
         self._anchor_published = False  # timer mode: the first sample's force is out
+        self._first_waits: Optional[_FirstWait] = None  # the first sample's force waits
+        self._waits_for_second = live and self.sample_knots and mode in ('clock', 'source')
 
     # -- the model and its input line (a bank of dampers overrides these) -------------
     def _make_damper(self, params: ModelParams, backend: Optional[str]) -> Damper:
@@ -464,6 +512,7 @@ class LiveStepper:
             return Verdict.FOREIGN, []
         c.samples_lost += lost
         self._taken_ns = receipt_ns  # held or not, the owner's sample keeps the input fresh
+        self._taken = (receipt_ns, source_ns)
         timing = times.take(receipt_ns, source_ns, seq, header_ns, self.stale_ns, u)
         c.resyncs = times.resyncs
         if timing.code == 'stamp':
@@ -474,6 +523,10 @@ class LiveStepper:
         if timing.shift_ns:
             self.shift_time(timing.shift_ns)
         verdict, outs = Verdict.HELD, []
+        if self._first_waits is not None:
+            first = self._after_first(u, timing, receipt_ns, source_ns)
+            if first is not None:
+                outs.append(first)
         for rel in timing.releases:
             v, out = self._release(rel)
             if rel.payload is u and rel is timing.releases[-1] and timing.code != 'held':
@@ -482,15 +535,71 @@ class LiveStepper:
                 outs.append(out)
         return verdict, outs
 
+    def _after_first(self, u, timing, receipt_ns: int,
+                     source_ns: Optional[int]) -> Optional[Output]:
+        """
+        Take a sample while the first one's force waits; answer it once the clock can tell.
+
+        Released at once, the sample is stepped to and its force is the first out (it ends
+        the wait as it is accepted).  Held (the young clock waits for its line), it is
+        counted, the first of them kept with its stamps, and the first sample is answered
+        (:meth:`_answer_first`) when the clock holds ``FIRST_LEAST`` samples.
+        """
+        if any(rel.payload is u for rel in timing.releases):
+            return None
+        wait = self._first_waits
+        wait.taken += 1
+        if wait.second is None:
+            wait.second = ((receipt_ns, source_ns), u)
+        return self._answer_first() if wait.taken >= FIRST_LEAST else None
+
+    def _answer_first(self) -> Optional[Output]:
+        """
+        Answer the first sample: the model's force just after it (:class:`_FirstWait`).
+
+        Published at once in input mode, by the ticks in timer mode; at rest if no sample
+        came after it.
+        """
+        wait, self._first_waits = self._first_waits, None
+        if wait.second is not None:
+            period = (self.times.period_ns or 0) if wait.taken >= FIRST_LEAST else 0
+            span, u2 = max(period, wait.span_ns()), wait.second[1]
+            if span > 0:
+                self.v_m = self._first_velocity(wait.u, u2, span * 1e-9)
+        return self._output() if self.input_mode else None
+
+    def _first_velocity(self, u0: float, u1: float, span_s: float) -> float:
+        """Return v_m from ``u0`` to ``u1`` in ``span_s`` (m/s): 0 beyond max_velocity."""
+        v = (u1 - u0) / span_s
+        return 0.0 if self._rules.max_v and abs(v) > self._rules.max_v else v
+
+    def _first_due(self, now_ns: int) -> bool:
+        """Return True if the first sample's force waits, and has waited ``FIRST_WAIT_NS``."""
+        wait = self._first_waits
+        return wait is not None and now_ns - wait.stamps[0] > FIRST_WAIT_NS
+
+    def _first_waiting(self, now_ns: int) -> bool:
+        """Timer mode: return True while the first sample's force waits; answer it when due."""
+        if self._first_waits is None:
+            return False
+        if not self._first_due(now_ns):
+            return True
+        self._answer_first()  # the ticks publish it
+        return False
+
     def _release(self, rel) -> tuple[Verdict, Optional[Output]]:
         """Take a timed sample: relabel the time axis as its timing asks, then accept it."""
         if rel.shift_ns:
             self.shift_time(rel.shift_ns)
-        return self._accept(rel.t_ns, rel.payload)
+        return self._accept(rel.t_ns, rel.payload, stamped=True)
 
     def poll(self, now_ns: int) -> list[Output]:
         """Time the held samples that no later sample has decided by ``now_ns``; step them."""
         outs = []
+        if self.input_mode and self._first_due(now_ns):
+            out = self._answer_first()
+            if out is not None:
+                outs.append(out)
         releases = self.times.poll(now_ns, self.stale_ns)
         self.counters.resyncs = self.times.resyncs
         for rel in releases:
@@ -514,6 +623,8 @@ class LiveStepper:
             self._checkpoint.shift(shift_ns)
         if self.latest is not None:
             self.latest = (self.latest[0] + shift_ns, self.latest[1])
+        if self._first_waits is not None:
+            self._first_waits.t_ns += shift_ns
         self.counters.time_shifts += 1
 
     @property
@@ -595,8 +706,15 @@ class LiveStepper:
             return verdict, None
         return self._accept(t_ns, u)
 
-    def _accept(self, t_ns: int, u: float) -> tuple[Verdict, Optional[Output]]:
-        """Order and speed checks of a timed sample, then its knot or its step."""
+    def _accept(self, t_ns: int, u: float,
+                stamped: bool = False) -> tuple[Verdict, Optional[Output]]:
+        """
+        Order and speed checks of a timed sample, then its knot or its step.
+
+        ``stamped``: timed by the policy from its stamps (not handed in timed, as
+        :meth:`on_sample` does): a first sample so timed waits for the second
+        (``FIRST_WAIT_NS``).
+        """
         c, r = self.counters, self._rules
         previous = self.latest
         stale_ns = self.stale_ns
@@ -622,6 +740,10 @@ class LiveStepper:
                 c.duplicates += 1  # a repeated value: harmless (a held sensor), counted
         c.accepted += 1
         self.latest = (t_ns, u)
+        if previous is None and stamped and self._waits_for_second:
+            self._first_waits = _FirstWait(t_ns, u, self._taken)  # its force waits
+        elif previous is not None:
+            self._first_waits = None  # the second sample, stepped to: its force is the first
         if self.input_mode:
             return Verdict.ACCEPTED, self._step_on_input(t_ns, u, previous)
         if self.sample_knots and not self.anchored:
@@ -703,9 +825,12 @@ class LiveStepper:
         elif new > 1:
             c.ticks_with_several += 1
         t_sample, u = self.latest  # while stale this is the held value
+        if self._first_waiting(now_ns):
+            c.ticks_waiting += 1  # the first sample's force waits for the samples after it
+            return []
         if self.sample_knots and self.times.alone:
-            # the first sample's time is its own stamp, known to its delay: its force is
-            # published once, and the ticks wait for a second sample's line
+            # the young clock has its first sample alone: its force is published once, and
+            # the ticks wait for a second sample's line
             if self._anchor_published:
                 c.ticks_waiting += 1
                 return []
@@ -796,7 +921,7 @@ class LiveStepper:
             self._track.push(now_ns, u)
             self._advance_to(now_ns, carry=False)
         self.stale = False
-        return self._output()
+        return self._output() if self._first_waits is None else None
 
     def _rewind(self) -> bool:
         """

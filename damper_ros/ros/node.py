@@ -62,9 +62,11 @@ from ..core.stream import ERROR, LiveStepper, Output, WARN
 
 __all__ = ['DamperNode']
 
-#: Input mode: the period of the steady poll that backs up the wake-up subscription and
-#: releases the samples the sample clock holds when nothing comes after them, s.
-WAKE_POLL_S = 0.01
+#: Input mode: the period of the steady poll that backs up the wake-up subscription,
+#: releases the samples the sample clock holds when nothing comes after them, and answers a
+#: first sample no second one followed (``FIRST_WAIT_NS``, 15 ms: with this poll within the
+#: 20 ms beyond one period that a first force may take), s.
+WAKE_POLL_S = 0.005
 #: The longest one call takes samples before it returns to the executor, s: a stop request
 #: (SIGINT) is honoured within about this at any input rate.
 TAKE_BUDGET_S = 0.1
