@@ -358,7 +358,7 @@ class LiveStepper:
         self._layout_seen = 0  # the reader's number of the layout the place was found in
         self._place = None  # where the joint (the joints of a bank) stand in that layout
         self._taken_ns = 0  # the receipt of the owner's latest sample, held ones included
-        self._taken: tuple[int, Optional[int]] = (0, None)  # ... its (receipt, source stamp)
+        self._taken_source_ns: Optional[int] = None  # ... and its source stamp
         self._anchor_published = False  # timer mode: the first sample's force is out
         self._first_waits: Optional[_FirstWait] = None  # the first sample's force waits
         self._waits_for_second = live and self.sample_knots and mode in ('clock', 'source')
@@ -512,7 +512,7 @@ class LiveStepper:
             return Verdict.FOREIGN, []
         c.samples_lost += lost
         self._taken_ns = receipt_ns  # held or not, the owner's sample keeps the input fresh
-        self._taken = (receipt_ns, source_ns)
+        self._taken_source_ns = source_ns
         timing = times.take(receipt_ns, source_ns, seq, header_ns, self.stale_ns, u)
         c.resyncs = times.resyncs
         if timing.code == 'stamp':
@@ -580,8 +580,6 @@ class LiveStepper:
 
     def _first_waiting(self, now_ns: int) -> bool:
         """Timer mode: return True while the first sample's force waits; answer it when due."""
-        if self._first_waits is None:
-            return False
         if not self._first_due(now_ns):
             return True
         self._answer_first()  # the ticks publish it
@@ -741,8 +739,9 @@ class LiveStepper:
         c.accepted += 1
         self.latest = (t_ns, u)
         if previous is None and stamped and self._waits_for_second:
-            self._first_waits = _FirstWait(t_ns, u, self._taken)  # its force waits
-        elif previous is not None:
+            # its force waits
+            self._first_waits = _FirstWait(t_ns, u, (self._taken_ns, self._taken_source_ns))
+        elif self._first_waits is not None and previous is not None:
             self._first_waits = None  # the second sample, stepped to: its force is the first
         if self.input_mode:
             return Verdict.ACCEPTED, self._step_on_input(t_ns, u, previous)
@@ -825,7 +824,7 @@ class LiveStepper:
         elif new > 1:
             c.ticks_with_several += 1
         t_sample, u = self.latest  # while stale this is the held value
-        if self._first_waiting(now_ns):
+        if self._first_waits is not None and self._first_waiting(now_ns):
             c.ticks_waiting += 1  # the first sample's force waits for the samples after it
             return []
         if self.sample_knots and self.times.alone:
