@@ -69,6 +69,12 @@ setup(
                 '-O3', '-fno-math-errno', '-fno-trapping-math', '-ffp-contract=off'
             ],
         ),
+        # the sample clock's lower hull, same integers as stamps.PythonHull (core/_hull.c)
+        Extension(
+            f'{package_name}.core._hull',
+            [f'{package_name}/core/_hull.c'],
+            extra_compile_args=['-O2'],
+        ),
     ],
     cmdclass={'build_ext': OptionalBuildExt},
     install_requires=['setuptools'],

@@ -27,8 +27,11 @@ from damper_ros.core.cases import CASES
 from damper_ros.core.stamps import (
     ClockTiming,
     FIRST_SAMPLES,
+    Line,
     LINK_DELAY_NS,
     LowerHull,
+    python_line_value,
+    PythonHull,
     REMAP_AGREEING,
     SAME_CLOCK_NS,
     SampleTimes,
@@ -41,6 +44,14 @@ import numpy as np
 import publishers as pubs
 import pytest
 
+#: The hulls: the compiled one (_hull.c) where it is built, and its Python reference.
+HULLS = [PythonHull] + ([LowerHull] if LowerHull is not PythonHull else [])
+#: Where a C compiler is (test/conftest.py), the compiled hull must be built: its tests then
+#: fail rather than skip; DAMPER_ROS_BACKEND=python chooses the reference on purpose.
+NO_COMPILED_HULL = pytest.mark.skipif(
+    LowerHull is PythonHull and (os.environ.get('DAMPER_ROS_REQUIRE_KERNEL') != '1'
+                                 or os.environ.get('DAMPER_ROS_BACKEND') == 'python'),
+    reason='the compiled hull (_hull.c) is not built or not chosen')
 T0 = 1_797_000_000_000_000_000  # a wall-clock epoch, ns: beyond what a float holds exactly
 P = 1_000_000  # 1 kHz
 
@@ -60,12 +71,13 @@ def brute_lp_line(xs, ys):
     return best
 
 
+@pytest.mark.parametrize('hull', HULLS)
 @given(st.lists(st.integers(0, 50_000), min_size=3, max_size=40))
-def test_the_hull_line_is_the_lp_line_and_lies_under_every_point(delays):
+def test_the_hull_line_is_the_lp_line_and_lies_under_every_point(hull, delays):
     """The line maximises its height at the mean abscissa among lines under all points."""
     xs = list(range(len(delays)))
     ys = [T0 + k * P + d for k, d in zip(xs, delays)]
-    h = LowerHull()
+    h = hull()
     for x, y in zip(xs, ys):
         h.add(x, y)
     line = h.line()
@@ -75,10 +87,11 @@ def test_the_hull_line_is_the_lp_line_and_lies_under_every_point(delays):
     assert line.value(mid) - T0 == pytest.approx(best[1] + best[2] * mid, abs=1.0)
 
 
-def test_a_mean_on_a_vertex_takes_the_mean_slope_of_its_edges():
+@pytest.mark.parametrize('hull', HULLS)
+def test_a_mean_on_a_vertex_takes_the_mean_slope_of_its_edges(hull):
     """Five points, the middle one a vertex: any slope between its edges is optimal; the mean."""
     delays = [89_000, 65_000, 45_000, 108_000, 820_000]  # a young 100 Hz clock, the last late
-    h = LowerHull()
+    h = hull()
     for k, d in enumerate(delays):
         h.add(k, T0 + k * P + d)
     line = h.line()
@@ -88,43 +101,100 @@ def test_a_mean_on_a_vertex_takes_the_mean_slope_of_its_edges():
     assert all(T0 + k * P + d >= line.value(k) for k, d in enumerate(delays))
 
 
+@pytest.mark.parametrize('hull', HULLS)
 @given(st.lists(st.integers(0, 30_000), min_size=8, max_size=60),
        st.integers(P, 50 * P))
-def test_a_point_above_the_line_leaves_the_line_left_of_it(delays, lateness):
+def test_a_point_above_the_line_leaves_the_line_left_of_it(hull, delays, lateness):
     """Late samples cannot move the fit: a point above the line changes no vertex left of it."""
-    h = LowerHull()
+    h = hull()
     for k, d in enumerate(delays):
         h.add(k, T0 + k * P + d)
     line = h.line()
     k = len(delays)
-    before = list(zip(h._x, h._y))[:-1]
+    before = h.vertices()[:-1]
     h.add(k, line.value(k) + lateness)  # above the line
-    assert list(zip(h._x, h._y))[:len(before)] == before
+    assert h.vertices()[:len(before)] == before
 
 
-def test_the_hull_keeps_a_window_and_bounded_memory():
+@pytest.mark.parametrize('hull', HULLS)
+def test_the_hull_keeps_a_window_and_bounded_memory(hull):
     """Drifting rate (a convex envelope: every point a vertex) and 1e5 points: bounded."""
-    h = LowerHull(window=10 * P, max_vertices=64)
+    h = hull(window=10 * P, max_vertices=64)
     for k in range(100_000):
         h.add(k, T0 + k * P + 10 * k * k)  # strictly convex: every point is a vertex
         assert len(h) <= 64
     # the window: the first vertex is the last one older than 10 ms (it covers the window)
-    assert 10 * P <= h.last[1] - h._y[0] <= 10 * P + (h._y[1] - h._y[0])
-    big = LowerHull(max_vertices=64)
+    (_, y0), (_, y1) = h.vertices()[:2]
+    assert 10 * P <= h.last[1] - y0 <= 10 * P + (y1 - y0)
+    big = hull(max_vertices=64)
     for k in range(100_000):
         big.add(k, T0 + k * P + 10 * k * k)
         assert len(big) <= 64  # the cap, when the window holds more
 
 
-def test_integer_times_stay_exact_at_any_epoch():
+@pytest.mark.parametrize('hull', HULLS)
+def test_integer_times_stay_exact_at_any_epoch(hull):
     """Stamps near 2^62 ns: the line's value is exact integer arithmetic (no float rounding)."""
     big = 1 << 62
-    h = LowerHull()
+    h = hull()
     for k in range(1000):
         h.add(k, big + k * 100_000 + (k % 7) * 3)  # a 10 kHz clock
     line = h.line()
     assert line.value(2000) == big + 2000 * 100_000
     assert isinstance(line.value(5), int)
+
+
+@NO_COMPILED_HULL
+@given(st.lists(st.tuples(st.integers(1, 1 << 40), st.integers(-(1 << 40), 1 << 40),
+                          st.booleans()), min_size=1, max_size=120),
+       st.sampled_from([0, T0, (1 << 62) + 12_345, -(1 << 62)]),
+       st.sampled_from([(10 ** 10, 512), (50 * P, 5), (1 << 62, 2), (3 * P, 64)]),
+       st.sampled_from([(1, 1), (P, 1), (-7, 3), (1 << 80, 3), (-(1 << 70), 1 << 65)]))
+def test_the_compiled_hull_is_the_python_hull(steps, epoch, shape, slope):
+    """_hull.c against its Python reference: the same vertices, lines and integers, any size."""
+    assert LowerHull is not PythonHull  # a compiler is here: it must have been built
+    ref, fast = PythonHull(*shape), LowerHull(*shape)
+    x = 0
+    for dx, dy, probe in steps:
+        x += dx
+        y = epoch + x * 1000 + dy
+        for h in (ref, fast):
+            h.add(x, y)
+        assert fast.vertices() == ref.vertices()
+        assert (fast.points, len(fast), fast.span, fast.last) == (
+            ref.points, len(ref), ref.span, ref.last)
+        line = ref.line()
+        assert fast.line() == line and type(fast.line()) is type(line)
+        assert fast.support(*slope) == ref.support(*slope)
+        if probe and len(ref) >= 2:
+            at = x - dx // 2
+            assert fast.edge_at(at) == ref.edge_at(at)
+            assert fast.bend(line) == ref.bend(line)
+    with pytest.raises(ValueError):
+        fast.add(x, 0)  # not after the newest point, as the reference refuses
+
+
+@NO_COMPILED_HULL
+@given(st.integers(-(1 << 70), 1 << 70), st.integers(-(1 << 70), 1 << 70),
+       st.integers(-(1 << 70), 1 << 70), st.integers(1, 1 << 70), st.integers(-(1 << 70), 1 << 70))
+def test_the_compiled_line_value_is_the_python_one(x0, y0, num, den, x):
+    """Line.value compiled: the reference's rounding (half up) in 128 bits or Python integers."""
+    assert Line.value is not python_line_value
+    for line in (Line(x0, y0, num, den), Line(x0 >> 10, y0 >> 10, num >> 12, den >> 12 or 1),
+                 Line(x0, y0, num, -den)):
+        for at in (x, x >> 10, line.x0 + 1):
+            assert line.value(at) == python_line_value(line, at)
+            assert type(line.value(at)) is int
+
+
+@NO_COMPILED_HULL
+def test_a_hull_point_outside_int64_is_refused_by_the_compiled_hull():
+    """int64 is the rmw's type for stamps and sequence numbers; beyond it, a clear error."""
+    assert LowerHull is not PythonHull
+    h = LowerHull()
+    with pytest.raises(OverflowError, match='int64'):
+        h.add(1 << 63, 0)
+    assert len(h) == 0
 
 
 def test_writers_are_told_apart_and_the_first_owns_the_input():

@@ -686,6 +686,20 @@ def test_joint_states_with_jittered_arrivals_equal_the_replay_on_their_stamps(st
         assert [o.t_ns for o in outs] == stamps
 
 
+def test_stamps_and_sequence_numbers_beyond_int64_are_none_not_a_crash():
+    """The rmw's 'no sequence number' (2^64 - 1) and a stamp beyond int64: timed without them."""
+    none = LiveStepper(ModelParams(), NodeSettings(input_stamp='clock', step_on='input'))
+    odd = LiveStepper(ModelParams(), NodeSettings(input_stamp='clock', step_on='input'))
+    for k in range(40):
+        u, t = 1e-3 * math.sin(k / 10), T0 + k * MS
+        assert none.on_message(u, t, None, None) == odd.on_message(u, t, 1 << 70, 2**64 - 1)
+    assert odd.counters.accepted == 40 and odd.times.state() == none.times.state()
+    settings = NodeSettings(input_type='joint_state', input_stamp='header')
+    header = LiveStepper(ModelParams(), settings)
+    assert header.on_joint_state(['d'], [0.1], 1 << 64, T0)[0] is Verdict.NO_STAMP
+    assert header.counters.rejected_message == 1
+
+
 def test_joint_states_without_the_joint_mismatched_or_unstamped_are_rejected_and_counted():
     st = LiveStepper(ModelParams(), NodeSettings(input_type='joint_state', joint_name='damper'))
     assert st.on_joint_state(['wheel'], [0.1], T0, T0)[0] is Verdict.NO_JOINT

@@ -49,12 +49,14 @@ from bisect import bisect_right
 from collections import deque
 from dataclasses import dataclass
 import math
+import os
 from typing import Any, Callable, NamedTuple, Optional
 
 __all__ = [
     'ClockTiming',
     'Line',
     'LowerHull',
+    'PythonHull',
     'Release',
     'SampleTimes',
     'STAMP_MODES',
@@ -223,7 +225,39 @@ class Line(NamedTuple):
         return self.num / self.den
 
 
-class LowerHull:
+class _HullReads:
+    """What a hull tells from its edges: the envelope, its bend, the quarter points."""
+
+    __slots__ = ()
+
+    def envelope(self, x: int) -> int:
+        """Return the hull's lower envelope at ``x`` (within the kept span), ns."""
+        return self.edge_at(x).value(x)
+
+    def bend(self, line: Line) -> int:
+        """
+        Return how far the envelope rises above ``line`` over the middle half of the span, ns.
+
+        The hull is convex and the line supports it, so the rise is largest at the ends of
+        that half: the quarter points.  The ends of the span are left out because the oldest
+        and the newest point are vertices by their place, not by being low (either may be a
+        late sample).
+        """
+        if len(self) < 3:
+            return 0
+        first, _, last = self.quarters()
+        return max(self.envelope(first) - line.value(first),
+                   self.envelope(last) - line.value(last))
+
+    def quarters(self) -> tuple[int, int, int]:
+        """Return the quarter points of the kept span: its middle half's ends and its middle."""
+        x1 = self.last[0]
+        x0 = x1 - self.span
+        q = (x1 - x0) // 4
+        return x0 + q, (x0 + x1) // 2, x1 - q
+
+
+class PythonHull(_HullReads):
     """
     The lower convex hull of points ``(x, y)`` arriving with increasing ``x``.
 
@@ -232,7 +266,12 @@ class LowerHull:
     of the points from the next vertex on.  :meth:`line` is the linear-programming line, the
     support line at the points' mean abscissa; :meth:`support` the lowest line of a given
     slope under all the points; :meth:`bend` how far the envelope leaves the line.
+
+    The reference of the compiled hull (``_hull.c``, the same integers; :data:`LowerHull`
+    is that one where it is built).
     """
+
+    __slots__ = ('window', 'max_vertices', '_x', '_y', '_first_x', 'points', '_line')
 
     def __init__(self, window: int = WINDOW_NS, max_vertices: int = MAX_VERTICES) -> None:
         self.window, self.max_vertices = window, max_vertices
@@ -254,6 +293,10 @@ class LowerHull:
     def span(self) -> int:
         """Return the x extent of the kept points."""
         return self._x[-1] - self._x[0] if self._x else 0
+
+    def vertices(self) -> list[tuple[int, int]]:
+        """Return the vertices, oldest first."""
+        return list(zip(self._x, self._y))
 
     def add(self, x: int, y: int) -> None:
         """Add a point; ``x`` must exceed the newest point's (every sample's hot path)."""
@@ -327,32 +370,41 @@ class LowerHull:
                 hi = m
         return Line(xs[lo], ys[lo], num, den)
 
-    def envelope(self, x: int) -> int:
-        """Return the hull's lower envelope at ``x`` (within the kept span), ns."""
+    def edge_at(self, x: int) -> Line:
+        """Return the line of the hull's edge over ``x`` (the end edges beyond the span)."""
         xs, ys = self._x, self._y
         j = min(max(bisect_right(xs, x), 1), len(xs) - 1)
-        return Line(xs[j - 1], ys[j - 1], ys[j] - ys[j - 1], xs[j] - xs[j - 1]).value(x)
+        return Line(xs[j - 1], ys[j - 1], ys[j] - ys[j - 1], xs[j] - xs[j - 1])
 
-    def bend(self, line: Line) -> int:
-        """
-        Return how far the envelope rises above ``line`` over the middle half of the span, ns.
 
-        The hull is convex and the line supports it, so the rise is largest at the ends of
-        that half: the quarter points.  The ends of the span are left out because the oldest
-        and the newest point are vertices by their place, not by being low (either may be a
-        late sample).
-        """
-        if len(self._x) < 3:
-            return 0
-        first, _, last = self.quarters()
-        return max(self.envelope(first) - line.value(first),
-                   self.envelope(last) - line.value(last))
+def _compiled() -> Any:
+    """Return the compiled hull's module (``_hull.c``), or None if unbuilt or not wanted."""
+    if os.environ.get('DAMPER_ROS_BACKEND') == 'python':
+        return None  # the Python reference throughout, as for the model's kernel
+    try:
+        from . import _hull  # noqa: PLC0415
+    except ImportError:  # not built (no C compiler where the package was installed)
+        return None
+    return _hull
 
-    def quarters(self) -> tuple[int, int, int]:
-        """Return the quarter points of the kept span: its middle half's ends and its middle."""
-        x0, x1 = self._x[0], self._x[-1]
-        q = (x1 - x0) // 4
-        return x0 + q, (x0 + x1) // 2, x1 - q
+
+_HULL_C = _compiled()
+#: ``Line.value`` in Python: the reference of the compiled one, which replaces it where
+#: ``_hull.c`` is built (the same integers; test/test_stamps.py).
+python_line_value = Line.value
+
+if _HULL_C is not None:
+    Line.value = _HULL_C.bind(Line)
+
+    class CompiledHull(_HullReads, _HULL_C.Hull):
+        """:class:`PythonHull` compiled (``_hull.c``): the same vertices, lines and integers."""
+
+        __slots__ = ()
+
+    #: The hull the sample clock uses: the compiled one where it is built, else the reference.
+    LowerHull: type = CompiledHull
+else:
+    LowerHull = PythonHull
 
 
 # -- writers on one input ----------------------------------------------------------------------

@@ -113,6 +113,10 @@ REWIND_SAMPLES = 20_000
 #: rest after the wait, within the 20 ms beyond one period that a first force may take (with
 #: the input-mode poll of 5 ms).
 FIRST_WAIT_NS = 15_000_000
+#: Stamps and sequence numbers lie below this in magnitude: the rmw's types are int64 stamps
+#: and uint64 sequence numbers (an rmw without them reports 2^64 - 1); a value beyond is
+#: taken as no stamp or no sequence number (the sample clock's hulls are int64, _hull.c).
+INT64_END = 1 << 63
 #: Diagnostic levels, as diagnostic_msgs/DiagnosticStatus numbers them.
 OK, WARN, ERROR = 0, 1, 2
 
@@ -505,6 +509,10 @@ class LiveStepper:
     def _timed(self, u: float, receipt_ns: int, source_ns: Optional[int], seq: Optional[int],
                header_ns: Optional[int], now_ns: int) -> tuple[Verdict, list[Output]]:
         c, times = self.counters, self.times
+        if seq is not None and not 0 <= seq < INT64_END:
+            seq = None
+        if source_ns is not None and not -INT64_END <= source_ns < INT64_END:
+            source_ns = None
         stamp = source_ns if source_ns is not None else receipt_ns
         lost = times.owner(seq, stamp, receipt_ns, self._rules.timeout_ns)
         if lost < 0:
@@ -656,7 +664,8 @@ class LiveStepper:
         else:
             place, verdict = self._find_place(names)
             self._place, self._layout_seen = place, (layout if verdict is None else 0)
-        if verdict is None and (header_ns == 0 or nanosec >= 1_000_000_000):
+        if verdict is None and (header_ns == 0 or nanosec >= 1_000_000_000
+                                or not -INT64_END <= header_ns < INT64_END):
             verdict = Verdict.NO_STAMP
         if verdict is not None:
             c = self.counters
