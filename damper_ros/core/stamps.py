@@ -450,6 +450,23 @@ class WriterStreams:
         self.handovers = 0  # ownership passed after the owner's silence
         self._numbers = 0
 
+    def owner_continues(self, seq: int, stamp: int, receipt: int) -> Optional[int]:
+        """
+        Take the owner's next message when it is the only writer: return its lost samples.
+
+        None if another writer is known or ``seq`` continues no writer (then :meth:`take`
+        decides).  What :meth:`take` would do for such a message, without weighing writers
+        (every sample's hot path).
+        """
+        w = self.owner
+        if w is None or len(self.writers) != 1 or not (
+                w.last_seq < seq <= w.last_seq + MAX_SEQUENCE_GAP):
+            return None
+        gap = seq - w.last_seq - 1
+        w.last_seq, w.last_stamp, w.last_receipt = seq, stamp, receipt
+        self.lost += gap
+        return gap
+
     def take(self, seq: int, stamp: int, receipt: int,
              timeout_ns: float) -> tuple[_Writer, int]:
         """Return the message's writer and the samples the owner lost just before it."""
@@ -778,6 +795,8 @@ class _Clock:
             line = None
         else:
             line = h.support(*slope) if slope is not None else h.line()
+        if line is self.line and line is not None:
+            return  # the hull's cached line: the period is the one it gave
         self.line = line
         self.period = (line.slope if line is not None and line.num >= MIN_PERIOD_NS * line.den
                        else None)
@@ -1763,7 +1782,8 @@ class SampleTimes:
 
     def stale_ns(self, timeout_ns: float) -> float:
         """Return the stale bound in use: input_timeout, or STALE_PERIODS of the clock."""
-        p = self.period_ns
+        clock = self.clock
+        p = clock.recv.period if clock is not None else None  # period_ns, read in place
         return max(timeout_ns, STALE_PERIODS * p) if p else timeout_ns
 
     def owner(self, seq: Optional[int], stamp: int, receipt: int, timeout_ns: float) -> int:
@@ -1774,6 +1794,9 @@ class SampleTimes:
         """
         if seq is None:
             return 0
+        lost = self.writers.owner_continues(seq, stamp, receipt)
+        if lost is not None:
+            return lost
         handovers = self.writers.handovers
         w, lost = self.writers.take(seq, stamp, receipt, self.stale_ns(timeout_ns))
         if w is not self.writers.owner:
