@@ -854,6 +854,43 @@ def test_a_late_first_stamp_gets_the_models_force_just_after_the_first_sample(
 
 
 @pytest.mark.parametrize('step_on', ['timer', 'input'])
+def test_a_writer_frozen_in_its_first_publish_gets_the_first_force_from_its_catch_up(step_on):
+    """
+    A 100 Hz rig frozen 97 ms inside its first publish: the first force from its catch-up run.
+
+    Captured over DDS: its first sample
+    stamped 0.23 ms late but delivered with the backlog, samples 2-10 stamped as it caught up
+    (50 us apart), the rest on time.  The first two stamps span the freeze (97.9 ms: the first
+    force nearly at rest, 12.4 % of the offline max|F|); the answer waits while the samples
+    come as a catch-up run and takes the least span a step since the first (the run's end:
+    the period), and the first force is the model's just after the first sample.
+    """
+    period, n = 10 * MS, 100
+    true = T0 + np.arange(n) * period
+    src = true + 15_000
+    src[0] = true[0] + 230_000
+    src[1:10] = true[0] + 97_100_000 + np.arange(9) * 50_000  # the backlog, as published
+    rec = np.maximum(src + 40_000, true[0] + 97_140_000)  # the first arrives with the backlog
+    u = case_samples(2, n, 0.01)
+    st = LiveStepper(ModelParams(), NodeSettings(step_on=step_on))
+    outs, k, now = [], 0, T0
+    while now < true[-1] + 50 * MS:
+        while k < n and rec[k] <= now:
+            got = st.on_message(u[k], int(rec[k]), int(src[k]), k + 1, now_ns=now)[1]
+            outs += [(o.t_ns, o.F, now) for o in got]
+            k += 1
+        step = st.on_tick(now) if step_on == 'timer' else st.poll(now)
+        outs += [(o.t_ns, o.F, now) for o in step]
+        now += MS
+    t, F, when = (np.array(x) for x in zip(*outs))
+    ref = run_samples(ModelParams(), (true - T0) * 1e-9, u)
+    scale = np.abs(ref['F_d']).max()
+    err = force_error(ref['t'], ref['F_d'], (t[:1] - T0) * 1e-9, F[:1], 1e-4) / scale
+    assert t[0] == src[0] and err[0] <= 0.02, err[0]  # at its stamp: 12.4 % from the freeze
+    assert rec[10] <= when[0] <= rec[0] + FIRST_WAIT_NS  # after the run's end, within the wait
+
+
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
 def test_a_single_sample_is_answered_at_rest_after_the_wait(step_on):
     """`ros2 topic pub --once`: no second sample comes; the force at rest after FIRST_WAIT_NS."""
     st = LiveStepper(ModelParams(), NodeSettings(step_on=step_on))

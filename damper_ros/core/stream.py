@@ -66,7 +66,7 @@ from typing import Callable, NamedTuple, Optional
 from .inputs import PiecewiseLinearInput
 from .model import Damper, PROJ_CLOSED, PROJ_OPEN, StepReport
 from .params import ModelParams, NodeSettings
-from .stamps import FIRST_LEAST, SampleTimes
+from .stamps import CATCH_UP_SPACING, FIRST_LEAST, SampleTimes
 
 __all__ = [
     'Health',
@@ -265,30 +265,60 @@ class _FirstWait:
     """
     The first sample while its force waits (``FIRST_WAIT_NS``), and what came after it.
 
-    Answered with the velocity of the first segment, ``(u_2 - u_1) / T``, ``T`` the longer of
-    the span of the first two samples' stamps (:meth:`span_ns`) and the young clock's period
-    once it holds ``FIRST_LEAST`` samples.  A first stamp late by 0.6 ms at 1 kHz shortens
-    the span by as much (its line skips one late end: the period does not), and the samples
-    of a catch-up burst after a stall give a period of microseconds (their stamps span the
-    stall): a span too short gives the rod a velocity it never had, one too long a force
-    between the model's at rest and the true one.  At 100 Hz the span is off by the first
-    stamp's delay, a few per cent of it.  The force just after the first sample is then the
-    model's whatever that stamp's delay: the sub-pistons at rest, the main piston at that
-    velocity.
+    Answered with the velocity of the first segment, ``(u_2 - u_1) / T`` per sample step,
+    ``T`` the longer of the least stamp span a step from the first sample to any later one
+    (:meth:`observe`) and the young clock's period once it holds ``FIRST_LEAST`` samples.  A
+    first stamp late by 0.6 ms at 1 kHz shortens the span by as much (its line skips one
+    late end: the period does not), and the samples of a catch-up burst give a period of
+    microseconds (their stamps are bunched): a span too short gives the rod a velocity it
+    never had, one too long a force between the model's at rest and the true one.  A writer
+    that froze in its first publish (97 ms, captured over DDS at 100 Hz) stamps its next
+    samples as it catches up, so the first two span the freeze; the answer waits while the
+    samples come as such a run (:meth:`catching_up`), within ``FIRST_WAIT_NS``, and its end
+    gives the period.  At 100 Hz the span is off by the first stamp's delay, a few per cent
+    of it.  The force just after the first sample is then the model's whatever that stamp's
+    delay: the sub-pistons at rest, the main piston at that velocity.
     """
 
-    __slots__ = ('t_ns', 'u', 'stamps', 'second', 'taken')
+    __slots__ = ('t_ns', 'u', 'stamps', 'seq', 'second', 'taken', 'bound_ns', 'spacing_ns',
+                 '_newest')
 
-    def __init__(self, t_ns: int, u, stamps: tuple[int, Optional[int]]) -> None:
+    def __init__(self, t_ns: int, u, stamps: tuple[int, Optional[int]],
+                 seq: Optional[int]) -> None:
         self.t_ns, self.u = t_ns, u
         self.stamps = stamps  # its (receipt, source stamp), ns
+        self.seq = seq  # its publication sequence number, if any
         self.second: Optional[tuple[tuple[int, Optional[int]], object]] = None  # and u_m
         self.taken = 1  # samples taken by the clock since the first, the first included
+        self.bound_ns = math.inf  # the least stamp span a sample step since the first
+        self.spacing_ns = math.inf  # the newest sample's stamp span a step from the one before
+        self._newest: tuple[int, int] = (0, 0)  # (steps since the first, stamp) of the newest
 
-    def span_ns(self) -> int:
-        """Return the span of the first two samples: of their source stamps, else receipts."""
-        (r1, s1), ((r2, s2), _) = self.stamps, self.second
-        return s2 - s1 if s1 is not None and s2 is not None else r2 - r1
+    def observe(self, seq: Optional[int], stamps: tuple[int, Optional[int]]) -> None:
+        """
+        Take a later sample's stamps into the first segment's span a sample step.
+
+        The stamps of sample k lie on or after its instant and the first one's at most its
+        delay after its own, so ``(s_k - s_1) / (k - 1)`` bounds the period from above but
+        for the first's delay; the least such bound is the span used (source stamps, else
+        receipts; steps by sequence number, else by count).  A catch-up run after a stall
+        of the writer's (samples stamped as it publishes its backlog) brings it down to the
+        period as the run ends: its newest sample is the nearest to its instant.
+        """
+        (r1, s1), (r, s) = self.stamps, stamps
+        stamp, first = (s, s1) if s1 is not None and s is not None else (r, r1)
+        k = (seq - self.seq if seq is not None and self.seq is not None and seq > self.seq
+             else self.taken - 1)
+        if k <= 0:
+            return
+        self.bound_ns = min(self.bound_ns, (stamp - first) / k)
+        k0, s0 = self._newest
+        self.spacing_ns = (stamp - (s0 if k0 else first)) / (k - k0) if k > k0 else 0.0
+        self._newest = (k, stamp)
+
+    def catching_up(self) -> bool:
+        """Return True while the newest samples come as a catch-up run (CATCH_UP_SPACING)."""
+        return self.spacing_ns < CATCH_UP_SPACING * self.bound_ns
 
 
 class _Rules(NamedTuple):
@@ -363,6 +393,7 @@ class LiveStepper:
         self._place = None  # where the joint (the joints of a bank) stand in that layout
         self._taken_ns = 0  # the receipt of the owner's latest sample, held ones included
         self._taken_source_ns: Optional[int] = None  # ... and its source stamp
+        self._taken_seq: Optional[int] = None  # ... and its sequence number
         self._anchor_published = False  # timer mode: the first sample's force is out
         self._first_waits: Optional[_FirstWait] = None  # the first sample's force waits
         self._waits_for_second = live and self.sample_knots and mode in ('clock', 'source')
@@ -521,6 +552,7 @@ class LiveStepper:
         c.samples_lost += lost
         self._taken_ns = receipt_ns  # held or not, the owner's sample keeps the input fresh
         self._taken_source_ns = source_ns
+        self._taken_seq = seq
         timing = times.take(receipt_ns, source_ns, seq, header_ns, self.stale_ns, u)
         c.resyncs = times.resyncs
         if timing.code == 'stamp':
@@ -532,7 +564,7 @@ class LiveStepper:
             self.shift_time(timing.shift_ns)
         verdict, outs = Verdict.HELD, []
         if self._first_waits is not None:
-            first = self._after_first(u, timing, receipt_ns, source_ns)
+            first = self._after_first(u, timing, receipt_ns, source_ns, seq)
             if first is not None:
                 outs.append(first)
         for rel in timing.releases:
@@ -543,8 +575,8 @@ class LiveStepper:
                 outs.append(out)
         return verdict, outs
 
-    def _after_first(self, u, timing, receipt_ns: int,
-                     source_ns: Optional[int]) -> Optional[Output]:
+    def _after_first(self, u, timing, receipt_ns: int, source_ns: Optional[int],
+                     seq: Optional[int]) -> Optional[Output]:
         """
         Take a sample while the first one's force waits; answer it once the clock can tell.
 
@@ -559,7 +591,10 @@ class LiveStepper:
         wait.taken += 1
         if wait.second is None:
             wait.second = ((receipt_ns, source_ns), u)
-        return self._answer_first() if wait.taken >= FIRST_LEAST else None
+        wait.observe(seq, (receipt_ns, source_ns))
+        if wait.taken < FIRST_LEAST or wait.catching_up():
+            return None  # a catch-up run: its end tells the period (within FIRST_WAIT_NS)
+        return self._answer_first()
 
     def _answer_first(self) -> Optional[Output]:
         """
@@ -571,7 +606,7 @@ class LiveStepper:
         wait, self._first_waits = self._first_waits, None
         if wait.second is not None:
             period = (self.times.period_ns or 0) if wait.taken >= FIRST_LEAST else 0
-            span, u2 = max(period, wait.span_ns()), wait.second[1]
+            span, u2 = max(period, wait.bound_ns), wait.second[1]
             if span > 0:
                 self.v_m = self._first_velocity(wait.u, u2, span * 1e-9)
         return self._output() if self.input_mode else None
@@ -749,7 +784,8 @@ class LiveStepper:
         self.latest = (t_ns, u)
         if previous is None and stamped and self._waits_for_second:
             # its force waits
-            self._first_waits = _FirstWait(t_ns, u, (self._taken_ns, self._taken_source_ns))
+            self._first_waits = _FirstWait(t_ns, u, (self._taken_ns, self._taken_source_ns),
+                                           self._taken_seq)
         elif self._first_waits is not None and previous is not None:
             self._first_waits = None  # the second sample, stepped to: its force is the first
         if self.input_mode:
