@@ -69,6 +69,7 @@ import time
 from typing import Iterator, Optional
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 # rclpy exports no public name for the error publish() raises once a signal shut the context
 from rclpy.node import Node
@@ -96,6 +97,10 @@ START_S = 0.002
 #: 41-151 us after its instant without it and 5-44 us with it (a model step is 100 us).  At
 #: 1 kHz such a stretch comes only before the first sample and after a pause.
 WARM_S = 0.0005
+#: Before it exits, the rig waits up to this long (s) for its reliable subscribers to
+#: acknowledge every sample: a writer destroyed with samples unacknowledged drops them, so
+#: the last samples of a run may never reach a subscriber whose process was descheduled.
+ACK_WAIT_S = 2.0
 
 
 class Schedule:
@@ -411,6 +416,9 @@ def main(args: Optional[list[str]] = None) -> int:
         time.sleep(opts.settle)
         node.run()
         if node.running():
+            if not node.pub.wait_for_all_acked(Duration(seconds=ACK_WAIT_S)):
+                node.get_logger().warning(
+                    f'not every sample acknowledged by the subscribers within {ACK_WAIT_S:g} s')
             node.get_logger().info(f'done: {node.sent} samples published')
             done = True
     except (KeyboardInterrupt, ExternalShutdownException):
