@@ -39,8 +39,9 @@ timed by what it says about itself, never by when the node happened to take it
   hull of (stamp, receipt); a stamp that cannot be true is refused.
 * :class:`SampleTimes` is the policy of ``input_stamp``, built from these.
 
-Times are integer nanoseconds throughout (Python integers: exact at any epoch, 2^62 ns
-included); a line's slope is a ratio of two integers.  No rclpy.
+Times are integer nanoseconds throughout (exact at any epoch, 2^62 ns included: the hulls
+hold int64 points, the rmw's type, and compare in 128 bits where compiled, ``_hull.c``); a
+line's slope is a ratio of two integers.  No rclpy.
 """
 
 from __future__ import annotations
