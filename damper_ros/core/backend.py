@@ -32,7 +32,7 @@ from typing import Callable, NamedTuple, Optional
 
 from .reference import python_half_end, python_loop, python_main_coefficients
 
-__all__ = ['Backend', 'BACKEND_NAMES', 'compiled_available', 'get_backend']
+__all__ = ['Backend', 'BACKEND_NAMES', 'compiled_available', 'get_backend', 'reference_chosen']
 
 #: The backend names :func:`get_backend` takes.
 BACKEND_NAMES = ('c', 'python')
@@ -53,6 +53,11 @@ def _compiled_module():
     except ImportError:  # not built (no C compiler where the package was installed)
         return None
     return _kernel
+
+
+def reference_chosen() -> bool:
+    """Return True if ``DAMPER_ROS_BACKEND=python`` asks for the Python references throughout."""
+    return os.environ.get('DAMPER_ROS_BACKEND') == 'python'
 
 
 def compiled_available() -> bool:

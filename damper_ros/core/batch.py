@@ -39,11 +39,11 @@ No rclpy.
 
 from __future__ import annotations
 
-import os
 from typing import Optional, Sequence
 
 import numpy as np
 
+from .backend import reference_chosen
 from .model import coefficients, PROJ_CLOSED, PROJ_OPEN
 from .params import ModelParams
 
@@ -91,8 +91,7 @@ def compiled_batch_available() -> bool:
 def _batch_backend(name: Optional[str]) -> str:
     """``'c'`` or ``'numpy'`` (None: ``'c'`` where built, unless ``DAMPER_ROS_BACKEND=python``)."""
     if name is None:
-        python = os.environ.get('DAMPER_ROS_BACKEND') == 'python'
-        name = 'numpy' if python or not compiled_batch_available() else 'c'
+        name = 'numpy' if reference_chosen() or not compiled_batch_available() else 'c'
     if name not in ('c', 'numpy'):
         raise ValueError(f"batch backend {name!r}: expected 'c' or 'numpy'")
     if name == 'c' and not compiled_batch_available():

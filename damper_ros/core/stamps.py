@@ -50,8 +50,9 @@ from bisect import bisect_right
 from collections import deque
 from dataclasses import dataclass
 import math
-import os
 from typing import Any, Callable, NamedTuple, Optional
+
+from .backend import reference_chosen
 
 __all__ = [
     'ClockTiming',
@@ -252,9 +253,8 @@ class _HullReads:
 
     def quarters(self) -> tuple[int, int, int]:
         """Return the quarter points of the kept span: its middle half's ends and its middle."""
-        x1 = self.last[0]
-        x0 = x1 - self.span
-        q = (x1 - x0) // 4
+        span, x1 = self.span, self.last[0]
+        x0, q = x1 - span, span // 4
         return x0 + q, (x0 + x1) // 2, x1 - q
 
 
@@ -380,7 +380,7 @@ class PythonHull(_HullReads):
 
 def _compiled() -> Any:
     """Return the compiled hull's module (``_hull.c``), or None if unbuilt or not wanted."""
-    if os.environ.get('DAMPER_ROS_BACKEND') == 'python':
+    if reference_chosen():
         return None  # the Python reference throughout, as for the model's kernel
     try:
         from . import _hull  # noqa: PLC0415

@@ -280,7 +280,7 @@ class _FirstWait:
     delay: the sub-pistons at rest, the main piston at that velocity.
     """
 
-    __slots__ = ('t_ns', 'u', 'stamps', 'seq', 'second', 'taken', 'bound_ns', 'spacing_ns',
+    __slots__ = ('t_ns', 'u', 'stamps', 'seq', 'u_second', 'taken', 'bound_ns', 'spacing_ns',
                  '_newest')
 
     def __init__(self, t_ns: int, u, stamps: tuple[int, Optional[int]],
@@ -288,7 +288,7 @@ class _FirstWait:
         self.t_ns, self.u = t_ns, u
         self.stamps = stamps  # its (receipt, source stamp), ns
         self.seq = seq  # its publication sequence number, if any
-        self.second: Optional[tuple[tuple[int, Optional[int]], object]] = None  # and u_m
+        self.u_second = None  # the second sample's u_m, once it came
         self.taken = 1  # samples taken by the clock since the first, the first included
         self.bound_ns = math.inf  # the least stamp span a sample step since the first
         self.spacing_ns = math.inf  # the newest sample's stamp span a step from the one before
@@ -589,8 +589,8 @@ class LiveStepper:
             return None
         wait = self._first_waits
         wait.taken += 1
-        if wait.second is None:
-            wait.second = ((receipt_ns, source_ns), u)
+        if wait.u_second is None:
+            wait.u_second = u
         wait.observe(seq, (receipt_ns, source_ns))
         if wait.taken < FIRST_LEAST or wait.catching_up():
             return None  # a catch-up run: its end tells the period (within FIRST_WAIT_NS)
@@ -604,9 +604,9 @@ class LiveStepper:
         came after it.
         """
         wait, self._first_waits = self._first_waits, None
-        if wait.second is not None:
+        if wait.u_second is not None:
             period = (self.times.period_ns or 0) if wait.taken >= FIRST_LEAST else 0
-            span, u2 = max(period, wait.bound_ns), wait.second[1]
+            span, u2 = max(period, wait.bound_ns), wait.u_second
             if span > 0:
                 self.v_m = self._first_velocity(wait.u, u2, span * 1e-9)
         return self._output() if self.input_mode else None
