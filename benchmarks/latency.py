@@ -30,6 +30,8 @@ from .report import spread_text, Table
 #: A gap between two passes of the latency probe's loop beyond which the probe's own process
 #: counts as descheduled during that probe (ns).
 _OWN_STALL_NS = 2_000_000
+#: The timer path's label (its target is bare p99 + one tick).
+_TIMER = 'damper_node, step_on: timer (1 kHz)'
 #: A probe that no force of its step's sign answers within this is a miss (ns); misses count
 #: as this long in the percentiles.
 _MISS_NS = 500_000_000
@@ -202,10 +204,16 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
         ('bare relay (republish in the callback)', 'relay', ()),
         # the probe stream takes each value as it publishes it and restarts its grid at each
         # probe: a source-stamped publisher, not a sample clock (input_stamp: source)
-        ('damper_node, step_on: timer (1 kHz)', 'damper', ('-p', 'input_stamp:=source')),
+        (_TIMER, 'damper', ('-p', 'input_stamp:=source')),
         ('damper_node, step_on: input', 'damper',
          ('-p', 'step_on:=input', '-p', 'input_stamp:=source')),
+        # the peer that shows what timer_slack buys: the kernel's default slack
+        ('damper_node, step_on: timer, timer_slack: 0 (the kernel default)', 'damper',
+         ('-p', 'input_stamp:=source', '-p', 'timer_slack:=0.0')),
     ]
+    #: the targets: (path, allowance over the bare p99 [ms], its name)
+    targets = ((_TIMER, 1.0, 'bare p99 + one tick'),
+               ('damper_node, step_on: input', 0.2, 'bare p99 + 0.2 ms'))
     grid_s = 2.0 if quick else 5.0
     grid = _grid_wakeups(grid_s)  # before any node runs: the machine alone
     probe = Probe()
@@ -335,9 +343,7 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
         )
     if len(bare):
         b99 = float(np.percentile(bare, 99))
-        for (label, _, _), slack, what in zip(
-            cases[1:], (1.0, 0.2), ('bare p99 + one tick', 'bare p99 + 0.2 ms')
-        ):
+        for label, slack, what in targets:
             if len(pooled[label]):
                 got = float(np.percentile(pooled[label], 99))
                 table.target(
@@ -367,7 +373,9 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
         ' a translation without a velocity impulse, by design, so a step inside such a gap is not'
         ' answered by a force of its sign: a miss.  All with the EventsExecutor; damper_node'
         ' with input_stamp: source, as the probe stream takes each value when it publishes it'
-        ' and restarts its 1 kHz grid at each probe (no sample clock to recover).'
+        ' and restarts its 1 kHz grid at each probe (no sample clock to recover).  The last'
+        " path is the timer path on the kernel's default timer slack (timer_slack: 0; 50 us"
+        ' on Linux), a peer in the same run for what the default timer_slack (1 us) changes.'
     )
     table.notes.append(
         f'{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool'

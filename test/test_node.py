@@ -17,11 +17,14 @@
 
 
 import os
+import sys
+import threading
 import time
 
 from damper_ros.core.cases import CASES
 from damper_ros.core.params import ModelParams
 from damper_ros.core.simulate import run_samples
+from damper_ros.ros.slack import set_timer_slack, timer_slack_ns
 from diagnostic_msgs.msg import DiagnosticStatus
 from harness import Harness, T0_NS
 import numpy as np
@@ -468,3 +471,23 @@ def test_coupled_parameters_set_one_at_a_time_apply_together(harness_st, monkeyp
     time.sleep(0.1)
     h.node._send_diagnostics(h.node.diagnostics())
     assert h.node.pending.status() is None and h.node.get_parameter('R_u0').value == 0.0045
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='timer slack is a Linux prctl')
+def test_the_node_sets_the_timer_slack_that_threads_started_after_it_inherit(harness_st):
+    """timer_slack is set on the thread that starts the node; later threads inherit it."""
+    before = timer_slack_ns()
+    try:
+        assert set_timer_slack(50e-6) is None and timer_slack_ns() == 50_000
+        harness_st(overrides={'timer_slack': 2e-6})
+        assert timer_slack_ns() == 2_000
+        # the events executor starts its timer thread after the node: it inherits the slack
+        seen = []
+        thread = threading.Thread(target=lambda: seen.append(timer_slack_ns()))
+        thread.start()
+        thread.join()
+        assert seen == [2_000]
+        harness_st(overrides={'timer_slack': 0.0})  # 0: the slack is left as it is
+        assert timer_slack_ns() == 2_000
+    finally:
+        set_timer_slack(before * 1e-9)

@@ -463,6 +463,17 @@ class NodeSettings:
         choices=('timer', 'input'),
         read_only=True,
     )
+    timer_slack: float = _p(
+        1.0e-6,
+        's',
+        "the timer slack of the node's threads (Linux: how late the kernel may end a timed "
+        'wait, to batch wake-ups; its default, 50 us, makes every tick that late): set before '
+        'the executor starts; 0 keeps the default',
+        'node',
+        lo=0.0,
+        hi=0.01,
+        read_only=True,
+    )
     diagnostics_period: float = _p(
         1.0, 's', 'period of the /diagnostics status', 'node', lo=0.01, hi=60.0, read_only=True
     )

@@ -53,6 +53,7 @@ from .diagnostics import build_status, GraphCheck, joint_statuses, raise_to
 from .parameters import first_line, ParameterBinding, ParameterStartupError
 from .publishers import DamperOutputs, JointOutputs
 from .reader import float64_of, joint_state_of, Reader
+from .slack import set_timer_slack
 from ..core.eventlog import EventLog
 from ..core.jointstate import JointStateReader
 from ..core.multistream import MultiStepper
@@ -152,6 +153,10 @@ class DamperNode(Node):
     def start(self) -> None:
         """Subscribe the input and start the timers: from now on the model steps and publishes."""
         settings = self.stepper.settings
+        # before the executor's timer thread exists: it inherits this thread's slack
+        refused = set_timer_slack(settings.timer_slack)
+        if refused:
+            self.events(WARN, refused)
         msg_type, topic = (JointState, 'joint_states') if self._joint else (Float64,
                                                                             'displacement')
         input_mode, qos = self.stepper.input_mode, _input_qos(settings)
