@@ -25,6 +25,7 @@ import time
 from typing import NamedTuple, Optional
 
 from damper_ros.core.params import ModelParams
+from damper_ros.core.rigrecord import read_rig_record
 from damper_ros.core.simulate import run_samples
 import numpy as np
 
@@ -94,6 +95,9 @@ class _HilListener:
 #: time to the gates must be reported (WARN or ERROR) with no force beyond 1.05x the offline
 #: maximum; ``source``: the clock must fall back to the source stamps; ``compare``: a
 #: comparison row (what timing by the source stamps or the arrival alone gives), not judged.
+#: A rig that publishes a sample this long after its sampling instant stalled (s): the node's
+#: stale bound (``input_timeout``, its default), beyond which a timer-mode node holds u_m.
+RIG_STALL_S = 0.1
 #: A 100 Hz JointState rig that stalls 230 ms every second, then sends its backlog.
 _STALLING_JOINT_STATE_RIG = ('--type', 'joint_state', '--rate', '100', '--stall-every', '1.0',
                              '--stall', '0.23')
@@ -169,8 +173,6 @@ def hil_choice(rows: Optional[list[str]], loads: Optional[list[str]],
 def _hil_run(listener: _HilListener, env: dict, node_args: tuple, rig_args: tuple,
              duration: float, tmp: str, seed: int) -> dict:
     """One run: the node, the rig, the listener; each force against the offline model."""
-    import csv  # noqa: PLC0415
-
     from damper_ros.core.simulate import force_error  # noqa: PLC0415
 
     listener.forces.clear()
@@ -200,10 +202,8 @@ def _hil_run(listener: _HilListener, env: dict, node_args: tuple, rig_args: tupl
         stop_process(proc)
     forces = list(listener.forces)
     listener.spin_until(lambda: False, 0.3)  # what was in flight: not the next run's
-    with open(record, encoding='utf-8') as fh:
-        rows = list(csv.DictReader(fh))
-    t_true = np.array([int(r['t_ns']) for r in rows], dtype=np.int64)
-    u_true = np.array([float(r['u_m']) for r in rows])
+    rec = read_rig_record(record)
+    t_true, u_true = rec.t_ns, rec.u_m
     model = ModelParams.from_mapping(params)
     ref = run_samples(model, (t_true - t_true[0]) * 1e-9, u_true)
     scale = float(np.max(np.abs(ref['F_d'])))
@@ -247,11 +247,26 @@ def _hil_run(listener: _HilListener, env: dict, node_args: tuple, rig_args: tupl
         'late_med_us': float(np.median(late_us)) if late_us.size else math.nan,
         'late_max_us': float(np.max(np.abs(late_us))) if late_us.size else math.nan,
         'reported': listener.reported(int(t_true[0]), int(t_true[-1])),
+        'rig_delay_s': rec.longest_delay_ns() * 1e-9,
     }
+
+
+def _rig_stalled(r: dict, timer: bool) -> bool:
+    """
+    Return whether the rig stalled in a timer-mode run: a sample published after the stale bound.
+
+    By the rig's own record (its publish call against the sampling instant).  In timer mode
+    the ticks of such a gap go by with no sample of it, input nobody knows: the stalling
+    rig's timer row, judged 'reported'.  Input mode steps through the backlog, so its gates
+    hold.
+    """
+    return timer and r['rig_delay_s'] > RIG_STALL_S
 
 
 def _hil_verdict(kind: str, r: dict, timer: bool) -> tuple[bool, str]:
     """Return whether a run meets its row's requirement, and why (for the table)."""
+    if kind == 'gates' and _rig_stalled(r, timer):
+        kind = 'reported'
     if kind == 'gates':
         ok = (r['max'] <= 0.05 and r['p999'] <= 0.02
               and r['first_s'] <= r['period_s'] + 0.02
@@ -320,6 +335,10 @@ def bench_hil(quick: bool, env: dict, choice: Optional[HilChoice] = None) -> Tab
                     if missed and kind == 'gates':
                         met_text += (f" ({sum(r['reported'] for r in missed)} of the "
                                      f'{len(missed)} others reported)')
+                    stalls = [r['rig_delay_s'] for r in results if _rig_stalled(r, timer)]
+                    if stalls and kind == 'gates':
+                        met_text += (f'; {len(stalls)} in which the rig stalled (a sample '
+                                     f'{max(stalls) * 1e3:.0f} ms late), judged as reported')
                     table.rows.append([
                         label, load, met_text,
                         f"{worst['max'] * 100:.2f} %", f"{worst['p999'] * 100:.2f} %",
@@ -365,6 +384,12 @@ def bench_hil(quick: bool, env: dict, choice: Optional[HilChoice] = None) -> Tab
          'the first sample, nor the input going stale after the rig stops) and no force '
          'beyond 1.05x the offline maximum; in brackets, how many of the runs that miss the '
          'gates were so reported.  The columns give the worst repetition.'),
+        ("the rig's own stalls: a timer-mode repetition in which the rig published a sample "
+         f'more than {RIG_STALL_S * 1e3:g} ms (the stale bound) after its sampling instant, by '
+         'its own record (--record: the publish call against the instant), is judged as the '
+         "stalling rig's timer row is, reported: the ticks of that gap go by with no sample of "
+         'it (input nobody knows), u_m held and WARN; the runs met count says how many.  Input '
+         'mode steps through the backlog, so its gates hold there.'),
         ("the oscillator row: the rig samples 1 % faster than it believes (its programme's time "
          'runs fast too); the header rows: its JointState header clock steps 1 s forward at 1 s, '
          'or runs 1 % fast.  A Float64 writer clock that steps or skews cannot be made with '

@@ -208,3 +208,19 @@ def test_benchmark_hil_choice_refuses_an_unknown_row_in_one_line():
         capture_output=True, text=True, cwd=ROOT, env=repository_env(), timeout=120,
     )
     assert r.returncode == 2 and '--hil-reps 0: at least 1' in r.stderr, r.stderr
+
+
+def test_a_timer_run_in_which_the_rig_stalled_is_judged_as_the_stalling_rig_row():
+    """The hil verdict: a timer-mode rig stall beyond the stale bound needs a report."""
+    from benchmarks.hil import _hil_verdict, RIG_STALL_S
+
+    run = {'max': 0.07, 'p999': 0.07, 'first_s': 0.005, 'period_s': 0.001, 'ticks': 1.0,
+           'forces': 3000, 'accepted': 3000, 'samples': 3000, 'ratio': 0.98, 'reported': True,
+           'rig_delay_s': 0.002}
+    assert _hil_verdict('gates', run, timer=True) == (False, 'gates')  # a rig on schedule
+    stalled = dict(run, rig_delay_s=RIG_STALL_S + 0.2)
+    assert _hil_verdict('gates', stalled, timer=True) == (True, 'reported, in range')
+    assert not _hil_verdict('gates', dict(stalled, reported=False), timer=True)[0]
+    assert not _hil_verdict('gates', dict(stalled, ratio=1.2), timer=True)[0]
+    # input mode steps through the backlog: the gates still hold
+    assert _hil_verdict('gates', stalled, timer=False) == (False, 'gates')

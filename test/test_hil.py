@@ -24,13 +24,13 @@ timed by its arrival is a false velocity, which the orifice terms turn into a sp
 several times the true force.
 """
 
-import csv
 import os
 import subprocess
 import sys
 import time
 
 from damper_ros.core.params import ModelParams
+from damper_ros.core.rigrecord import read_rig_record
 from damper_ros.core.simulate import run_samples
 from harness import Harness
 import numpy as np
@@ -46,9 +46,8 @@ RIG = [
 
 
 def _read_record(path):
-    with open(path, encoding='utf-8') as fh:
-        rows = list(csv.DictReader(fh))
-    return np.array([int(r['t_ns']) for r in rows]), np.array([float(r['u_m']) for r in rows])
+    rec = read_rig_record(path)
+    return rec.t_ns, rec.u_m
 
 
 #: The Float64 sample clock over real DDS misses the gates in some runs (a force 2.5x the
@@ -99,6 +98,10 @@ def test_bursts_and_gaps_give_no_force_beyond_the_offline_maximum(
         err = rig.communicate()[1]
         h.destroy()
     assert rig.returncode == 0, err
+    # the record says when each sample went out: not before its instant, 30 ms late at a stall
+    # (the instants are the system clock's, the rig paces itself by the monotonic one)
+    rec = read_rig_record(record)
+    assert np.all(rec.published_ns >= rec.t_ns - 1_000_000) and rec.longest_delay_ns() >= 2.9e7
     ref = run_samples(ModelParams(), (t_ns - t_ns[0]) * 1e-9, u)
     F_max = np.max(np.abs(ref['F_d']))
     assert F_max > 700.0 and len(t_ns) > 2500  # the extension peak of Case 2 is in the run

@@ -25,13 +25,13 @@ time (the replay ``damper_sim`` runs, :func:`run_samples`): within 2 % of the jo
 offline max|F|, quiet, with one core busy, and through a stall of the node's executor.
 """
 
-import csv
 import os
 import subprocess
 import sys
 import time
 
 from damper_ros.core.params import ModelParams
+from damper_ros.core.rigrecord import read_rig_record
 from damper_ros.core.simulate import force_error, run_samples
 from damper_ros.ros.node import DamperNode
 from damper_ros.ros.parameters import ParameterStartupError
@@ -63,10 +63,8 @@ def _params(joint):
 
 
 def _read_record(path):
-    with open(path, encoding='utf-8') as fh:
-        rows = list(csv.DictReader(fh))
-    t = np.array([int(r['t_ns']) for r in rows])
-    return t, {j: np.array([float(r[j]) for r in rows]) for j in JOINTS}
+    rec = read_rig_record(path)
+    return rec.t_ns, {j: rec.u[j] for j in JOINTS}
 
 
 class _Listener:

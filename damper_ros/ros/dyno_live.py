@@ -112,7 +112,8 @@ def play_programme(
         time.sleep(TAIL_S)
         stop.set()
         spinner.join(timeout=2.0)
-        return LiveRecord(signal, list(rig.record), list(recorder.forces), rig.record[0][0])
+        samples = [(t_ns, u) for t_ns, _published, u in rig.record]
+        return LiveRecord(signal, samples, list(recorder.forces), samples[0][0])
     finally:
         stop.set()
         executor.shutdown(timeout_sec=1.0)

@@ -42,8 +42,9 @@ at the instant ``start + k / rate`` of the system clock, and published then or l
 the default is std_msgs/Float64 (m) on ``displacement``.  A vehicle: ``--joint fl,fr,rl,rr
 --case 1,2,3,2 --scale 1,1,1,0.5`` publishes four joints in one message, each its own
 case times its own scale (one case or scale: the same for all).  ``--record FILE`` writes
-the sampling instants (ns, system clock) and values (m) it published, as CSV (a column
-per joint), for comparisons.
+the sampling instants (ns, system clock), the values (m) it published (a column per joint)
+and the instant of each publish call, as CSV (:mod:`damper_ros.core.rigrecord`), for
+comparisons.
 
 ``--priority 50`` runs it under the real-time policy SCHED_FIFO at that priority, as a HIL
 controller runs (root or CAP_SYS_NICE; refused, it says so in one line and goes on at normal
@@ -80,6 +81,7 @@ from std_msgs.msg import Float64
 from ._rclpy_compat import RCLError
 from .entry import finish, StopRequest
 from ..core.cases import CASES
+from ..core.rigrecord import write_rig_record
 from ..tools.common import summary
 
 __all__ = ['RigNode', 'Schedule', 'main']
@@ -196,7 +198,8 @@ class RigNode(Node):
         self.warm = self.create_publisher(JointState if self.joint_state else Float64,
                                           '~/_warmup', 1)
         self.sent = 0
-        self.record: list[tuple] = []  # (sampling instant ns, u_m m of each joint)
+        # (sampling instant ns, publish call ns, u_m m of each joint): core/rigrecord.py
+        self.record: list[tuple] = []
         self.stop: Optional[StopRequest] = None
 
     def running(self) -> bool:
@@ -241,13 +244,14 @@ class RigNode(Node):
             if self.schedule.irregular:  # sampled as it is published
                 stamp_ns = time.time_ns()
                 us = self._fill(msg, max(0.0, (stamp_ns - wall0) * 1e-9), stamp_ns - wall0, wall0)
+            published_ns = time.time_ns()
             try:
                 self.pub.publish(msg)
             except RCLError:
                 if self.context.ok():
                     raise
                 break  # a signal shut the context down: a clean stop
-            self.record.append((stamp_ns, *us))
+            self.record.append((stamp_ns, published_ns, *us))
             self.sent += 1
 
     def _fill(self, msg, t_case: float, since_ns: int, wall0: int) -> list[float]:
@@ -367,8 +371,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help='run under SCHED_FIFO at this priority, 1-99 (default 0: the normal '
                     'policy)')
     ap.add_argument('--record', default=None, metavar='FILE',
-                    help='write the published (sampling instant ns, u_m m) as CSV '
-                    '(default: none)')
+                    help='write what it published as CSV: the sampling instant (ns), u_m '
+                    '(m, a column per joint), the publish call (ns) (default: none)')
     ap.add_argument('--wait-for', default='damper_node', metavar='NAMES',
                     help="comma-separated subscriber node names to wait for ('' = any "
                     'subscriber; default %(default)s)')
@@ -429,10 +433,8 @@ def main(args: Optional[list[str]] = None) -> int:
                   file=sys.stderr)
         if node is not None:
             if opts.record:
-                with open(opts.record, 'w', encoding='utf-8') as fh:
-                    columns = ','.join(node.joints) if len(node.joints) > 1 else 'u_m'
-                    fh.write(f't_ns,{columns}\n')
-                    fh.writelines(','.join(map(repr, row)) + '\n' for row in node.record)
+                write_rig_record(opts.record,
+                                 node.joints if len(node.joints) > 1 else ['u_m'], node.record)
         finish(node, stop)
     return 0
 

@@ -52,6 +52,7 @@ from .common import summary
 from ..core.cases import CASES
 from ..core.paramfile import load_parameter_file
 from ..core.params import default_parameter_file, ModelParams, NODE_NAME
+from ..core.rigrecord import read_rig_record
 from ..core.simulate import run_function
 
 __all__ = ['main']
@@ -250,9 +251,8 @@ def main(args: Optional[list[str]] = None) -> int:
         )
         return 1
     try:
-        with open(record, encoding='utf-8') as fh:
-            t0_ns = int(fh.readlines()[1].split(',')[0])  # the rig's first sampling instant
-    except (OSError, IndexError, ValueError):
+        t0_ns = int(read_rig_record(record).t_ns[0])  # the rig's first sampling instant
+    except (OSError, IndexError, KeyError, ValueError):
         print(f'damper_demo: no record of the rig in {record}', file=sys.stderr)
         return 1
     _plot(listener, opts.case, params, opts.plot, t0_ns, duration)
