@@ -866,6 +866,14 @@ def markdown_table() -> str:
     return '\n'.join(rows) + '\n'
 
 
+def _yaml_number(value: Any) -> str:
+    """Return a number as YAML: a float keeps its point (YAML 1.1 reads ``1e-06`` as text)."""
+    text = repr(value)
+    if isinstance(value, float) and 'e' in text and '.' not in text:
+        text = text.replace('e', '.0e', 1)
+    return text
+
+
 def yaml_text(node_name: str = NODE_NAME) -> str:
     """Return a complete parameter file with every default (config/damper.yaml)."""
     lines = [f'{node_name}:', '  ros__parameters:']
@@ -876,7 +884,8 @@ def yaml_text(node_name: str = NODE_NAME) -> str:
             lines.append(f'    # --- {group} ---')
         value = (f'"{s.default}"' if s.kind is str
                  else str(s.default).lower() if s.kind is bool
-                 else '[' + ', '.join(s.default) + ']' if s.kind is tuple else repr(s.default))
+                 else '[' + ', '.join(s.default) + ']' if s.kind is tuple
+                 else _yaml_number(s.default))
         unit = f' [{s.unit}]' if s.unit not in ('', '1') else ''
         lines.append(f'    {s.name}: {value}  # {s.description}{unit}')
     return '\n'.join(lines) + '\n'
