@@ -142,6 +142,12 @@ def test_stale_input_holds_and_resumes_without_impulse():
     d.lockstep([samples[-1] + 0.05] * 2, start=t)
     assert d.st.counters.reanchors == 1 and not d.st.stale
     assert max(abs(F - held[-1]) for F in d.F[-2:]) < 1.0
+    # running again, but the period that held the gap says so (a status between two
+    # diagnostics periods would miss a shorter gap)
+    h = d.health(t + 2 * MS)
+    assert h.state == 'running' and h.level == WARN, h
+    assert 'input went stale in the last period (1x' in '; '.join(h.messages)
+    assert d.st.counters.stale_episodes == 1
     d.mark = d.st.counters.copy()
     assert d.health(t + 2 * MS).level == OK
 

@@ -181,6 +181,7 @@ class StreamCounters:
     dropped_steps: int = 0
     reanchors: int = 0
     rewinds: int = 0
+    stale_episodes: int = 0  # times the input went stale (a gap beyond the stale bound)
     clock_jumps: int = 0
     model_faults: int = 0
     forces_clamped: int = 0
@@ -881,6 +882,8 @@ class LiveStepper:
             self._anchor_published = True
         stale = now_ns - self._fresh_ns(t_sample) > self.stale_ns
         if stale:
+            if not self.stale:
+                c.stale_episodes += 1
             if not self.stale and self.anchored and self.sample_knots:
                 self._checkpoint = _Checkpoint(self.model_ns, self.v_m, self.damper.snapshot(),
                                                self._track.copy())
@@ -1175,6 +1178,10 @@ class LiveStepper:
             msgs.append(f'input stale: no sample for {age_ns * 1e-9:.3g} s, u_m held')
         else:
             state = 'running'
+            if period.stale_episodes:  # a gap that ended within the period: said all the same
+                level = WARN
+                msgs.append(f'input went stale in the last period ({period.stale_episodes}x;'
+                            ' u_m held meanwhile)')
         if period.rejected:
             level = max(level, WARN)
             msgs.append(f'{period.rejected} samples rejected')

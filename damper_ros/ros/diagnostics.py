@@ -102,6 +102,7 @@ def build_status(
         'ticks_with_several_samples': str(s.ticks_with_several),
         'reanchors': str(s.reanchors),
         'rewinds': str(s.rewinds),
+        'stale_episodes': str(s.stale_episodes),
         'clock_jumps': str(s.clock_jumps),
         'model_faults': str(s.model_faults),
         'forces_clamped': str(s.forces_clamped),
