@@ -174,6 +174,24 @@ def test_joint_state_header_clocks_are_mapped_never_re_anchored(offset, gates, s
         assert j.meets() if gates else (j.refused() and j.p999 <= 0.02), (seed, j)
 
 
+@pytest.mark.xfail(strict=True, reason='open: a first JointState delivery that waited is mapped '
+                   '(docs/SAMPLE_CLOCK.md, "What it cannot do")')
+@pytest.mark.parametrize('n', [5, 28], ids=['50 ms', '280 ms'])
+def test_a_joint_state_stream_whose_first_deliveries_waited_is_timed_at_its_stamps(n):
+    """
+    The first n samples of a 100 Hz JointState reach the node at once (a late discovery).
+
+    Captured over DDS (hil, header, input, 100 Hz, loaded): the first 28 samples came 282 ms
+    late, and the first force was 78 % of the offline max|F| off.  The first stamp, that far
+    behind its receipt, is taken for a clock behind the node's (mapped), the burst's samples
+    are placed at their receipts, and the forces of the burst sit at one model time.
+    """
+    pub = variant(BASE, rate=100.0, duration=3.0, burst=(0.0, n))
+    for seed, run, owner in runs(pub, 'input', input_stamp='header',
+                                 settings={'input_type': 'joint_state'}):
+        assert judge(run, owner).meets(), seed
+
+
 @pytest.mark.parametrize('odd', [HOUR, -HOUR], ids=['+1 h', '-1 h'])
 def test_one_header_stamp_an_hour_off_is_refused(odd):
     pub = variant(BASE, header_odd=(0.7, odd))
