@@ -66,7 +66,7 @@ from typing import Callable, NamedTuple, Optional
 from .inputs import PiecewiseLinearInput
 from .model import Damper, PROJ_CLOSED, PROJ_OPEN, StepReport
 from .params import ModelParams, NodeSettings
-from .stamps import CATCH_UP_SPACING, FIRST_LEAST, SampleTimes
+from .stamps import CATCH_UP_SPACING, FIRST_LEAST, FIRST_WAIT_NS, SampleTimes
 
 __all__ = [
     'Health',
@@ -102,7 +102,8 @@ REWIND_SPAN_NS = 2_000_000_000
 #: ... and the most samples that backlog keeps (2 s at 10 kHz): the memory bound.
 REWIND_SAMPLES = 20_000
 #: Timed by a stamp made after sampling (``input_stamp`` clock or source), the first sample's
-#: force waits for the samples after it, at most this long, ns (:class:`_FirstWait`).  The
+#: force waits for the samples after it, at most FIRST_WAIT_NS (stamps.py), ns
+#: (:class:`_FirstWait`).  The
 #: model starts at rest at the first sample, and the offline force jumps to the main
 #: piston's at the first segment's velocity right after it, so a force of the model at rest
 #: is right only within a model step of the instant; a first stamp published later than
@@ -112,7 +113,6 @@ REWIND_SAMPLES = 20_000
 #: pub --once``), a slower rate or a rig stalled after its first sample gets the force at
 #: rest after the wait, within the 20 ms beyond one period that a first force may take (with
 #: the input-mode poll of 5 ms).
-FIRST_WAIT_NS = 15_000_000
 #: Stamps and sequence numbers lie below this in magnitude: the rmw's types are int64 stamps
 #: and uint64 sequence numbers (an rmw without them reports 2^64 - 1); a value beyond is
 #: taken as no stamp or no sequence number (the sample clock's hulls are int64, _hull.c).
@@ -882,12 +882,7 @@ class LiveStepper:
             self._anchor_published = True
         stale = now_ns - self._fresh_ns(t_sample) > self.stale_ns
         if stale:
-            if not self.stale:
-                c.stale_episodes += 1
-            if not self.stale and self.anchored and self.sample_knots:
-                self._checkpoint = _Checkpoint(self.model_ns, self.v_m, self.damper.snapshot(),
-                                               self._track.copy())
-            self._log_stale(now_ns, t_sample, u)
+            self._stale(now_ns, t_sample, u)
         elif self.stale and self.anchored and not self._rewind():
             # the model stepped on with u_m held; the line restarts where the model is
             self._reanchor(u, at_ns=max(self.model_ns, t_sample) if self.sample_knots else None)
@@ -1001,6 +996,15 @@ class LiveStepper:
         self._log(OK, f'input resumed: the {len(cp.samples)} samples a stalled writer sent '
                       f'after {span_ns * 1e-9:.3g} s stepped from the model before the stall')
         return True
+
+    def _stale(self, now_ns: int, t_sample: int, u: float) -> None:
+        """A tick finds the input stale: count a new stretch, keep the model for a rewind."""
+        if not self.stale:
+            self.counters.stale_episodes += 1
+            if self.anchored and self.sample_knots:
+                self._checkpoint = _Checkpoint(self.model_ns, self.v_m, self.damper.snapshot(),
+                                               self._track.copy())
+        self._log_stale(now_ns, t_sample, u)
 
     def _log_stale(self, now_ns: int, t_sample: int, u: float) -> None:
         if (
