@@ -174,22 +174,27 @@ def test_joint_state_header_clocks_are_mapped_never_re_anchored(offset, gates, s
         assert j.meets() if gates else (j.refused() and j.p999 <= 0.02), (seed, j)
 
 
-@pytest.mark.xfail(strict=True, reason='open: a first JointState delivery that waited is mapped '
-                   '(docs/SAMPLE_CLOCK.md, "What it cannot do")')
-@pytest.mark.parametrize('n', [5, 28], ids=['50 ms', '280 ms'])
-def test_a_joint_state_stream_whose_first_deliveries_waited_is_timed_at_its_stamps(n):
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
+@pytest.mark.parametrize('rate, n', [(100.0, 5), (100.0, 28), (1000.0, 50)],
+                         ids=['100 Hz, 50 ms', '100 Hz, 280 ms', '1 kHz, 50 ms'])
+def test_a_joint_state_stream_whose_first_deliveries_waited_is_timed_at_its_stamps(
+        rate, n, step_on):
     """
-    The first n samples of a 100 Hz JointState reach the node at once (a late discovery).
+    The first n samples of a JointState reach the node at once (a late discovery).
 
     Captured over DDS (hil, header, input, 100 Hz, loaded): the first 28 samples came 282 ms
-    late, and the first force was 78 % of the offline max|F| off.  The first stamp, that far
-    behind its receipt, is taken for a clock behind the node's (mapped), the burst's samples
-    are placed at their receipts, and the forces of the burst sit at one model time.
+    late.  Taken for a clock 282 ms behind the node's (mapped at the first stamp), the
+    burst's samples were placed at their receipts, its forces at one model time: 78 % of the
+    offline max|F| off.  The second sample, delivered sooner after its sampling than the
+    first, tells a late delivery: the stamps are the node's clock.
     """
-    pub = variant(BASE, rate=100.0, duration=3.0, burst=(0.0, n))
-    for seed, run, owner in runs(pub, 'input', input_stamp='header',
+    pub = variant(BASE, rate=rate, duration=3.0, burst=(0.0, n))
+    for seed, run, owner in runs(pub, step_on, input_stamp='header',
                                  settings={'input_type': 'joint_state'}):
-        assert judge(run, owner).meets(), seed
+        c = run.stepper.counters
+        assert c.rejected == 0 and c.reanchors == 0, (seed, c)
+        assert run.stepper.times.state().state == 'synced'
+        assert judge(run, owner).meets(), (seed, judge(run, owner))
 
 
 @pytest.mark.parametrize('odd', [HOUR, -HOUR], ids=['+1 h', '-1 h'])

@@ -155,6 +155,15 @@ RATE_SPREAD = 0.05
 #: the receipts' period is shorter than its own by more than this share, and its envelope is
 #: straight: a burst at the start shortens the young receipts' line by its share of them.
 YOUNG_AGREE = 0.1
+#: A first stamp further behind its receipt than LINK_DELAY_NS is either a late first delivery
+#: (a discovery, a repair: the deliveries after it come bunched, faster than they were
+#: sampled) or a clock behind the node's (they come at the sampling rate): only the second
+#: sample tells, so the first waits for it, at most this long, ns; then it is mapped.  The
+#: first force's wait of ``input_stamp`` clock and source (``stream.FIRST_WAIT_NS``).  A
+#: 100 Hz JointState whose first 28 samples came 282 ms late, at once (captured over DDS),
+#: was taken for a clock 282 ms behind: the burst's forces sat at one model time, 78 % of the
+#: offline max|F| off.
+FIRST_WAIT_NS = 15_000_000
 #: A stamp clock whose least delay to the node lies in [0, LINK_DELAY_NS] is the node's
 #: clock (synchronised, or the same host): its stamps are used as they are.  No path on a
 #: host or a LAN is this slow at its fastest, nor this much faster than its fastest seen, so
@@ -629,8 +638,10 @@ class StampTiming(_StateMachine):
     """
     ``input_stamp: source`` or ``header``: each sample at its own stamp, on the node's clock.
 
-    States: ``waiting`` (no sample), ``synced`` (the stamps' clock is the node's: used as
-    they are), ``mapped`` (another clock, or one ahead of or behind the node's: mapped by
+    States: ``waiting`` (no sample), ``first`` (a first stamp beyond a link's delay behind
+    its receipt waits for the second sample: a late delivery or a clock behind,
+    :meth:`_second`), ``synced`` (the stamps' clock is the node's: used as they are),
+    ``mapped`` (another clock, or one ahead of or behind the node's: mapped by
     :class:`StampMap`).  A stamp that would put its sample after its receipt (by more than
     ``LINK_DELAY_NS``) or older than the stale bound on arrival is refused and kept out of
     the map, unless it is a stalled writer's backlog (:meth:`_backlog`);
@@ -644,6 +655,8 @@ class StampTiming(_StateMachine):
         self._odd: list[tuple[int, int]] = []  # refused (stamp, receipt) in a row
         self._last: Optional[tuple[int, int]] = None  # (stamp, time) of the last release
         self._catching: Optional[int] = None  # in a backlog: the last one's lateness, ns
+        #: state ``first``: the first sample, far behind its receipt, waiting for the second
+        self._first: Optional[tuple[int, int, Any]] = None  # (stamp, receipt, payload)
 
     def _timed(self, stamp: int, payload: Any, real_gap: bool = False) -> Timing:
         """
@@ -664,10 +677,11 @@ class StampTiming(_StateMachine):
     def take(self, stamp: int, receipt: int, stale_ns: float, payload: Any) -> Timing:
         """Time one sample stamped ``stamp`` that arrived at ``receipt``."""
         if self.state == 'waiting':
-            self.map.add(stamp, receipt)
-            self._enter('synced' if self.map.synced else 'mapped', self._why('the first stamp'),
-                        OK if self.map.synced else WARN)
-            return self._timed(stamp, payload, real_gap=True)
+            if receipt - stamp > LINK_DELAY_NS:
+                return self._wait_first(stamp, receipt, payload)
+            return self._take_first(stamp, receipt, payload)
+        if self.state == 'first':
+            return self._second(stamp, receipt, stale_ns, payload)
         late = receipt - self.map.time(stamp)
         if not -LINK_DELAY_NS <= late <= stale_ns:
             if self._backlog(stamp, late, stale_ns):
@@ -680,6 +694,10 @@ class StampTiming(_StateMachine):
                                  'the map that agree (a step of the clock)')
                 return self._timed(stamp, payload, real_gap=True)
             return _REFUSED
+        if self._catching is not None and LINK_DELAY_NS < late < self._catching:
+            # a late start's deliveries catching up: at their stamps, out of the map
+            self._catching = late
+            return self._timed(stamp, payload)
         self._odd.clear()
         self._catching = None
         if self.map.add(stamp, receipt):
@@ -689,6 +707,52 @@ class StampTiming(_StateMachine):
             self._enter('synced', self._why("a delivery at a link's delay (the first ones "
                                             'waited)'))
         return self._timed(stamp, payload)
+
+    def _take_first(self, stamp: int, receipt: int, payload: Any) -> Timing:
+        """Make the map from the first stamp and time it: synced, or mapped (WARN)."""
+        self.map.add(stamp, receipt)
+        self._enter('synced' if self.map.synced else 'mapped', self._why('the first stamp'),
+                    OK if self.map.synced else WARN)
+        return self._timed(stamp, payload, real_gap=True)
+
+    def _wait_first(self, stamp: int, receipt: int, payload: Any) -> Timing:
+        """Hold a first stamp far behind its receipt until the second sample tells why."""
+        self._first = (stamp, receipt, payload)
+        self._enter('first', f'the first stamp {(receipt - stamp) * 1e-6:.3f} ms behind its '
+                             'receipt: a late delivery or a clock behind; the next sample tells')
+        return Timing('held', [])
+
+    def _second(self, stamp: int, receipt: int, stale_ns: float, payload: Any) -> Timing:
+        """
+        Decide the held first sample by the second, then time the second.
+
+        Delivered faster than sampled (receipts closer than half the stamps' spacing), the
+        first deliveries waited: the stamps are taken as they are (synced) and the catch-up
+        stays out of the map until a delivery comes at a link's delay.  At the sampling rate,
+        the clock is behind the node's: the map is made from the first stamp (mapped, WARN).
+        """
+        s1, r1, p1 = self._first
+        if stamp <= s1:  # not after the first: refused, the first still waits
+            return _REFUSED
+        self._first = None
+        if 2 * (receipt - r1) < stamp - s1:
+            self._enter('synced', f'the next stamp came {(stamp - s1 - receipt + r1) * 1e-6:.3f}'
+                                  ' ms sooner after its sampling: the first deliveries waited;'
+                                  ' the stamps are on the node clock', WARN)
+            self._catching = r1 - s1
+            first = self._timed(s1, p1, real_gap=True)
+        else:
+            first = self._take_first(s1, r1, p1)
+        then = self.take(stamp, receipt, stale_ns, payload)
+        return Timing('timed', first.releases + then.releases)
+
+    def poll(self, now: int) -> list:
+        """Release a first sample that no second one followed within FIRST_WAIT_NS: mapped."""
+        if self.state != 'first' or now - self._first[1] < FIRST_WAIT_NS:
+            return []
+        s1, r1, p1 = self._first
+        self._first = None
+        return self._take_first(s1, r1, p1).releases
 
     def _backlog(self, stamp: int, late: int, stale_ns: float) -> bool:
         """
@@ -734,7 +798,7 @@ class StampTiming(_StateMachine):
         """Start again at a new owner: its first sample is the next one taken."""
         self.map = StampMap()
         self._odd.clear()
-        self._last = self._catching = None
+        self._last = self._catching = self._first = None
         self._enter('waiting', reason, WARN)
 
     def offset_ns(self) -> float:
@@ -1846,8 +1910,10 @@ class SampleTimes:
         return (policy.resyncs if policy is not None else 0) + self.writers.handovers
 
     def poll(self, now: int, stale_ns: float = math.inf) -> list:
-        """Return the held samples decided by now (clock mode)."""
-        return self.clock.poll(now, stale_ns) if self.clock is not None else []
+        """Return the held samples decided by now (clock mode; a stamp mode's first)."""
+        if self.clock is not None:
+            return self.clock.poll(now, stale_ns)
+        return self.stamp.poll(now) if self.stamp is not None else []
 
     def state(self) -> StampState:
         """Return the state for diagnostics."""

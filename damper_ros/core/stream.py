@@ -998,7 +998,7 @@ class LiveStepper:
         return True
 
     def _stale(self, now_ns: int, t_sample: int, u: float) -> None:
-        """A tick finds the input stale: count a new stretch, keep the model for a rewind."""
+        """Count a new stale stretch and keep the model for its rewind (a tick found it stale)."""
         if not self.stale:
             self.counters.stale_episodes += 1
             if self.anchored and self.sample_knots:
