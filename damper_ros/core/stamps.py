@@ -638,9 +638,9 @@ class StampTiming(_StateMachine):
     """
     ``input_stamp: source`` or ``header``: each sample at its own stamp, on the node's clock.
 
-    States: ``waiting`` (no sample), ``first`` (a first stamp beyond a link's delay behind
-    its receipt waits for the second sample: a late delivery or a clock behind,
-    :meth:`_second`), ``synced`` (the stamps' clock is the node's: used as they are),
+    States: ``waiting`` (no sample), ``first`` (with ``wait_first``, a first stamp beyond a
+    link's delay behind its receipt waits for the second sample: a late delivery or a clock
+    behind, :meth:`_second`), ``synced`` (the stamps' clock is the node's: used as they are),
     ``mapped`` (another clock, or one ahead of or behind the node's: mapped by
     :class:`StampMap`).  A stamp that would put its sample after its receipt (by more than
     ``LINK_DELAY_NS``) or older than the stale bound on arrival is refused and kept out of
@@ -649,8 +649,9 @@ class StampTiming(_StateMachine):
     writer's clock: the map is made again from them (a re-synchronisation).
     """
 
-    def __init__(self, mode: str, log: LogFn = _quiet) -> None:
+    def __init__(self, mode: str, log: LogFn = _quiet, wait_first: bool = True) -> None:
         super().__init__(f'input_stamp {mode}', 'waiting', log)
+        self.wait_first = wait_first
         self.map = StampMap()
         self._odd: list[tuple[int, int]] = []  # refused (stamp, receipt) in a row
         self._last: Optional[tuple[int, int]] = None  # (stamp, time) of the last release
@@ -677,7 +678,7 @@ class StampTiming(_StateMachine):
     def take(self, stamp: int, receipt: int, stale_ns: float, payload: Any) -> Timing:
         """Time one sample stamped ``stamp`` that arrived at ``receipt``."""
         if self.state == 'waiting':
-            if receipt - stamp > LINK_DELAY_NS:
+            if self.wait_first and receipt - stamp > LINK_DELAY_NS:
                 return self._wait_first(stamp, receipt, payload)
             return self._take_first(stamp, receipt, payload)
         if self.state == 'first':
@@ -1826,17 +1827,20 @@ class SampleTimes:
     In every mode with sequence numbers, :class:`WriterStreams` gives the input to its
     first writer; another writer's samples are refused and counted (``foreign``).
     ``log(level, message)`` receives the state changes and the first sample of each
-    foreign writer.
+    foreign writer.  ``wait_first``: a first source or header stamp far behind its receipt
+    waits for the second sample (:meth:`StampTiming._second`; the node's input mode).
     """
 
-    def __init__(self, mode: str, rate_hz: float = 0.0, log: Optional[LogFn] = None) -> None:
+    def __init__(self, mode: str, rate_hz: float = 0.0, log: Optional[LogFn] = None,
+                 wait_first: bool = True) -> None:
         if mode not in STAMP_MODES:
             raise ValueError(f"input_stamp {mode!r}: expected one of {', '.join(STAMP_MODES)}")
         self.mode = mode
         self._log = log or _quiet
         self.writers = WriterStreams()
         self.clock = ClockTiming(rate_hz, self._log) if mode == 'clock' else None
-        self.stamp = StampTiming(mode, self._log) if mode in ('source', 'header') else None
+        self.stamp = (StampTiming(mode, self._log, wait_first) if mode in ('source', 'header')
+                      else None)
         self._foreign_logged: set = set()
         self.foreign_writer: Optional[int] = None  # the latest foreign writer's number
 

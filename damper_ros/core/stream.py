@@ -359,7 +359,11 @@ class LiveStepper:
             self._log(OK, f'input_stamp {mode} with use_sim_time: sample times are the /clock '
                           'time of their receipt (input_stamp receipt)')
             mode = 'receipt'
-        self.times = SampleTimes(mode, settings.input_rate, log=self._log)
+        # a late first delivery is told from a clock behind in input mode, where each force
+        # is at its sample's time; in timer mode the model follows the node's clock, and a
+        # start at the first receipt keeps it there (docs/SAMPLE_CLOCK.md)
+        self.times = SampleTimes(mode, settings.input_rate, log=self._log,
+                                 wait_first=settings.step_on == 'input')
         knots = knots or ('tick' if mode == 'receipt' else 'sample')
         if knots not in KNOT_MODES:
             raise ValueError(f"knots {knots!r}: expected one of {', '.join(KNOT_MODES)}")
