@@ -464,11 +464,11 @@ class NodeSettings:
         read_only=True,
     )
     timer_slack: float = _p(
-        1.0e-6,
+        0.0,
         's',
         "the timer slack of the node's threads (Linux: how late the kernel may end a timed "
-        'wait, to batch wake-ups; its default, 50 us, makes every tick that late): set before '
-        'the executor starts; 0 keeps the default',
+        'wait, to batch wake-ups; its default, 50 us, delays every tick by up to that): set '
+        'before the executor starts; 0 keeps the default',
         'node',
         lo=0.0,
         hi=0.01,
