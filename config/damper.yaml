@@ -43,7 +43,7 @@ damper_node:
     dt: 0.0001  # time step of the midpoint scheme (3.4); rounded to whole nanoseconds [s]
     # --- node ---
     publish_rate: 1000.0  # timer rate: the model is advanced and force/energies published once per tick [Hz]
-    max_substeps: 100  # cap on model steps per tick; beyond it the tick is an overrun and the rest is carried (the model lags); a lag beyond input_timeout + max_substeps dt is dropped by a translation, or stepped through that many steps a tick where samples hold all of it (the node stalled, not the input)
+    max_substeps: 100  # cap on model steps per tick; beyond it the tick is an overrun and the rest is carried (the model lags); a lag beyond input_timeout + max_substeps dt is dropped by a translation, or stepped through that many steps a tick where samples hold all of it (the node stalled, not the input) or u_m is held (stale input, up to 2 s)
     input_timeout: 0.1  # input older than this is stale: u_m is held and diagnostics WARN [s]
     input_qos: "reliable"  # QoS of the displacement subscription
     input_depth: 10000  # history depth of the displacement subscription (samples kept while the node is descheduled; only the latest one per tick is used)

@@ -204,18 +204,19 @@ def test_a_stalled_node_steps_through_the_backlog_its_samples_hold():
 
 
 def test_far_behind_drops_the_backlog_by_a_translation():
+    """A tick 2.5 s late: a hold beyond REWIND_SPAN_NS is bridged by a translation."""
     d = Driver()
     samples = case_samples(2, 500)
     d.lockstep(samples[:100])
     F_before = d.F[-1]
-    d.tick(T0 + 400 * MS)  # 3000 steps due; 1100 may be carried; 100 per tick
+    d.tick(T0 + 2600 * MS)  # 25000 steps due; 1100 may be carried; 100 per tick
     c = d.st.counters
-    assert c.dropped_steps == 2900 and c.overruns == 1
-    assert d.st.model_ns == T0 + 400 * MS
+    assert c.dropped_steps == 24900 and c.overruns == 1
+    assert d.st.model_ns == T0 + 2600 * MS
     assert abs(d.F[-1]) <= abs(F_before)
-    h = d.health(T0 + 400 * MS)
-    assert h.level == WARN and '2900 model steps dropped' in '; '.join(h.messages)
-    d.lockstep(samples[400:], start=T0 + 400 * MS)
+    h = d.health(T0 + 2600 * MS)
+    assert h.level == WARN and '24900 model steps dropped' in '; '.join(h.messages)
+    d.lockstep(samples[400:], start=T0 + 2600 * MS)
     assert c.reanchors == 1 and all(map(math.isfinite, d.F))
     led = d.st.damper.ledger_u
     assert abs(led.residual - led.P) <= 1e-9 * max(1.0, abs(led.E))
@@ -389,6 +390,40 @@ def test_sample_knots_hold_when_stale_and_resume_without_impulse():
         out, = st.on_tick(t + 101 * MS + j * MS + 200_000)
     assert st.counters.reanchors == 1 and not st.stale
     assert abs(out.F - F_rest) < 1.0  # a translation, not a 20 mm step in 1 ms
+
+
+@pytest.mark.parametrize('late_ms', [0, 12, 250])
+def test_a_late_tick_that_finds_the_input_stale_steps_the_hold_and_drops_nothing(late_ms):
+    """
+    Every force of the hold is the model's on u_m held, however late the tick that finds it.
+
+    The tick that finds the input stale has the stale bound's steps to take (1000 at the
+    defaults).  One late by more than ``max_substeps dt`` (a garbage collection, a busy core)
+    dropped them by a translation, and the sub-pistons skipped that much relaxation: the
+    4-joint vehicle test over DDS dropped 1013-3327 steps so at its stream's end.  The
+    offline model here is the samples followed by u_m held.
+    """
+    st = LiveStepper(ModelParams(), NodeSettings(input_stamp='header'), knots='sample')
+    n, dt_ns = 300, ModelParams().dt_ns
+    u = case_samples(2, n)
+    outs = []
+    for k, x in enumerate(u):
+        st.on_sample(T0 + k * MS, x)
+        outs += st.on_tick(T0 + k * MS + 200_000)
+    t_last, end = T0 + (n - 1) * MS, 400
+    for j in range(1, end):
+        if not 99 < j < 100 + late_ms:  # meanwhile the node does not run
+            outs += st.on_tick(t_last + j * MS + 200_000)
+    c = st.counters
+    assert st.stale and c.stale_episodes == 1 and c.dropped_steps == 0, c
+    assert outs[-1].t_ns == t_last + (end - 1) * MS + 200_000  # caught up with the clock
+    hold_end = (t_last + end * MS - T0) * 1e-9
+    ref = run_samples(ModelParams(), [k * 1e-3 for k in range(n)] + [hold_end], u + [u[-1]])
+    idx = np.array([(o.t_ns - T0) // dt_ns for o in outs])
+    assert all((o.t_ns - T0) % dt_ns == 0 for o in outs)
+    scale = np.max(np.abs(ref['F_d']))
+    np.testing.assert_allclose([o.F for o in outs], ref['F_d'][idx], rtol=1e-9,
+                               atol=1e-9 * scale)
 
 
 @pytest.mark.parametrize('per_tick', [10, 400], ids=['ten a tick', 'all at once'])

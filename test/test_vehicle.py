@@ -93,17 +93,9 @@ def _spin_until(executor, cond, timeout, what):
         executor.spin_once(timeout_sec=0.01)
 
 
-#: Open: over DDS some runs go stale once and drop steps (dropped_steps 1013-3327 with
-#: stale_episodes 1; 5 of 24 runs of this test, quiet and beside a busy core; the stalled run
-#: has not shown it): a cause not yet found, reported by every run (XFAIL, or XPASS).
-OPEN_STALE = pytest.mark.xfail(reason='open: a stale stretch and dropped steps in some DDS '
-                                      'runs, see docs/NODE.md', strict=False)
-
-
 @pytest.mark.slow  # starts processes
 @pytest.mark.long  # about 30 s a run: scripts/test.sh runs it (colcon test with --long)
-@pytest.mark.parametrize('load', [pytest.param('quiet', marks=OPEN_STALE),
-                                  pytest.param('one core busy', marks=OPEN_STALE), 'stalled'])
+@pytest.mark.parametrize('load', ['quiet', 'one core busy', 'stalled'])
 def test_four_joints_over_dds_equal_the_offline_replay_of_each_joint(context, tmp_path, load):
     """
     Every force of every joint is the offline replay's, quiet, beside a busy core, or stalled.

@@ -406,7 +406,8 @@ class NodeSettings:
         'cap on model steps per tick; beyond it the tick is an overrun and '
         'the rest is carried (the model lags); a lag beyond input_timeout + '
         'max_substeps dt is dropped by a translation, or stepped through that many '
-        'steps a tick where samples hold all of it (the node stalled, not the input)',
+        'steps a tick where samples hold all of it (the node stalled, not the input) '
+        'or u_m is held (stale input, up to 2 s)',
         'node',
         lo=1,
         hi=1_000_000,

@@ -97,7 +97,8 @@ STALE_LOG_NS = 5_000_000_000
 #: Timer mode: the longest stall whose backlog is stepped from the model as it was when the
 #: input went stale (:meth:`LiveStepper._rewind`), ns.  Its steps are taken in one tick:
 #: 2 s at dt = 0.1 ms is 20,000 steps, about 7 ms of the compiled kernel (0.32 us a step);
-#: a longer stall is bridged by a translation, as a gap without a backlog is.
+#: a longer stall is bridged by a translation, as a gap without a backlog is.  It also
+#: bounds the held stretch a late tick steps through (:meth:`LiveStepper._advance_to`).
 REWIND_SPAN_NS = 2_000_000_000
 #: ... and the most samples that backlog keeps (2 s at 10 kHz): the memory bound.
 REWIND_SAMPLES = 20_000
@@ -904,8 +905,9 @@ class LiveStepper:
             target = self._track.last[0]  # the latest sample (sample knots) or the last knot
         outs = []
         start = self.model_ns
+        held = stale and self.anchored  # u_m held: the line to now is the hold's
         for j in range(1, due + 1):
-            self._advance_to(start + (target - start) * j // due, carry=True)
+            self._advance_to(start + (target - start) * j // due, carry=True, held=held)
             out = self._output()
             if out is not None:
                 outs.append(out)
@@ -1069,7 +1071,7 @@ class LiveStepper:
         self.counters.reanchors += 1
         return shift
 
-    def _advance_to(self, target_ns: int, carry: bool) -> None:
+    def _advance_to(self, target_ns: int, carry: bool, held: bool = False) -> None:
         """
         Step along the input line towards ``target_ns``, at most ``max_substeps`` steps.
 
@@ -1078,8 +1080,12 @@ class LiveStepper:
         a backlog that samples hold throughout (the node stalled while the input
         went on, its samples taken after the stall) is stepped through instead,
         that many steps a call, so every force stays the model's on the samples;
-        without ``carry`` (input mode) everything beyond the cap is dropped at once, so
-        each output is at its sample's time.  A drop skips the start of the stretch
+        so is a stretch where u_m is ``held`` (stale input), up to ``REWIND_SPAN_NS``:
+        the tick that finds the input stale has the whole stale bound to step, and one
+        late by more than ``max_substeps dt`` would otherwise drop it, the sub-pistons'
+        relaxation with it (the hold is a defined input, not a lag); without ``carry``
+        (input mode) everything beyond the cap is dropped at once, so each output is at
+        its sample's time.  A drop skips the start of the stretch
         by a translation, which keeps gaps, velocities and F_d (no force jump).
         The remainder below one ``dt`` carries to the next call.
         """
@@ -1092,10 +1098,12 @@ class LiveStepper:
             c.overruns += 1
             carry_limit = (self.stale_ns + r.cap * dt_ns) // dt_ns  # the stale bound's steps
             limit = carry_limit if carry else cap  # beyond it the backlog is not carried
-            if behind > limit and carry and self._track.covers(
-                    self.model_ns, target_ns, self.stale_ns):
-                # the node stalled, not the input: the samples hold the whole backlog, which
-                # is stepped through (the stale bound's steps a call) and never dropped
+            held = held and behind * dt_ns <= REWIND_SPAN_NS  # a longer hold: translated
+            if behind > limit and carry and (held or self._track.covers(
+                    self.model_ns, target_ns, self.stale_ns)):
+                # the node stalled, not the input: the samples (or the hold) make the whole
+                # backlog, which is stepped through (the stale bound's steps a call) and
+                # never dropped
                 cap = carry_limit
             elif behind > limit:
                 skip = behind - cap
