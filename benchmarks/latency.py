@@ -207,9 +207,9 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
         (_TIMER, 'damper', ('-p', 'input_stamp:=source')),
         ('damper_node, step_on: input', 'damper',
          ('-p', 'step_on:=input', '-p', 'input_stamp:=source')),
-        # the peer that shows what timer_slack buys: 1 us against the kernel's 50
-        ('damper_node, step_on: timer, timer_slack: 1e-6', 'damper',
-         ('-p', 'input_stamp:=source', '-p', 'timer_slack:=1.0e-06')),
+        # the peer that shows what timer_slack buys: the kernel's default slack
+        ('damper_node, step_on: timer, timer_slack: 0 (the kernel default)', 'damper',
+         ('-p', 'input_stamp:=source', '-p', 'timer_slack:=0.0')),
     ]
     #: the targets: (path, allowance over the bare p99 [ms], its name)
     targets = ((_TIMER, 1.0, 'bare p99 + one tick'),
@@ -374,8 +374,8 @@ def bench_node_latency(quick: bool, env: dict) -> Table:
         ' answered by a force of its sign: a miss.  All with the EventsExecutor; damper_node'
         ' with input_stamp: source, as the probe stream takes each value when it publishes it'
         ' and restarts its 1 kHz grid at each probe (no sample clock to recover).  The last'
-        ' path is the timer path with timer_slack: 1e-6 (1 us against the kernel default of'
-        ' 50 us on Linux), a peer in the same run for what that parameter changes.'
+        " path is the timer path on the kernel's default timer slack (timer_slack: 0; 50 us"
+        ' on Linux), a peer in the same run for what the default timer_slack (1 us) changes.'
     )
     table.notes.append(
         f'{reps} repetitions of {probes} probes, interleaved across the paths; p50/p99/max pool'

@@ -51,7 +51,7 @@ damper_node:
     max_velocity: 20.0  # samples implying a faster piston than this are rejected and counted (the rig's limit); 0 turns the check off [m/s]
     executor: "events"  # executor used by main(): events (rclpy.experimental.EventsExecutor, driven by a spin_once loop) or single_threaded
     step_on: "timer"  # what advances the model: timer (a tick at publish_rate) or input (every accepted sample steps by its own elapsed time and publishes at once)
-    timer_slack: 0.0  # the timer slack of the node's threads (Linux: how late the kernel may end a timed wait, to batch wake-ups; its default, 50 us, delays every tick by up to that): set before the executor starts; 0 keeps the default [s]
+    timer_slack: 1.0e-06  # the timer slack of the node's threads (Linux: how late the kernel may end a timed wait, to batch wake-ups; its default, 50 us, delays every tick by up to that): set before the executor starts; 0 keeps the default [s]
     diagnostics_period: 1.0  # period of the /diagnostics status [s]
     energy_every: 1  # publish energy/upper and energy/lower with every Nth force (1: with every one); force is published every tick
     max_force: 0.0  # the rig's force limit: a published force beyond it is clamped to it, counted and reported as ERROR; 0 turns it off (the default, so that it never hides a model defect) [N]

@@ -465,7 +465,7 @@ class NodeSettings:
         read_only=True,
     )
     timer_slack: float = _p(
-        0.0,
+        1.0e-6,
         's',
         "the timer slack of the node's threads (Linux: how late the kernel may end a timed "
         'wait, to batch wake-ups; its default, 50 us, delays every tick by up to that): set '
