@@ -197,6 +197,37 @@ def test_a_joint_state_stream_whose_first_deliveries_waited_is_timed_at_its_stam
         assert judge(run, owner).meets(), (seed, judge(run, owner))
 
 
+@pytest.mark.parametrize('step_on', ['timer', 'input'])
+@pytest.mark.parametrize('rate, n', [
+    (100.0, 12), (100.0, 22), (100.0, 28), (1000.0, 90),
+    # open: 120 or more samples received at once give the young receipts no period for the
+    # stale bound, so the clock falls back to the source stamps (SOURCE, WARN), and the
+    # 5 % of them stamped up to 2 ms late give forces to 1.95 times the offline max|F|
+    pytest.param(1000.0, 220, marks=pytest.mark.xfail(
+        reason='open: a 1 kHz first delivery beyond the stale bound falls back to SOURCE, '
+               'see docs/SAMPLE_CLOCK.md', strict=True)),
+], ids=['100 Hz, 120 ms', '100 Hz, 220 ms', '100 Hz, 280 ms', '1 kHz, 90 ms',
+        '1 kHz, 220 ms'])
+def test_a_float64_stream_whose_first_deliveries_waited_is_timed_at_its_samples(
+        rate, n, step_on):
+    """
+    The first n samples of a Float64 stream reach the node at once, beyond the stale bound.
+
+    Captured over DDS (hil, clock, input, 100 Hz, loaded): the first force 221 ms after the
+    first sample, and one at 261 times the offline max|F|.  A first source stamp further
+    behind its receipt than the stale bound is timed at its receipt (the writer may be
+    another host whose clock is behind); the samples received with it, spaced by the writer,
+    bound its instant from above and move it earlier, and its force waits for the end of
+    the run.  Before, the first force was labelled the delivery's delay late: 28-64 % of the
+    offline max|F| at 100 Hz.
+    """
+    pub = variant(BASE, rate=rate, duration=3.0, burst=(0.0, n))
+    for seed, run, owner in runs(pub, step_on):
+        c = run.stepper.counters
+        assert c.rejected == 0 and c.reanchors == 0, (seed, c)
+        assert judge(run, owner).meets(), (seed, judge(run, owner))
+
+
 @pytest.mark.parametrize('odd', [HOUR, -HOUR], ids=['+1 h', '-1 h'])
 def test_one_header_stamp_an_hour_off_is_refused(odd):
     pub = variant(BASE, header_odd=(0.7, odd))

@@ -1197,7 +1197,7 @@ class ClockTiming(_StateMachine):
             if self._periodless() and receipt - self.held[0].receipt > stale_ns:
                 self._release_periodless(releases)
                 return Timing('timed', releases)
-            return Timing('held', releases, self._follow_line())
+            return Timing('held', releases, self._follow_line(receipt, sent))
         writer = self._writer()
         self.bend_ns = writer.hull.bend(writer.line)
         bent_r = self.recv.hull.bend(self.recv.line) > BEND_SHARE * self.recv.period
@@ -1256,19 +1256,31 @@ class ClockTiming(_StateMachine):
         return _smoother([line.value(k) for k, _, _ in points], [y for _, y, _ in points],
                          [p for _, _, p in points])
 
-    def _follow_line(self) -> int:
+    def _follow_line(self, receipt: int, sent: int) -> int:
         """
         Return the relabel that brings the first sample earlier, to the young line.
 
-        Its stamp and the young line are both upper bounds of its instant (delays only
-        add): the earlier of the two is the nearer; the lock relabels it to the line.
+        Its stamp, the young line and each later sample's receipt less the writer's spacing
+        since the first (``receipt - (sent - s0)``: that sample was taken that long after
+        the first, and received after it was taken) are all upper bounds of its instant
+        (delays only add): the earliest is the nearest; the lock relabels it to the line.
+        The third tells a first delivery that waited: its stamp further behind its receipt
+        than the stale bound is timed at its receipt (it may be another host's clock), and
+        the samples bunched behind it, spaced by the writer and received together, show it
+        was taken that much earlier (DDS delivered a rig's first 22 samples 220 ms late).
+        A writer's clock at another offset moves none of these bounds.
         """
         line, last = self.recv.line, self._last
-        if line is None or line.num <= 0 or last is None:
+        if last is None:
             return 0
         k0, t0, s0, r0 = last
-        shift = min(0, line.value(k0) - t0)
-        self._last = (k0, t0 + shift, s0, r0)
+        bound = t0
+        if line is not None and line.num > 0:
+            bound = min(bound, line.value(k0))
+        if self._by_source and s0 is not None:
+            bound = min(bound, receipt - (sent - s0))
+        shift = bound - t0
+        self._last = (k0, bound, s0, r0)
         return shift
 
     def _periodless(self) -> bool:

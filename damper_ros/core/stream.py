@@ -277,13 +277,18 @@ class _FirstWait:
     that froze in its first publish (97 ms, captured over DDS at 100 Hz) stamps its next
     samples as it catches up, so the first two span the freeze; the answer waits while the
     samples come as such a run (:meth:`catching_up`), within ``FIRST_WAIT_NS``, and its end
-    gives the period.  At 100 Hz the span is off by the first stamp's delay, a few per cent
-    of it.  The force just after the first sample is then the model's whatever that stamp's
-    delay: the sub-pistons at rest, the main piston at that velocity.
+    gives the period.  So it waits while they are *received* as a run: a first delivery that
+    waited (DDS delivered a rig's first 22 samples together, 220 ms late) comes with stamps
+    at the period and receipts microseconds apart, and the sample clock moves the first
+    sample's time earlier with each of them (``ClockTiming._follow_line``): answered within
+    the run, the first force was labelled up to the delivery's delay late.  At 100 Hz the
+    span is off by the first stamp's delay, a few per cent of it.  The force just after the
+    first sample is then the model's whatever that stamp's delay: the sub-pistons at rest,
+    the main piston at that velocity.
     """
 
     __slots__ = ('t_ns', 'u', 'stamps', 'seq', 'u_second', 'taken', 'bound_ns', 'spacing_ns',
-                 '_newest')
+                 'received_ns', '_newest')
 
     def __init__(self, t_ns: int, u, stamps: tuple[int, Optional[int]],
                  seq: Optional[int]) -> None:
@@ -294,7 +299,9 @@ class _FirstWait:
         self.taken = 1  # samples taken by the clock since the first, the first included
         self.bound_ns = math.inf  # the least stamp span a sample step since the first
         self.spacing_ns = math.inf  # the newest sample's stamp span a step from the one before
-        self._newest: tuple[int, int] = (0, 0)  # (steps since the first, stamp) of the newest
+        self.received_ns = math.inf  # ... and its receipt span a step from the one before
+        # (steps since the first, stamp, receipt) of the newest
+        self._newest: tuple[int, int, int] = (0, 0, 0)
 
     def observe(self, seq: Optional[int], stamps: tuple[int, Optional[int]]) -> None:
         """
@@ -314,13 +321,14 @@ class _FirstWait:
         if k <= 0:
             return
         self.bound_ns = min(self.bound_ns, (stamp - first) / k)
-        k0, s0 = self._newest
-        self.spacing_ns = (stamp - (s0 if k0 else first)) / (k - k0) if k > k0 else 0.0
-        self._newest = (k, stamp)
+        k0, s0, r0 = self._newest if self._newest[0] else (0, first, r1)
+        self.spacing_ns = (stamp - s0) / (k - k0) if k > k0 else 0.0
+        self.received_ns = (r - r0) / (k - k0) if k > k0 else 0.0
+        self._newest = (k, stamp, r)
 
     def catching_up(self) -> bool:
-        """Return True while the newest samples come as a catch-up run (CATCH_UP_SPACING)."""
-        return self.spacing_ns < CATCH_UP_SPACING * self.bound_ns
+        """Return True while the newest samples are sent or received as a run."""
+        return min(self.spacing_ns, self.received_ns) < CATCH_UP_SPACING * self.bound_ns
 
 
 class _Rules(NamedTuple):
