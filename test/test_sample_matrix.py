@@ -213,8 +213,8 @@ def test_a_float64_stream_whose_first_deliveries_waited_is_timed_at_its_samples(
     """
     The first n samples of a Float64 stream reach the node at once, beyond the stale bound.
 
-    Captured over DDS (hil, clock, input, 100 Hz, loaded): the first force 221 ms after the
-    first sample, and one at 261 times the offline max|F|.  A first source stamp further
+    Seen over DDS (hil, clock, input, 100 Hz, loaded; not captured): the first force 221 ms
+    after the first sample, and one at 261 times the offline max|F|.  A first source stamp further
     behind its receipt than the stale bound is timed at its receipt (the writer may be
     another host whose clock is behind); the samples received with it, spaced by the writer,
     bound its instant from above and move it earlier, and its force waits for the end of

@@ -1267,7 +1267,7 @@ class ClockTiming(_StateMachine):
         The third tells a first delivery that waited: its stamp further behind its receipt
         than the stale bound is timed at its receipt (it may be another host's clock), and
         the samples bunched behind it, spaced by the writer and received together, show it
-        was taken that much earlier (DDS delivered a rig's first 22 samples 220 ms late).
+        was taken that much earlier (a delivery that waited for a discovery).
         A writer's clock at another offset moves none of these bounds.
         """
         line, last = self.recv.line, self._last

@@ -278,7 +278,7 @@ class _FirstWait:
     samples as it catches up, so the first two span the freeze; the answer waits while the
     samples come as such a run (:meth:`catching_up`), within ``FIRST_WAIT_NS``, and its end
     gives the period.  So it waits while they are *received* as a run: a first delivery that
-    waited (DDS delivered a rig's first 22 samples together, 220 ms late) comes with stamps
+    waited (the first samples delivered together, beyond the stale bound) comes with stamps
     at the period and receipts microseconds apart, and the sample clock moves the first
     sample's time earlier with each of them (``ClockTiming._follow_line``): answered within
     the run, the first force was labelled up to the delivery's delay late.  At 100 Hz the
