@@ -1197,7 +1197,7 @@ class ClockTiming(_StateMachine):
             if self._periodless() and receipt - self.held[0].receipt > stale_ns:
                 self._release_periodless(releases)
                 return Timing('timed', releases)
-            return Timing('held', releases, self._follow_line(receipt, sent))
+            return Timing('held', releases, self._follow_line(receipt, source))
         writer = self._writer()
         self.bend_ns = writer.hull.bend(writer.line)
         bent_r = self.recv.hull.bend(self.recv.line) > BEND_SHARE * self.recv.period
@@ -1256,12 +1256,12 @@ class ClockTiming(_StateMachine):
         return _smoother([line.value(k) for k, _, _ in points], [y for _, y, _ in points],
                          [p for _, _, p in points])
 
-    def _follow_line(self, receipt: int, sent: int) -> int:
+    def _follow_line(self, receipt: int, source: Optional[int]) -> int:
         """
         Return the relabel that brings the first sample earlier, to the young line.
 
         Its stamp, the young line and each later sample's receipt less the writer's spacing
-        since the first (``receipt - (sent - s0)``: that sample was taken that long after
+        since the first (``receipt - (source - s0)``: that sample was taken that long after
         the first, and received after it was taken) are all upper bounds of its instant
         (delays only add): the earliest is the nearest; the lock relabels it to the line.
         The third tells a first delivery that waited: its stamp further behind its receipt
@@ -1277,8 +1277,8 @@ class ClockTiming(_StateMachine):
         bound = t0
         if line is not None and line.num > 0:
             bound = min(bound, line.value(k0))
-        if self._by_source and s0 is not None:
-            bound = min(bound, receipt - (sent - s0))
+        if self._by_source and s0 is not None and source is not None:
+            bound = min(bound, receipt - (source - s0))
         shift = bound - t0
         self._last = (k0, bound, s0, r0)
         return shift
